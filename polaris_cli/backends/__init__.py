@@ -1,0 +1,1 @@
+"""Backends: where a control loop's targets go and its observations come from."""

@@ -1,0 +1,27 @@
+"""The Strategy interface that recovery plugins implement."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING, ClassVar
+
+from polaris_cli.types import Observation, PushEvent, StepPlan
+
+if TYPE_CHECKING:
+    from polaris_cli.robot import RobotSpec
+
+
+class Strategy(ABC):
+    """Turns a detected push into the next step(s).  Sees no simulator truth."""
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+    #: False for base case 1: the control loop then never runs the detector for it
+    uses_imu: ClassVar[bool] = True
+
+    def reset(self, robot: RobotSpec, seed: int = 0) -> None:  # noqa: B027 - optional hook
+        """Called before each trial with the robot and a seed for any randomness."""
+
+    @abstractmethod
+    def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
+        """The step plan for ``event``, or None to keep walking unchanged."""
