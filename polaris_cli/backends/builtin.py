@@ -1,0 +1,9 @@
+"""The built-in backends, registered lazily so pybullet is imported only where used."""
+
+from polaris_cli.plugins import Registry, hookimpl
+
+
+@hookimpl
+def polaris_register(registry: Registry) -> None:
+    registry.add_backend("fake", "polaris_cli.backends.fake:FakeBackend",
+                         "deterministic, no physics engine; for tests and demos")

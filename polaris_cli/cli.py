@@ -1,0 +1,77 @@
+"""The ``polaris`` command: thin typer commands that parse, call the library, render.
+
+Each command lives in ``polaris_cli/commands/<name>.py`` and exposes
+``register(app)``; this module only wires them and turns user errors into one line on
+stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+from polaris_cli import __version__
+from polaris_cli.errors import PolarisError
+
+#: command modules, in the order ``polaris --help`` lists them
+COMMAND_MODULES = [
+    "robot",
+    "plugins",
+]
+
+app = typer.Typer(
+    name="polaris",
+    help="Push recovery and active balancing for inexpensive humanoid robots.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"polaris {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="Print the version."
+    ),
+) -> None:
+    """Push recovery and active balancing for inexpensive humanoid robots."""
+
+
+for _name in COMMAND_MODULES:
+    importlib.import_module(f"polaris_cli.commands.{_name}").register(app)
+
+
+def main() -> None:
+    """Entry point: user errors become one line and exit 2, never a traceback."""
+    try:
+        app(standalone_mode=False)
+    except PolarisError as exc:
+        print(f"polaris: error: {exc}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        print("polaris: aborted", file=sys.stderr)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        print("polaris: interrupted", file=sys.stderr)
+        sys.exit(130)
+    except Exception as exc:  # click usage errors carry their own exit code
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()

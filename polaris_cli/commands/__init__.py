@@ -1,0 +1,1 @@
+"""One module per ``polaris`` command; each exposes ``register(app)``."""

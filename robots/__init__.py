@@ -1,0 +1,1 @@
+"""Built-in robots (installed as ``polaris_robots``): one folder per robot."""
