@@ -357,7 +357,7 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
     home_tbl = t.table("home_deg", required=False)
     names = [j.name for j in joints]
     home = np.zeros(len(joints))
-    for jname, val in home_tbl.items():
+    for jname in home_tbl:
         if jname not in names:
             raise t.err(f"home_deg.{jname}", "not a joint in [[joints]]", "use a joint name")
         home[names.index(jname)] = math.radians(t.number(home_tbl, "home_deg", jname))

@@ -88,8 +88,9 @@ def _link(name: str, mass: float, size: tuple[float, float, float],
           centre: tuple[float, float, float], colour: str) -> str:
     geom = f'<geometry><box size="{_xyz(size)}"/></geometry>'
     origin = f'<origin xyz="{_xyz(centre)}" rpy="0 0 0"/>'
+    inertia = _box_inertia(mass, size)
     return (f'  <link name="{name}">\n'
-            f'    <inertial>{origin}<mass value="{mass:.6g}"/>{_box_inertia(mass, size)}</inertial>\n'
+            f'    <inertial>{origin}<mass value="{mass:.6g}"/>{inertia}</inertial>\n'
             f'    <visual>{origin}{geom}<material name="{colour}"/></visual>\n'
             f'    <collision>{origin}{geom}</collision>\n'
             f'  </link>\n')
