@@ -1,0 +1,125 @@
+"""Plugin discovery: entry points are the only door; fixtures register and remove."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from polaris_cli import plugins
+from polaris_cli.errors import PluginError, UnknownNameError
+from polaris_cli.strategy import Strategy
+from polaris_cli.types import Observation, PushEvent, StepPlan
+
+
+class _EchoStrategy(Strategy):
+    name = "echo_test"
+    description = "does nothing; registered by a test fixture"
+
+    def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
+        return None
+
+
+class _FixturePlugin:
+    @plugins.hookimpl
+    def polaris_register(self, registry: plugins.Registry) -> None:
+        registry.add_strategy(_EchoStrategy)
+
+
+@pytest.fixture
+def fixture_plugin() -> Iterator[str]:
+    plugins.register_plugin(_FixturePlugin(), "fixture_plugin")
+    yield "fixture_plugin"
+    plugins.unregister_plugin("fixture_plugin")
+
+
+def test_builtin_plugins_come_from_entry_points() -> None:
+    reg = plugins.get_registry()
+    assert "polaris" in reg.names("robot")
+    assert "fake" in reg.names("backend")
+    info = reg.plugins[reg.entries["robot"]["polaris"].plugin]
+    assert info.source.startswith("entry point of polaris-cli")
+
+
+def test_fixture_plugin_registered_and_removed(fixture_plugin: str) -> None:
+    reg = plugins.get_registry()
+    assert reg.get("strategy", "echo_test") is _EchoStrategy
+    assert reg.plugins[fixture_plugin].registers == ["strategy:echo_test"]
+    plugins.unregister_plugin(fixture_plugin)
+    assert "echo_test" not in plugins.get_registry().names("strategy")
+
+
+def test_unknown_name_lists_choices() -> None:
+    with pytest.raises(UnknownNameError, match="choose one of: .*fake"):
+        plugins.get_registry().get("backend", "nope")
+
+
+def test_duplicate_name_is_rejected(fixture_plugin: str) -> None:
+    class Twin:
+        @plugins.hookimpl
+        def polaris_register(self, registry: plugins.Registry) -> None:
+            registry.add_strategy(_EchoStrategy)
+
+    plugins.register_plugin(Twin(), "twin_plugin")
+    try:
+        with pytest.raises(PluginError, match="registered by both plugin"):
+            plugins.get_registry()
+    finally:
+        plugins.unregister_plugin("twin_plugin")
+
+
+def _make_dist(root: Path, name: str, module_body: str) -> None:
+    """A plugin package with real dist-info metadata, as pip would install it."""
+    pkg = root / name
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(textwrap.dedent(module_body))
+    info = root / f"{name}-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[polaris]\n{name} = {name}\n")
+
+
+def _polaris(args: list[str], extra_path: Path) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, PYTHONPATH=str(extra_path))
+    return subprocess.run([sys.executable, "-m", "polaris_cli.cli", *args],
+                          capture_output=True, text=True, env=env, timeout=120)
+
+
+def test_third_party_plugin_discovered_through_entry_point(tmp_path: Path) -> None:
+    _make_dist(tmp_path, "team_strategy", """
+        from polaris_cli.plugins import hookimpl
+        from polaris_cli.strategy import Strategy
+
+        class Lean(Strategy):
+            name = "lean_forward"
+            def react(self, event, obs):
+                return None
+
+        @hookimpl
+        def polaris_register(registry):
+            registry.add_strategy(Lean)
+    """)
+    out = _polaris(["plugins", "--json"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    row = next(p for p in doc["plugins"] if p["plugin"] == "team_strategy")
+    assert row["registers"] == ["strategy:lean_forward"]
+    assert row["source"] == "entry point of team_strategy 0.1"
+    assert doc["registered"]["strategy"]["lean_forward"]["plugin"] == "team_strategy"
+
+
+def test_broken_plugin_is_named_and_others_still_work(tmp_path: Path) -> None:
+    _make_dist(tmp_path, "broken_plugin", "import does_not_exist_anywhere\n")
+    out = _polaris(["plugins", "--json"], tmp_path)
+    assert out.returncode == 0
+    assert "plugin 'broken_plugin'" in out.stderr and "failed to load" in out.stderr
+    doc = json.loads(out.stdout)
+    row = next(p for p in doc["plugins"] if p["plugin"] == "broken_plugin")
+    assert "does_not_exist_anywhere" in row["error"]
+    assert "polaris" in doc["registered"]["robot"]
