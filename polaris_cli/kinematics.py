@@ -1,0 +1,491 @@
+"""Leg inverse kinematics (analytic, thesis eqs. 3.6-3.22) and Pinocchio FK / CoM.
+
+Frames: the torso frame has its origin at the bottom centre of the torso, x forward,
+y left, z up (z is negative below the torso).  Every array in robot order follows
+``spec.joints``; leg angles follow ``LEG_ROLES`` (hip yaw, hip roll, hip pitch, knee,
+ankle pitch, ankle roll).
+
+Mapping of the thesis's corrected equations (SPEC.md, "Kinematics") onto our axes
+(URDF: yaw about +z, roll about +x, pitch about +y, the same for both legs; positive
+hip pitch swings the foot backward; positive knee bends the knee forward):
+
+* Hip-yaw frame (eqs. 3.6-3.9): ``d = (x, y - s*thdy, z + thdz)`` with ``s = +1`` for the
+  left leg, ``-1`` for the right, then ``p = Rz(dht)^T d``, i.e.
+  ``px = x'cos(dht) + y'sin(dht)``, ``py = -x'sin(dht) + y'cos(dht)``.  The thesis prints
+  the transpose (its yaw is positive the other way).
+* Eq. 3.10: the thesis writes ``pz = z - (thdz + hthfz)`` with z measured downward;
+  with z up, the hip roll/pitch point sits at ``-(thdz + hthfz)``, so
+  ``pz = z + thdz + hthfz`` (negative).
+* Eqs. 3.11-3.14: ``L = |p|``; interior knee angle from the law of cosines, and our knee
+  joint is its supplement: ``knee = acos((L² - hlkz² - kalz²) / (2 hlkz kalz))``.
+* Eqs. 3.15-3.22: ``hip_roll = atan2(py, -pz)`` (= the thesis's
+  ``asin(py / sqrt(py² + pz²))`` for a foot below the hip); in the roll plane the
+  ankle direction is ``a = atan2(-px, sqrt(py² + pz²))`` and
+  ``hip_pitch = a - atan2(kalz sin(knee), hlkz + kalz cos(knee))`` (the thesis's
+  ``asin(px/L) + asin(kalz sin(knee)/L)`` with our pitch sign; atan2 stays valid for
+  unequal thigh and shank).  Keeping the sole parallel to the torso needs
+  ``ankle_pitch = -(hip_pitch + knee)`` (the thesis's ``pi - knee - hip_pitch`` with its
+  interior angle) and ``ankle_roll = -hip_roll`` (the thesis's "= hip roll" with its
+  servo signs).  The right leg's pitch servos are turned 180 deg on the robot; that is
+  the servo sign in robot.toml, not a change of joint axis, so one formula serves both.
+
+The analytic IK is checked against Pinocchio forward kinematics in
+tests/test_kinematics.py.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from polaris_cli.errors import KinematicsError
+from polaris_cli.robot import LEG_ROLES, LegDims, RobotSpec
+
+_SIDES = {"left": 1.0, "right": -1.0}
+#: slack on the law of cosines before a target counts as out of reach (float noise only)
+_REACH_EPS = 1e-9
+
+Limits = tuple[Sequence[float], Sequence[float]]
+
+
+def _side_sign(side: str) -> float:
+    try:
+        return _SIDES[side]
+    except KeyError:
+        raise KinematicsError(f"leg side '{side}' is not 'left' or 'right'") from None
+
+
+# ------------------------------------------------------------------------ analytic IK
+
+
+def leg_ik(dims: LegDims, side: str, ankle: np.ndarray | Sequence[float], yaw: float = 0.0,
+           limits: Limits | None = None) -> np.ndarray:
+    """Joint angles (6,) in LEG_ROLES order that put the ankle point at ``ankle``.
+
+    ``ankle`` is the intersection of the ankle pitch and roll axes in the torso frame;
+    the sole ends parallel to the torso's x-y plane, turned by ``yaw`` about z.
+    ``limits`` = (lower(6), upper(6)) in LEG_ROLES order makes angles outside them an
+    error too.  Unreachable targets raise KinematicsError, never NaN.
+    """
+    out = np.empty(6)
+    _leg_ik_into(dims, _side_sign(side), float(ankle[0]), float(ankle[1]), float(ankle[2]),
+                 float(yaw), out, limits, side)
+    return out
+
+
+def sole_ik(dims: LegDims, side: str, sole: np.ndarray | Sequence[float], yaw: float = 0.0,
+            limits: Limits | None = None) -> np.ndarray:
+    """``leg_ik`` for a sole point (the ankle is ``ankle_height`` straight above it)."""
+    return leg_ik(dims, side, (sole[0], sole[1], sole[2] + dims.ankle_height), yaw, limits)
+
+
+def _leg_ik_into(dims: LegDims, s: float, x: float, y: float, z: float, yaw: float,
+                 out: np.ndarray, limits: Limits | None, side: str) -> None:
+    """Scalar core on ``math`` floats (faster than numpy for 6 numbers); fills ``out``."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(yaw)):
+        raise KinematicsError(f"{side} leg target ({x}, {y}, {z}, yaw {yaw}) is not finite")
+    c, sn = math.cos(yaw), math.sin(yaw)
+    dx, dy = x, y - s * dims.thdy
+    px = c * dx + sn * dy
+    py = -sn * dx + c * dy
+    pz = z + dims.thdz + dims.hthfz
+    t, k = dims.thigh, dims.shank
+    lr2 = py * py + pz * pz
+    l2 = px * px + lr2
+    cos_knee = (l2 - t * t - k * k) / (2.0 * t * k)
+    if cos_knee > 1.0 + _REACH_EPS or cos_knee < -1.0 - _REACH_EPS:
+        far = "beyond" if cos_knee > 1.0 else "inside"
+        raise KinematicsError(
+            f"{side} ankle target ({x:.4f}, {y:.4f}, {z:.4f}) m is {far} the leg's reach: "
+            f"hip-ankle distance {math.sqrt(l2):.4f} m, leg spans "
+            f"[{abs(t - k):.4f}, {t + k:.4f}] m")
+    knee = math.acos(min(1.0, max(-1.0, cos_knee)))
+    roll = math.atan2(py, -pz)
+    a = math.atan2(-px, math.sqrt(lr2))
+    pitch = a - math.atan2(k * math.sin(knee), t + k * math.cos(knee))
+    out[0] = yaw
+    out[1] = roll
+    out[2] = pitch
+    out[3] = knee
+    out[4] = -(pitch + knee)
+    out[5] = -roll
+    if limits is not None:
+        lo, hi = limits
+        for i in range(6):
+            if out[i] < lo[i] - 1e-9 or out[i] > hi[i] + 1e-9:
+                raise KinematicsError(
+                    f"{side} ankle target ({x:.4f}, {y:.4f}, {z:.4f}) m, yaw {yaw:.3f} rad needs "
+                    f"{LEG_ROLES[i]} = {math.degrees(out[i]):.1f} deg, outside its limits "
+                    f"[{math.degrees(lo[i]):.1f}, {math.degrees(hi[i]):.1f}] deg")
+
+
+def leg_ik_batch(dims: LegDims, side: str, ankles: np.ndarray, yaws: np.ndarray | float = 0.0,
+                 limits: Limits | None = None) -> np.ndarray:
+    """Vectorised ``leg_ik`` for (N,3) ankle targets: (N,6) angles, same errors."""
+    s = _side_sign(side)
+    p = np.asarray(ankles, dtype=float).reshape(-1, 3)
+    yaw = np.broadcast_to(np.asarray(yaws, dtype=float), (p.shape[0],))
+    if not (np.isfinite(p).all() and np.isfinite(yaw).all()):
+        raise KinematicsError(f"{side} leg targets contain non-finite values")
+    c, sn = np.cos(yaw), np.sin(yaw)
+    dx, dy = p[:, 0], p[:, 1] - s * dims.thdy
+    px = c * dx + sn * dy
+    py = -sn * dx + c * dy
+    pz = p[:, 2] + dims.thdz + dims.hthfz
+    t, k = dims.thigh, dims.shank
+    lr2 = py * py + pz * pz
+    cos_knee = (px * px + lr2 - t * t - k * k) / (2.0 * t * k)
+    bad = np.flatnonzero(np.abs(cos_knee) > 1.0 + _REACH_EPS)
+    if bad.size:
+        i = int(bad[0])
+        raise KinematicsError(
+            f"{side} ankle target {i} ({p[i, 0]:.4f}, {p[i, 1]:.4f}, {p[i, 2]:.4f}) m is out of "
+            f"the leg's reach [{abs(t - k):.4f}, {t + k:.4f}] m ({bad.size} of {len(p)} targets)")
+    knee = np.arccos(np.clip(cos_knee, -1.0, 1.0))
+    roll = np.arctan2(py, -pz)
+    pitch = np.arctan2(-px, np.sqrt(lr2)) - np.arctan2(k * np.sin(knee), t + k * np.cos(knee))
+    out = np.stack([yaw, roll, pitch, knee, -(pitch + knee), -roll], axis=1)
+    if limits is not None:
+        lo, hi = np.asarray(limits[0], float), np.asarray(limits[1], float)
+        viol = (out < lo - 1e-9) | (out > hi + 1e-9)
+        if viol.any():
+            i, j = (int(v) for v in np.argwhere(viol)[0])
+            raise KinematicsError(
+                f"{side} ankle target {i} needs {LEG_ROLES[j]} = {math.degrees(out[i, j]):.1f} "
+                f"deg, outside [{math.degrees(lo[j]):.1f}, {math.degrees(hi[j]):.1f}] deg "
+                f"({int(viol.any(axis=1).sum())} of {len(p)} targets)")
+    return out
+
+
+# ------------------------------------------------------------------------ geometry
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull (k,2) of 2-D points (Andrew's monotone chain)."""
+    pts = sorted({(float(x), float(y)) for x, y in np.asarray(points, float).reshape(-1, 2)})
+    if len(pts) <= 2:
+        return np.array(pts, dtype=float).reshape(-1, 2)
+
+    def cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    lower: list[tuple[float, float]] = []
+    for p in pts:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-15:
+            lower.pop()
+        lower.append(p)
+    upper: list[tuple[float, float]] = []
+    for p in reversed(pts):
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 1e-15:
+            upper.pop()
+        upper.append(p)
+    return np.array(lower[:-1] + upper[:-1], dtype=float)
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+# ------------------------------------------------------------------------ Pinocchio
+
+
+class Kinematics:
+    """Pinocchio model of a robot with a free-flyer root, in the robot's joint order.
+
+    The free flyer makes the root link (torso) a body whose mass counts; Pinocchio
+    merges fixed-joint children (battery, IMU, soles) into their parents' inertia and
+    keeps them as frames.  ``base`` arguments are a ``pin.SE3`` or a (7,) array
+    ``[x, y, z, qx, qy, qz, qw]``; without one the torso sits at the origin.
+    """
+
+    def __init__(self, spec: RobotSpec) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.spec = spec
+        path = str(spec.urdf_path)
+        self.model = pin.buildModelFromUrdf(path, pin.JointModelFreeFlyer())
+        self.data = self.model.createData()
+        self._path = path
+        names = list(self.model.names)
+        missing = [n for n in spec.joint_names if n not in names]
+        if missing:
+            raise KinematicsError(f"{spec.urdf_path}: joints {', '.join(missing)} not in the "
+                                  "Pinocchio model")
+        jids = [self.model.getJointId(n) for n in spec.joint_names]
+        #: q_pin[self.q_index] = q (robot order); likewise for velocities
+        self.q_index = np.array([self.model.idx_qs[j] for j in jids], dtype=np.intp)
+        self.v_index = np.array([self.model.idx_vs[j] for j in jids], dtype=np.intp)
+        self._q = pin.neutral(self.model)
+        self.frame_ids = {f.name: i for i, f in enumerate(self.model.frames)}
+        for alias, link in spec.frames.items():
+            if link not in self.frame_ids:
+                raise KinematicsError(f"{spec.urdf_path}: frame '{link}' ({alias}) not found")
+        self._sole_fid = {
+            "left": self.model.getFrameId(spec.frames["left_sole"]),
+            "right": self.model.getFrameId(spec.frames["right_sole"]),
+        }
+        self._named = {n: self.frame_ids[n] for n in self.frame_ids
+                       if n not in ("universe", "root_joint")}
+        self._named.update({a: self.frame_ids[link] for a, link in spec.frames.items()})
+        self._leg_idx = {s: np.array(spec.leg_indices(s), dtype=np.intp)
+                         for s in ("left", "right")} if self._has_leg_roles() else {}
+        self._leg_limits: dict[str, Limits] = {
+            s: (spec.lower[ix], spec.upper[ix]) for s, ix in self._leg_idx.items()}
+        self._mass = float(sum(inert.mass for inert in self.model.inertias))
+        self._geom: Any = None
+        self._sole_offset: dict[str, Any] = {}
+
+    def _has_leg_roles(self) -> bool:
+        roles = {j.role for j in self.spec.joints}
+        return all(f"{s}_{r}" in roles for s in ("left", "right") for r in LEG_ROLES)
+
+    # ------------------------------------------------------------- configuration
+    def to_pin(self, q: np.ndarray, base: Any = None) -> np.ndarray:
+        """Pinocchio configuration (nq,) from robot-order angles and a base pose."""
+        qp = self._q.copy()
+        self._fill(qp, q, base)
+        return qp
+
+    def from_pin(self, q_pin: np.ndarray) -> np.ndarray:
+        """Robot-order joint angles from a Pinocchio configuration."""
+        return np.asarray(q_pin)[self.q_index].copy()
+
+    def _fill(self, qp: np.ndarray, q: np.ndarray, base: Any) -> None:
+        qp[self.q_index] = q
+        if base is None:
+            qp[:7] = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+        elif isinstance(base, self._pin.SE3):
+            qp[:7] = self._pin.SE3ToXYZQUAT(base)
+        else:
+            b = np.asarray(base, dtype=float)
+            if b.shape != (7,):
+                raise KinematicsError(f"base pose must be a pin.SE3 or [x y z qx qy qz qw], "
+                                      f"got shape {b.shape}")
+            qp[:7] = b
+            qp[3:7] /= np.linalg.norm(b[3:7])
+
+    def _check_q(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.spec.dof,):
+            raise KinematicsError(f"q has shape {q.shape}; robot '{self.spec.name}' has "
+                                  f"{self.spec.dof} joints")
+        return q
+
+    # ------------------------------------------------------------- forward kinematics
+    def fk(self, q: np.ndarray, base: Any = None) -> dict[str, Any]:
+        """Placements (pin.SE3) of every link frame and of robot.toml's frame aliases."""
+        pin = self._pin
+        qp = self._q
+        self._fill(qp, self._check_q(q), base)
+        pin.framesForwardKinematics(self.model, self.data, qp)
+        of = self.data.oMf
+        return {n: pin.SE3(of[i]) for n, i in self._named.items()}
+
+    def frame_pose(self, q: np.ndarray, frame: str, base: Any = None) -> Any:
+        """One frame's placement (pin.SE3); ``frame`` is a link name or a frames alias."""
+        fid = self._frame_id(frame)
+        self._fill(self._q, self._check_q(q), base)
+        self._pin.framesForwardKinematics(self.model, self.data, self._q)
+        return self._pin.SE3(self.data.oMf[fid])
+
+    def _frame_id(self, frame: str) -> int:
+        try:
+            return self._named[frame]
+        except KeyError:
+            raise KinematicsError(f"frame '{frame}' is not in robot '{self.spec.name}' "
+                                  f"(e.g. {', '.join(list(self._named)[:8])}, ...)") from None
+
+    def sole_poses(self, q: np.ndarray, base: Any = None) -> dict[str, Any]:
+        """{"left": SE3, "right": SE3} of the sole frames."""
+        self._fill(self._q, self._check_q(q), base)
+        self._pin.framesForwardKinematics(self.model, self.data, self._q)
+        return {s: self._pin.SE3(self.data.oMf[f]) for s, f in self._sole_fid.items()}
+
+    def com(self, q: np.ndarray, base: Any = None) -> np.ndarray:
+        """Whole-body centre of mass (3,): torso frame, or world when ``base`` is given."""
+        self._fill(self._q, self._check_q(q), base)
+        return np.array(self._pin.centerOfMass(self.model, self.data, self._q, False))
+
+    def total_mass(self) -> float:
+        """Sum of all link masses, kg (the torso included, thanks to the free flyer)."""
+        return self._mass
+
+    # ------------------------------------------------------------- hot path
+    def fk_com_fast(self, q: np.ndarray) -> np.ndarray:
+        """One tick's FK + CoM, torso at the origin: numpy in, CoM (3,) out, no dicts.
+
+        Skips shape checks and allocations besides the returned CoM; afterwards
+        ``sole_positions_fast`` reads the soles from the same computation.
+        """
+        qp = self._q
+        qp[self.q_index] = q
+        pin = self._pin
+        c = pin.centerOfMass(self.model, self.data, qp, False)
+        pin.updateFramePlacements(self.model, self.data)
+        return c
+
+    def com_fast(self, q: np.ndarray) -> np.ndarray:
+        """CoM (3,) in the torso frame with no validation and no FK of frames."""
+        qp = self._q
+        qp[self.q_index] = q
+        return self._pin.centerOfMass(self.model, self.data, qp, False)
+
+    def sole_positions_fast(self) -> tuple[np.ndarray, np.ndarray]:
+        """Left and right sole positions from the last ``fk_com_fast`` (views, copy to keep)."""
+        of = self.data.oMf
+        return of[self._sole_fid["left"]].translation, of[self._sole_fid["right"]].translation
+
+    def legs_ik_into(self, q: np.ndarray, left_ankle: Sequence[float],
+                     right_ankle: Sequence[float], left_yaw: float = 0.0,
+                     right_yaw: float = 0.0) -> np.ndarray:
+        """Both legs' analytic IK written into ``q`` (robot order) in place; returns ``q``."""
+        dims = self._dims()
+        buf = np.empty(6)
+        for side, s, a, yaw in (("left", 1.0, left_ankle, left_yaw),
+                                ("right", -1.0, right_ankle, right_yaw)):
+            _leg_ik_into(dims, s, float(a[0]), float(a[1]), float(a[2]), float(yaw), buf,
+                         self._leg_limits[side], side)
+            q[self._leg_idx[side]] = buf
+        return q
+
+    def _dims(self) -> LegDims:
+        if self.spec.ik_kind != "analytic" or self.spec.ik is None:
+            raise KinematicsError(f"robot '{self.spec.name}' declares no analytic IK "
+                                  "(robot.toml [ik]); use leg_ik, which falls back to "
+                                  "numerical IK")
+        return self.spec.ik
+
+    # ------------------------------------------------------------- inverse kinematics
+    def leg_ik(self, side: str, ankle: np.ndarray | Sequence[float], yaw: float = 0.0,
+               q0: np.ndarray | None = None) -> np.ndarray:
+        """Leg angles (6,) in LEG_ROLES order for an ankle target, within joint limits.
+
+        Analytic when robot.toml says ``ik = "analytic"``, else damped least squares.
+        """
+        _side_sign(side)
+        if not self._leg_idx:
+            raise KinematicsError(f"robot '{self.spec.name}' lacks the leg roles "
+                                  f"({', '.join(LEG_ROLES)}) that leg IK needs")
+        if self.spec.ik_kind == "analytic" and self.spec.ik is not None:
+            return leg_ik(self.spec.ik, side, ankle, yaw, self._leg_limits[side])
+        rot = _rot_z(yaw)
+        off = self._ankle_to_sole(side)
+        target = self._pin.SE3(rot @ off.rotation, np.asarray(ankle, float) + rot @ off.translation)
+        return self.numerical_ik(side, target, q0)
+
+    def sole_ik(self, side: str, sole: np.ndarray | Sequence[float], yaw: float = 0.0,
+                q0: np.ndarray | None = None) -> np.ndarray:
+        """``leg_ik`` for a sole-frame target point (flat foot, turned by ``yaw``)."""
+        off = self._ankle_to_sole(side)
+        ankle = np.asarray(sole, float) - _rot_z(yaw) @ off.translation
+        return self.leg_ik(side, ankle, yaw, q0)
+
+    def _ankle_to_sole(self, side: str) -> Any:
+        """Sole frame relative to the ankle-roll joint at the zero pose (torso axes)."""
+        if side not in self._sole_offset:
+            pin = self._pin
+            qp = self.to_pin(np.zeros(self.spec.dof))
+            pin.framesForwardKinematics(self.model, self.data, qp)
+            jid = self.model.getJointId(self.spec.joints[self._leg_idx[side][5]].name)
+            o_j = self.data.oMi[jid]
+            o_s = self.data.oMf[self._sole_fid[side]]
+            # rotation: the sole's zero-pose orientation; translation in torso axes
+            self._sole_offset[side] = pin.SE3(o_s.rotation, o_s.translation - o_j.translation)
+        return self._sole_offset[side]
+
+    def numerical_ik(self, side: str, target: Any, q0: np.ndarray | None = None,
+                     max_iter: int = 200, damping: float = 1e-6) -> np.ndarray:
+        """Leg angles (6,) putting the sole frame at ``target`` (pin.SE3, torso frame).
+
+        Damped least squares on the leg's six joints, clamped to the joint limits each
+        step; raises KinematicsError unless it ends within 0.1 mm and 0.01 rad.
+        """
+        pin = self._pin
+        idx = self._leg_idx[side]
+        fid = self._sole_fid[side]
+        q = self.spec.home_q.copy() if q0 is None else np.array(q0, dtype=float)
+        if q.shape == (6,):
+            qq = self.spec.home_q.copy()
+            qq[idx] = q
+            q = qq
+        lo, hi = self.spec.lower[idx], self.spec.upper[idx]
+        vcols = self.v_index[idx]
+        qp = self.to_pin(q)
+        qcols = self.q_index[idx]
+        err = np.full(6, np.inf)
+        for _ in range(max_iter):
+            pin.framesForwardKinematics(self.model, self.data, qp)
+            cur = self.data.oMf[fid]
+            i_m_d = cur.actInv(target)
+            err = pin.log6(i_m_d).vector
+            if np.linalg.norm(err[:3]) < 1e-8 and np.linalg.norm(err[3:]) < 1e-8:
+                break
+            jac = pin.computeFrameJacobian(self.model, self.data, qp, fid, pin.LOCAL)[:, vcols]
+            jac = pin.Jlog6(i_m_d.inverse()) @ jac
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+            qp[qcols] = np.clip(qp[qcols] + dq, lo, hi)
+        pin.framesForwardKinematics(self.model, self.data, qp)
+        final = self.data.oMf[fid]
+        pos_err = float(np.linalg.norm(final.translation - target.translation))
+        rot_err = float(np.linalg.norm(pin.log3(final.rotation.T @ target.rotation)))
+        if pos_err > 1e-4 or rot_err > 1e-2:
+            p = target.translation
+            raise KinematicsError(
+                f"{side} sole target ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m not reached within "
+                f"the joint limits: {pos_err * 1000:.2f} mm, {rot_err:.4f} rad off after "
+                f"{max_iter} iterations")
+        return qp[qcols].copy()
+
+    # ------------------------------------------------------------- support and summary
+    def support_polygon(self, q: np.ndarray, contacts: tuple[bool, bool] = (True, True),
+                        base: Any = None) -> np.ndarray:
+        """Convex hull (k,2), counter-clockwise, of the sole rectangles in contact."""
+        f = self.spec.foot
+        corners = np.array([[f.toe, f.width / 2, 0.0], [f.toe, -f.width / 2, 0.0],
+                            [-f.heel, -f.width / 2, 0.0], [-f.heel, f.width / 2, 0.0]])
+        poses = self.sole_poses(q, base)
+        pts = [(poses[s].rotation @ corners.T).T + poses[s].translation
+               for s, on in zip(("left", "right"), contacts, strict=True) if on]
+        if not pts:
+            return np.zeros((0, 2))
+        return convex_hull(np.vstack(pts)[:, :2])
+
+    def standing_height(self) -> float:
+        """Zero pose, feet flat: top of the highest collision box minus the lowest sole, m."""
+        pin = self._pin
+        if self._geom is None:
+            self._geom = pin.buildGeomFromUrdf(self.model, self._path, pin.GeometryType.COLLISION)
+        gdata = pin.GeometryData(self._geom)
+        qp = self.to_pin(np.zeros(self.spec.dof))
+        pin.framesForwardKinematics(self.model, self.data, qp)
+        pin.updateGeometryPlacements(self.model, self.data, self._geom, gdata)
+        top = -np.inf
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        for obj, pose in zip(self._geom.geometryObjects, gdata.oMg, strict=True):
+            g = obj.geometry
+            if hasattr(g, "halfSide"):
+                pts = (pose.rotation @ (signs * np.asarray(g.halfSide)).T).T + pose.translation
+                top = max(top, float(pts[:, 2].max()))
+            else:  # other shapes: their bounding box
+                g.computeLocalAABB()
+                top = max(top, float(pose.translation[2] + g.aabb_radius))
+        sole = min(self.data.oMf[f].translation[2] for f in self._sole_fid.values())
+        return top - float(sole)
+
+    def summary(self) -> dict[str, Any]:
+        """Mass, height, CoM and support polygon for ``polaris robot show``."""
+        home = self.spec.home_q
+        return {
+            "mass_kg": round(self.total_mass(), 4),
+            "standing_height_m": round(self.standing_height(), 4),
+            "com_home_m": [round(float(c), 5) for c in self.com(home)],
+            "com_zero_m": [round(float(c), 5) for c in self.com(np.zeros(self.spec.dof))],
+            "support_polygon_home_m": [[round(float(x), 5), round(float(y), 5)]
+                                       for x, y in self.support_polygon(home)],
+        }
+
