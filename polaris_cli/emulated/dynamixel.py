@@ -706,15 +706,18 @@ class EmulatedBus:
                 pkt = pkt[:-1] + bytes([pkt[-1] ^ 0xA5])
             if fault is not None and fault.kind == "late":
                 self.stats.applied["late"] += 1
-                self._later(fault.delay_s, bytes(out) + pkt)
-                out.clear()
+                self._later(fault.delay_s, pkt)
                 continue
-            out += pkt
             if self.wire_time:
                 wait += len(pkt) * 10.0 / host
-        if out:
+            if wait > 0.0005 and out:  # what is on the wire so far goes out first
+                self._write(bytes(out))
+                out.clear()
             if wait > 0.0005:
                 time.sleep(wait)
+                wait = 0.0
+            out += pkt
+        if out:
             self._write(bytes(out))
 
     def _take_fault(self, servo_id: int) -> _Fault | None:
@@ -760,4 +763,37 @@ def polaris_bus(
     ids = list(range(1, 21)) if ids is None else list(ids)
     models = models or {i: ("MX-106" if i <= 12 else "MX-64" if i <= 18 else "MX-28") for i in ids}
     servos = [EmulatedServo(i, models[i], protocol, baud=baud) for i in ids]
+    return EmulatedBus(servos, protocol, **kwargs)  # type: ignore[arg-type]
+
+
+def robot_bus(
+    robot: object,
+    protocol: float = 1.0,
+    *,
+    baud: int = 2_000_000,
+    at: str = "home",
+    **kwargs: object,
+) -> EmulatedBus:
+    """A bus with one emulated servo per joint of ``robot`` (a RobotSpec).
+
+    Each servo's :attr:`~EmulatedServo.goal_range` is robot.toml's joint range in ticks,
+    computed here independently of the backend, so every goal that leaves the process
+    outside the limits is counted.  ``at``: "home" (servos start at ``home_q``) or
+    "centre" (tick 2048).
+    """
+    servos = []
+    joints = robot.joints  # type: ignore[attr-defined]
+    home = robot.home_q  # type: ignore[attr-defined]
+    for i, j in enumerate(joints):
+        table = load_table(j.servo_model, protocol)
+
+        def tick(q: float, j: object = j, table: ControlTable = table) -> float:
+            return table.centre_tick + (j.sign * q + j.offset) / table.rad_per_tick  # type: ignore[attr-defined]
+
+        pos = tick(float(home[i])) if at == "home" else table.centre_tick
+        s = EmulatedServo(j.servo_id, j.servo_model, protocol, baud=baud, position=int(round(pos)))
+        s.set("return_delay_time", 0)  # as `polaris servo setup` leaves it
+        a, b = sorted((tick(j.lower), tick(j.upper)))
+        s.goal_range = (math.floor(a + 1e-9), math.ceil(b - 1e-9))
+        servos.append(s)
     return EmulatedBus(servos, protocol, **kwargs)  # type: ignore[arg-type]

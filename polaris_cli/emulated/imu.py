@@ -1,0 +1,94 @@
+"""An emulated MPU-6050-on-an-Arduino on a second pty, speaking the reader's line protocol.
+
+It streams a still, level robot (az = +1 g) with seeded noise at ``rate_hz``; tests can
+make it fall silent (:meth:`EmulatedImu.silence`), corrupt lines, or tilt it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pty
+import threading
+import time
+import tty
+
+import numpy as np
+
+from polaris_cli.backends.serial.imu import mpu_line
+
+
+class EmulatedImu:
+    """The Arduino end of the USB serial line; :attr:`path` is what the reader opens."""
+
+    def __init__(self, rate_hz: float = 500.0, seed: int = 0, noise_counts: float = 30.0) -> None:
+        self.rate_hz = rate_hz
+        self.rng = np.random.default_rng(seed)
+        self.noise = noise_counts
+        self.acc_g = np.array([0.0, 0.0, 1.0])
+        self.gyro_dps = np.zeros(3)
+        self.lines = 0
+        self._silent_until = 0.0
+        self._corrupt = 0
+        self._master: int | None = None
+        self._slave: int | None = None
+        self.path = ""
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> EmulatedImu:
+        self._master, self._slave = pty.openpty()
+        tty.setraw(self._master)
+        tty.setraw(self._slave)
+        self.path = os.ttyname(self._slave)
+        self._thread = threading.Thread(target=self._run, name="emulated-imu", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._master = self._slave = None
+
+    def __enter__(self) -> EmulatedImu:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def silence(self, seconds: float) -> None:
+        """Send nothing for ``seconds`` (a loose USB cable, a busy Arduino)."""
+        self._silent_until = time.monotonic() + seconds
+
+    def corrupt(self, lines: int) -> None:
+        self._corrupt += lines
+
+    def _run(self) -> None:
+        period = 1.0 / self.rate_hz
+        t0 = time.monotonic()
+        nxt = t0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now < nxt:
+                time.sleep(min(nxt - now, 0.002))
+                continue
+            nxt += period
+            if nxt < now - 0.05:
+                nxt = now  # do not burst after a stall
+            if now < self._silent_until:
+                continue
+            acc = self.acc_g * 16384.0 + self.rng.normal(0.0, self.noise, 3)
+            gyro = self.gyro_dps * 131.0 + self.rng.normal(0.0, self.noise / 4, 3)
+            raw = tuple(int(np.clip(v, -32768, 32767)) for v in (*acc, *gyro))
+            line = mpu_line(int((now - t0) * 1e6) & 0xFFFF_FFFF, raw)  # type: ignore[arg-type]
+            if self._corrupt > 0:
+                self._corrupt -= 1
+                line = line[:5] + b"9" + line[6:]
+            with contextlib.suppress(OSError, TypeError):
+                os.write(self._master, line)  # type: ignore[arg-type]
+            self.lines += 1
