@@ -96,9 +96,9 @@ def _link(name: str, mass: float, size: tuple[float, float, float],
             f'  </link>\n')
 
 
-def _massless(name: str) -> str:
-    """A frame link (sole, IMU) with a token mass that both engines accept."""
-    return (f'  <link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0.001"/>'
+def _massless(name: str, mass: float = 0.001) -> str:
+    """A frame link (sole, IMU) with no geometry and a small mass both engines accept."""
+    return (f'  <link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="{mass:.6g}"/>'
             f'<inertia ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7"/>'
             f'</inertial></link>\n')
 
@@ -132,7 +132,7 @@ def build() -> str:
     parts.append(_link("torso", MASS["torso"], TORSO, (0, 0, tz / 2), "torso"))
     parts.append(_link("battery", MASS["battery"], BATTERY, (0, 0, 0), "battery"))
     parts.append(_joint("battery_mount", "torso", "battery", BATTERY_XYZ, None))
-    parts.append(_massless("imu"))
+    parts.append(_massless("imu", MASS["imu"]))  # the IMU board
     parts.append(_joint("imu_mount", "torso", "imu", IMU_XYZ, None))
     # neck and head
     parts.append(_link("neck", MASS["neck"], (0.04, 0.04, NECK_H), (0, 0, NECK_H / 2), "limb"))

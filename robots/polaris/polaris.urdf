@@ -17,7 +17,7 @@
     <collision><origin xyz="0 0 0" rpy="0 0 0"/><geometry><box size="0.04 0.14 0.1"/></geometry></collision>
   </link>
   <joint name="battery_mount" type="fixed"><parent link="torso"/><child link="battery"/><origin xyz="-0.08 0 0.12" rpy="0 0 0"/></joint>
-  <link name="imu"><inertial><origin xyz="0 0 0"/><mass value="0.001"/><inertia ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7"/></inertial></link>
+  <link name="imu"><inertial><origin xyz="0 0 0"/><mass value="0.01"/><inertia ixx="1e-7" ixy="0" ixz="0" iyy="1e-7" iyz="0" izz="1e-7"/></inertial></link>
   <joint name="imu_mount" type="fixed"><parent link="torso"/><child link="imu"/><origin xyz="0 0 0.06" rpy="0 0 0"/></joint>
   <link name="neck">
     <inertial><origin xyz="0 0 0.02" rpy="0 0 0"/><mass value="0.1"/><inertia ixx="2.66667e-05" ixy="0" ixz="0" iyy="2.66667e-05" iyz="0" izz="2.66667e-05"/></inertial>

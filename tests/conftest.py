@@ -1,0 +1,39 @@
+"""Shared fixtures: the Polaris spec and its Pinocchio model are built once per session."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from polaris_cli.kinematics import Kinematics
+from polaris_cli.robot import RobotSpec, load_robot
+
+ROBOTS = Path(__file__).resolve().parents[1] / "robots"
+
+
+@pytest.fixture(scope="session")
+def polaris_dir() -> Path:
+    """The committed robots/polaris folder (read it, never write to it)."""
+    return ROBOTS / "polaris"
+
+
+@pytest.fixture(scope="session")
+def polaris_spec(polaris_dir: Path) -> RobotSpec:
+    return load_robot(polaris_dir)
+
+
+@pytest.fixture(scope="session")
+def polaris_kin(polaris_spec: RobotSpec) -> Kinematics:
+    return Kinematics(polaris_spec)
+
+
+@pytest.fixture
+def robot_copy(tmp_path: Path, polaris_dir: Path) -> Path:
+    """A writable copy of robots/polaris (URDF and robot.toml) to break on purpose."""
+    dst = tmp_path / "robot"
+    dst.mkdir()
+    for name in ("robot.toml", "polaris.urdf"):
+        shutil.copy(polaris_dir / name, dst / name)
+    return dst
