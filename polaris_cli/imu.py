@@ -375,7 +375,7 @@ class _Reader:
         return v
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ImuCalibration:
     """A stationary calibration (biases, noise, gravity) plus the push thresholds.
 
@@ -514,6 +514,32 @@ HOLDING_POSES_DEG: dict[str, tuple[float, float]] = {
     "forward": (0.0, 90.0),
     "side": (90.0, 0.0),
 }
+
+
+def holding_orientations(
+    poses_deg: Mapping[str, tuple[float, float]] = HOLDING_POSES_DEG,
+) -> list[tuple[float, float]]:
+    """(roll, pitch) in rad for each holding pose, in the mapping's order."""
+    return [(math.radians(r), math.radians(p)) for r, p in poses_deg.values()]
+
+
+def stationary_readings(
+    model: ImuNoiseModel,
+    orientations: Sequence[tuple[float, float]],
+    n_per_pose: int,
+    rng: np.random.Generator | int,
+    gravity: float = G0,
+) -> list[list[ImuSample]]:
+    """Simulated still readings, one list per (roll, pitch) pose: for demos and tests."""
+    if n_per_pose < 2:
+        raise ParameterError(f"n_per_pose = {n_per_pose}; record at least 2 readings per pose")
+    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    out, t0 = [], 0.0
+    for r, p in orientations:
+        acc = np.tile(gravity * gravity_direction(r, p), (n_per_pose, 1))
+        out.append(model.samples(acc, np.zeros((n_per_pose, 3)), gen, t0=t0))
+        t0 += (n_per_pose + 1) * model.dt
+    return out
 
 
 def _as_arrays(
@@ -1129,7 +1155,7 @@ def _label(x: State | str | None) -> str:
     return str(x)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Confusion:
     """A confusion table: rows are true labels, columns predicted."""
 

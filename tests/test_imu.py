@@ -12,7 +12,6 @@ import pytest
 from polaris_cli.errors import ConfigError, ParameterError, UnknownNameError
 from polaris_cli.imu import (
     CONDITION_LABELS,
-    HOLDING_POSES_DEG,
     MPU6050,
     PHIDGET_SPATIAL_PRECISION,
     STATE_LABELS,
@@ -29,9 +28,11 @@ from polaris_cli.imu import (
     corrupt,
     fit_thresholds,
     gravity_direction,
+    holding_orientations,
     make_detector,
     noise_preset,
     optimal_cuts,
+    stationary_readings,
 )
 from polaris_cli.push import pendulum_force
 from polaris_cli.types import FALL, STABLE, Direction, ImuSample, State, Strength, push_unit_vector
@@ -134,11 +135,7 @@ def test_gravity_direction_signs() -> None:
 
 
 def _stationary_poses(model, orientations, n, rng, g=G):
-    poses = []
-    for r, p in orientations:
-        acc = np.tile(g * gravity_direction(r, p), (n, 1))
-        poses.append(model.samples(acc, np.zeros((n, 3)), rng))
-    return poses
+    return stationary_readings(model, orientations, n, rng, gravity=g)
 
 
 @pytest.mark.parametrize("model", [PHIDGET_SPATIAL_PRECISION, MPU6050])
@@ -147,7 +144,7 @@ def test_bias_recovered_within_3_sigma_over_root_n(model: ImuNoiseModel, seed: i
     rng = np.random.default_rng(seed)
     n = 2800
     unit = model.with_bias([0.12, -0.07, 0.2], [0.004, -0.002, 0.006])
-    orient = [tuple(math.radians(a) for a in rp) for rp in HOLDING_POSES_DEG.values()]
+    orient = holding_orientations()
     cal = calibrate_stationary(_stationary_poses(unit, orient, n, rng), orient)
     sigma = np.array(model.acc_noise)
     err = np.abs(cal.acc_bias - np.array(unit.acc_bias))
@@ -204,7 +201,7 @@ def test_calibration_needs_enough_poses() -> None:
 
 def test_calibration_json_round_trip(tmp_path: Path) -> None:
     rng = np.random.default_rng(5)
-    orient = [tuple(math.radians(a) for a in rp) for rp in HOLDING_POSES_DEG.values()]
+    orient = holding_orientations()
     unit = PHIDGET_SPATIAL_PRECISION.with_bias([0.01, 0.02, -0.03], [0.001, 0.0, 0.0])
     th = DetectorThresholds(onset=1.2, source="test")
     cal = calibrate_stationary(
@@ -298,7 +295,7 @@ def test_accel_detector_silent_on_a_minute_of_walking() -> None:
 def test_accel_detector_with_biased_mpu_and_calibration() -> None:
     rng = np.random.default_rng(9)
     unit = MPU6050.draw_unit(rng)
-    orient = [tuple(math.radians(a) for a in rp) for rp in HOLDING_POSES_DEG.values()]
+    orient = holding_orientations()
     cal = calibrate_stationary(_stationary_poses(unit, orient, 2800, rng), orient)
     det = AccelDetector(cal)
     t, acc, gyro = walking(0.9, rng)
