@@ -483,9 +483,9 @@ class Kinematics:
         return {
             "mass_kg": round(self.total_mass(), 4),
             "standing_height_m": round(self.standing_height(), 4),
-            "com_home_m": [round(float(c), 5) for c in self.com(home)],
-            "com_zero_m": [round(float(c), 5) for c in self.com(np.zeros(self.spec.dof))],
-            "support_polygon_home_m": [[round(float(x), 5), round(float(y), 5)]
+            "com_home_m": [round(float(c), 5) + 0.0 for c in self.com(home)],  # no -0.0
+            "com_zero_m": [round(float(c), 5) + 0.0 for c in self.com(np.zeros(self.spec.dof))],
+            "support_polygon_home_m": [[round(float(x), 5) + 0.0, round(float(y), 5) + 0.0]
                                        for x, y in self.support_polygon(home)],
         }
 

@@ -396,7 +396,8 @@ def load_robot(ref: str | Path = "polaris") -> RobotSpec:
     p = Path(ref).expanduser()
     looks_like_path = isinstance(ref, Path) or "/" in str(ref) or str(ref).startswith(".")
     if p.exists() or looks_like_path:
-        folder = p if p.is_dir() else p.parent
+        # a missing folder stays the folder, so the error names <folder>/robot.toml
+        folder = p.parent if p.is_file() or p.suffix == ".toml" else p
     else:
         from polaris_cli.plugins import get_registry
 

@@ -1,0 +1,109 @@
+"""robot.toml validation through the real CLI: exit status 2 and one line naming file and key."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+from polaris_cli.errors import RobotSpecError
+from polaris_cli.robot import load_robot_folder
+
+
+def run_show(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """``polaris robot show`` in a fresh interpreter, so the exit status is the real one."""
+    return subprocess.run([sys.executable, "-m", "polaris_cli.cli", "robot", "show", *args],
+                          capture_output=True, text=True, timeout=120, cwd=cwd)
+
+
+def _edit(old: str, new: str, count: int = 1) -> Callable[[Path], None]:
+    def apply(folder: Path) -> None:
+        toml = folder / "robot.toml"
+        text = toml.read_text()
+        assert old in text, f"fixture drifted: {old!r} not in robot.toml"
+        toml.write_text(text.replace(old, new, count))
+    return apply
+
+
+def _remove_urdf(folder: Path) -> None:
+    (folder / "polaris.urdf").unlink()
+
+
+# (defect, file the message names, key the message names, words it contains)
+DEFECTS = {
+    "malformed_toml": (_edit('name = "polaris"', 'name = "polaris'), "robot.toml", None,
+                       r"malformed TOML .*line \d+"),
+    "missing_urdf": (_remove_urdf, "robot.toml", "[robot.urdf]", r"polaris.urdf not found"),
+    "joint_not_in_urdf": (_edit('name = "l_knee"', 'name = "l_kneee"'), "robot.toml",
+                          "[joints[3].name]", r"'l_kneee' is not a revolute joint"),
+    "range_min_gt_max": (_edit("z_offset_m = [0.34, 0.44]", "z_offset_m = [0.44, 0.34]"),
+                         "robot.toml", "[ranges.z_offset_m]", r"min 0.44 > max 0.34"),
+    "unknown_servo": (_edit('servo = "MX-64"', 'servo = "MX-65"'), "robot.toml",
+                      "[joints[12].servo]", r"unknown servo model 'MX-65'.*MX-106"),
+    "unknown_role": (_edit('role = "neck_yaw"', 'role = "neck_twist"'), "robot.toml",
+                     "[joints[18].role]", r"unknown role 'neck_twist'"),
+}
+
+
+@pytest.mark.parametrize("defect", sorted(DEFECTS))
+def test_defect_exits_2_with_one_line(robot_copy: Path, tmp_path: Path, defect: str) -> None:
+    breaker, fname, key, words = DEFECTS[defect]
+    breaker(robot_copy)
+    res = run_show("--robot", str(robot_copy), cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    line = lines[0]
+    assert line.startswith("polaris: error: ")
+    assert "Traceback" not in res.stderr
+    assert str(robot_copy / fname) in line
+    if key is not None:
+        assert key in line
+    assert re.search(words, line), line
+    assert res.stdout == ""
+
+
+def test_loader_raises_robot_spec_error_with_key(robot_copy: Path) -> None:
+    DEFECTS["unknown_role"][0](robot_copy)
+    with pytest.raises(RobotSpecError) as info:
+        load_robot_folder(robot_copy)
+    assert info.value.key == "joints[18].role"
+    assert Path(str(info.value.path)) == robot_copy / "robot.toml"
+
+
+def test_missing_folder_names_the_folder(tmp_path: Path) -> None:
+    res = run_show("--robot", str(tmp_path / "nowhere"))
+    assert res.returncode == 2
+    assert str(tmp_path / "nowhere") in res.stderr
+    assert "robot.toml not found" in res.stderr
+
+
+def test_unbroken_copy_loads(robot_copy: Path) -> None:
+    """The fixture itself is valid, so each defect above is the only thing wrong."""
+    assert load_robot_folder(robot_copy).dof == 20
+
+
+def test_show_json_mass_and_height() -> None:
+    res = run_show("--json")
+    assert res.returncode == 0, res.stderr
+    info = json.loads(res.stdout)
+    assert info["mass_kg"] == pytest.approx(6.9, rel=0.02)
+    assert info["standing_height_m"] == pytest.approx(0.95, abs=0.03)
+    assert len(info["joints"]) == 20
+    com = info["com_home_m"]
+    assert abs(com[1]) < 1e-6  # left/right symmetric
+    poly = info["support_polygon_home_m"]
+    assert len(poly) == 4
+
+
+def test_show_human_output() -> None:
+    """People read rich output on stderr (stdout is kept for --json documents)."""
+    res = run_show()
+    assert res.returncode == 0, res.stderr
+    assert "6.902 kg" in res.stderr
+    assert "0.950 m" in res.stderr
