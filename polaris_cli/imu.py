@@ -271,16 +271,18 @@ class DetectorThresholds:
         r = _Reader(path, "thresholds")
         base = cls()
         cuts_raw = r.mapping(d, "strength_cuts", base.strength_cuts)
-        cuts: dict[str, tuple[float, float]] = {}
+        cuts: dict[str, tuple[float, float]] = dict(base.strength_cuts)  # sides not given
         for k, v in cuts_raw.items():
             if k not in DIRECTION_LABELS:
                 raise r.err(f"strength_cuts.{k}", "is not a side", f"use {DIRECTION_LABELS}")
             pair = r.floats({"v": v}, "v", 2, key_name=f"strength_cuts.{k}")
             if not pair[0] <= pair[1]:
                 raise r.err(f"strength_cuts.{k}", "cuts are not increasing", "sort them")
+            if pair[0] < 0:
+                raise r.err(f"strength_cuts.{k}", "cuts must be >= 0 m/s^2", "fix the value")
             cuts[k] = (pair[0], pair[1])
         centers_raw = r.mapping(d, "direction_centers_deg", base.direction_centers_deg)
-        centers = {}
+        centers = dict(base.direction_centers_deg)
         for k, v in centers_raw.items():
             if k not in DIRECTION_LABELS:
                 raise r.err(
@@ -290,8 +292,8 @@ class DetectorThresholds:
         vc = r.floats(d, "velocity_cuts", 3, base.velocity_cuts)
         return cls(
             onset=r.number(d, "onset", base.onset, positive=True),
-            strength_cuts=cuts or base.strength_cuts,
-            direction_centers_deg=centers or base.direction_centers_deg,
+            strength_cuts=cuts,
+            direction_centers_deg=centers,
             fall_tilt_deg=r.number(d, "fall_tilt_deg", base.fall_tilt_deg, positive=True),
             velocity_cuts=(vc[0], vc[1], vc[2]),
             velocity_stable=r.number(d, "velocity_stable", base.velocity_stable, positive=True),
@@ -772,6 +774,7 @@ class PushDetector(ABC):
         self._freeze_since: float | None = None
         self._pending: list[PushEvent] = []
         self._quiet = True
+        self.last_onset_t: float | None = None  # when the latest classified push began
         self._n_seen = 1
         self._t0 = 0.0
         self.tilt_deg = 0.0
@@ -895,6 +898,7 @@ class PushDetector(ABC):
         state = State("push", direction, strength)
         self._state = state
         self._hold_until = t + self.refractory
+        self.last_onset_t = self._onset_t
         return PushEvent(t, state, self._peak, angle)
 
     @abstractmethod
@@ -1071,18 +1075,12 @@ def optimal_cuts(values: Sequence[float], classes: Sequence[int]) -> tuple[float
     n_strong = int((c == 2).sum())
     f1 = below[0] - below[1]  # light below c1 minus medium below c1
     f2 = below[1] - below[2]  # medium below c2 minus strong below c2
-    best_val, best_pair = -(10**9), (0, 0)
-    run_max, run_arg = -(10**9), 0
-    ties: list[tuple[int, int]] = []
-    for j in range(len(cand)):
-        if f1[j] > run_max:
-            run_max, run_arg = int(f1[j]), j
-        val = run_max + int(f2[j])
-        if val > best_val:
-            best_val, best_pair, ties = val, (run_arg, j), [(run_arg, j)]
-        elif val == best_val:
-            ties.append((run_arg, j))
-    i1, i2 = ties[len(ties) // 2] if ties else best_pair
+    total = np.maximum.accumulate(f1) + f2  # best c1 <= c2, for each c2
+    best_val = int(total.max())
+    best_j = np.flatnonzero(total == best_val)
+    i2 = int(best_j[len(best_j) // 2])  # the middle of the equally good c2
+    best_i = np.flatnonzero(f1[: i2 + 1] == f1[: i2 + 1].max())
+    i1 = int(best_i[len(best_i) // 2])
     return float(cand[i1]), float(cand[i2]), best_val + n_strong
 
 

@@ -242,6 +242,17 @@ def test_malformed_calibration_names_file_and_key(tmp_path: Path, mutate, key: s
     assert str(path) in msg and key in msg and ";" in msg  # file, key, fix
 
 
+def test_partial_thresholds_keep_defaults_for_missing_sides() -> None:
+    th = DetectorThresholds.from_dict(
+        {"strength_cuts": {"front": [4.0, 5.0]}, "direction_centers_deg": {"left": 280.0}}
+    )
+    assert th.strength_cuts["front"] == (4.0, 5.0)
+    assert th.strength_cuts["back"] == DetectorThresholds().strength_cuts["back"]
+    assert th.direction_centers_deg == {"back": 0.0, "right": 90.0, "front": 180.0, "left": 280.0}
+    assert th.classify_strength(Direction.FRONT, 4.5) is Strength.MEDIUM
+    assert th.classify_direction(300.0) is Direction.LEFT
+
+
 def test_missing_and_broken_files(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="not found.*calibrate-imu"):
         ImuCalibration.load(tmp_path / "nope.json")
@@ -276,6 +287,7 @@ def test_accel_detector_classifies_each_condition(direction: Direction, strength
     assert ev.state == State("push", direction, strength)
     assert abs((ev.angle_deg - direction.value + 180) % 360 - 180) < 10
     assert 0.3 < ev.t < 0.3 + 0.1  # detected while the push is still on
+    assert det.last_onset_t is not None and 0.3 <= det.last_onset_t < ev.t
     # the peak includes the walking sway (0.2 m/s²) and filtered noise
     assert ev.magnitude == pytest.approx(pendulum_force(strength.value) / ROBOT_MASS, abs=0.4)
 
@@ -436,6 +448,19 @@ def test_optimal_cuts_hand_example() -> None:
     # one outlier: the best split keeps 5 of 6 right
     c1, c2, ok = optimal_cuts([1, 2, 3, 4, 5, 6], [0, 1, 0, 1, 2, 2])
     assert ok == 5 and c2 == 4.5
+    # a light outlier far up: cut c2 ignores it rather than misplacing both cuts
+    c1, c2, ok = optimal_cuts([1, 1.1, 2, 2.1, 3, 3.1, 9], [0, 0, 1, 1, 2, 2, 0])
+    assert ok == 6 and 1.1 < c1 < 2 and 2.1 < c2 < 3
+    # brute force agrees on random data
+    rng = np.random.default_rng(0)
+    vals = rng.normal([1, 2, 3], 0.6, (30, 3)).ravel()
+    cls = np.tile([0, 1, 2], 30)
+    _, _, ok = optimal_cuts(vals, cls)
+    cands = np.concatenate([[-99.0], np.sort(vals) + 1e-9])
+    brute = max(
+        int(np.sum(np.digitize(vals, [a, b]) == cls)) for a in cands for b in cands if a <= b
+    )
+    assert ok == brute
     with pytest.raises(ParameterError):
         optimal_cuts([], [])
 
