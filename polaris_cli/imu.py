@@ -106,6 +106,22 @@ class ImuNoiseModel:
             self, acc_bias=_vec3(acc_bias, "acc_bias"), gyro_bias=_vec3(gyro_bias, "gyro_bias")
         )
 
+    def at_rate(self, sample_rate: float) -> ImuNoiseModel:
+        """The same sensor read at another rate: σ scales with sqrt(rate) (fixed density).
+
+        Right for white noise whose bandwidth follows the sample rate; a sensor with a
+        fixed analogue low-pass keeps its σ instead.
+        """
+        if not (math.isfinite(sample_rate) and sample_rate > 0):
+            raise ParameterError(f"IMU sample_rate = {sample_rate} Hz; it must be > 0")
+        s = math.sqrt(float(sample_rate) / self.sample_rate)
+        return replace(
+            self,
+            sample_rate=float(sample_rate),
+            acc_noise=tuple(x * s for x in self.acc_noise),
+            gyro_noise=tuple(x * s for x in self.gyro_noise),
+        )
+
     def draw_unit(self, rng: np.random.Generator) -> ImuNoiseModel:
         """One physical unit: biases uniform within the datasheet's ± ranges."""
         acc = rng.uniform(-1.0, 1.0, 3) * np.array(self.acc_bias_range)

@@ -112,6 +112,16 @@ def test_corrupt_is_seeded_and_has_the_right_statistics() -> None:
     np.testing.assert_allclose(g1.std(axis=0), model.gyro_noise, rtol=0.05)
 
 
+def test_at_rate_keeps_noise_density() -> None:
+    slow = PHIDGET_SPATIAL_PRECISION.at_rate(250.0)
+    assert slow.sample_rate == 250.0 and slow.dt == pytest.approx(0.004)
+    assert slow.acc_noise[0] == pytest.approx(PHIDGET_SPATIAL_PRECISION.acc_noise[0] / 2)
+    with pytest.raises(ParameterError):
+        PHIDGET_SPATIAL_PRECISION.at_rate(0.0)
+    with pytest.raises(ParameterError):
+        PHIDGET_SPATIAL_PRECISION.at_rate(-5.0)
+
+
 def test_draw_unit_stays_in_range_and_rejects_bad_models() -> None:
     rng = np.random.default_rng(3)
     for _ in range(20):
