@@ -83,7 +83,7 @@ def sole_ik(dims: LegDims, side: str, sole: np.ndarray | Sequence[float], yaw: f
 
 
 def _leg_ik_into(dims: LegDims, s: float, x: float, y: float, z: float, yaw: float,
-                 out: np.ndarray, limits: Limits | None, side: str) -> None:
+                 out: np.ndarray | list[float], limits: Limits | None, side: str) -> None:
     """Scalar core on ``math`` floats (faster than numpy for 6 numbers); fills ``out``."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(yaw)):
         raise KinematicsError(f"{side} leg target ({x}, {y}, {z}, yaw {yaw}) is not finite")
@@ -234,9 +234,12 @@ class Kinematics:
         self._named.update({a: self.frame_ids[link] for a, link in spec.frames.items()})
         self._leg_idx = {s: np.array(spec.leg_indices(s), dtype=np.intp)
                          for s in ("left", "right")} if self._has_leg_roles() else {}
+        # plain float lists: per-element reads of numpy arrays cost ~0.1 us each on the hot path
         self._leg_limits: dict[str, Limits] = {
-            s: (spec.lower[ix], spec.upper[ix]) for s, ix in self._leg_idx.items()}
+            s: (spec.lower[ix].tolist(), spec.upper[ix].tolist())
+            for s, ix in self._leg_idx.items()}
         self._mass = float(sum(inert.mass for inert in self.model.inertias))
+        self._ik_buf = [0.0] * 6
         self._geom: Any = None
         self._sole_offset: dict[str, Any] = {}
 
@@ -345,12 +348,15 @@ class Kinematics:
                      right_yaw: float = 0.0) -> np.ndarray:
         """Both legs' analytic IK written into ``q`` (robot order) in place; returns ``q``."""
         dims = self._dims()
-        buf = np.empty(6)
-        for side, s, a, yaw in (("left", 1.0, left_ankle, left_yaw),
-                                ("right", -1.0, right_ankle, right_yaw)):
-            _leg_ik_into(dims, s, float(a[0]), float(a[1]), float(a[2]), float(yaw), buf,
-                         self._leg_limits[side], side)
-            q[self._leg_idx[side]] = buf
+        buf = self._ik_buf
+        a = left_ankle
+        _leg_ik_into(dims, 1.0, float(a[0]), float(a[1]), float(a[2]), float(left_yaw), buf,
+                     self._leg_limits["left"], "left")
+        q[self._leg_idx["left"]] = buf
+        a = right_ankle
+        _leg_ik_into(dims, -1.0, float(a[0]), float(a[1]), float(a[2]), float(right_yaw), buf,
+                     self._leg_limits["right"], "right")
+        q[self._leg_idx["right"]] = buf
         return q
 
     def _dims(self) -> LegDims:
