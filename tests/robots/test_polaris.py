@@ -57,3 +57,39 @@ def test_polaris_generator_mass_matches_urdf() -> None:
     urdf_mass = sum(float(m.get("value", 0)) for m in root.iter("mass"))
     assert urdf_mass == pytest.approx(mod.total_mass(), abs=1e-9)
     assert urdf_mass == pytest.approx(6.90, abs=0.005)
+
+
+def test_polaris_robot_toml_ik_and_foot_match_the_urdf() -> None:
+    """robot.toml's [ik] and [foot] describe the same geometry as the URDF (zero pose)."""
+    import numpy as np
+
+    from polaris_cli.kinematics import Kinematics
+    from polaris_cli.robot import load_robot_folder
+
+    spec = load_robot_folder(ROBOTS / "polaris")
+    kin = Kinematics(spec)
+    d = spec.ik
+    fk = kin.fk(np.zeros(spec.dof))
+    data = kin.data
+    for side, s, p in (("left", 1, "l"), ("right", -1, "r")):
+        joint = {n: data.oMi[kin.model.getJointId(f"{p}_{n}")].translation
+                 for n in ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch",
+                           "ankle_roll")}
+        assert np.allclose(joint["hip_yaw"], [0, s * d.thdy, -d.thdz])
+        assert np.allclose(joint["hip_roll"], [0, s * d.thdy, -d.thdz - d.hthfz])
+        assert np.allclose(joint["hip_pitch"], joint["hip_roll"])
+        assert np.allclose(joint["hip_pitch"] - joint["knee"], [0, 0, d.thigh])
+        assert np.allclose(joint["knee"] - joint["ankle_pitch"], [0, 0, d.shank])
+        assert np.allclose(joint["ankle_roll"], joint["ankle_pitch"])
+        sole = fk[f"{side}_sole"].translation
+        assert np.allclose(joint["ankle_roll"] - sole, [0, 0, d.ankle_height])
+    # the foot collision box spans [-heel, toe] x [-width/2, width/2] around the ankle
+    root = ET.parse(spec.urdf_path).getroot()
+    link = next(lk for lk in root.iter("link") if lk.get("name") == "l_foot")
+    size = [float(v) for v in link.find("collision/geometry/box").get("size").split()]
+    cx = float(link.find("collision/origin").get("xyz").split()[0])
+    f = spec.foot
+    assert size[0] == pytest.approx(f.length)
+    assert size[1] == pytest.approx(f.width)
+    assert cx + size[0] / 2 == pytest.approx(f.toe)
+    assert size[0] / 2 - cx == pytest.approx(f.heel)
