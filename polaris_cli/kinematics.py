@@ -200,6 +200,9 @@ class Kinematics:
     merges fixed-joint children (battery, IMU, soles) into their parents' inertia and
     keeps them as frames.  ``base`` arguments are a ``pin.SE3`` or a (7,) array
     ``[x, y, z, qx, qy, qz, qw]``; without one the torso sits at the origin.
+
+    One instance reuses one ``pin.Data`` and one configuration buffer (no allocation
+    per tick), so it is not thread-safe: give each thread or process its own.
     """
 
     def __init__(self, spec: RobotSpec) -> None:
