@@ -18,6 +18,7 @@ from polaris_cli.errors import PolarisError
 #: command modules, in the order ``polaris --help`` lists them
 COMMAND_MODULES = [
     "robot",
+    "bounds",
     "plugins",
 ]
 

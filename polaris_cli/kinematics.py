@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.errors import KinematicsError
+from polaris_cli.lipm import convex_hull
 from polaris_cli.robot import LEG_ROLES, LegDims, RobotSpec
 
 _SIDES = {"left": 1.0, "right": -1.0}
@@ -161,28 +162,6 @@ def leg_ik_batch(dims: LegDims, side: str, ankles: np.ndarray, yaws: np.ndarray 
 
 
 # ------------------------------------------------------------------------ geometry
-
-
-def convex_hull(points: np.ndarray) -> np.ndarray:
-    """Counter-clockwise convex hull (k,2) of 2-D points (Andrew's monotone chain)."""
-    pts = sorted({(float(x), float(y)) for x, y in np.asarray(points, float).reshape(-1, 2)})
-    if len(pts) <= 2:
-        return np.array(pts, dtype=float).reshape(-1, 2)
-
-    def cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower: list[tuple[float, float]] = []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-15:
-            lower.pop()
-        lower.append(p)
-    upper: list[tuple[float, float]] = []
-    for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 1e-15:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1], dtype=float)
 
 
 def _rot_z(yaw: float) -> np.ndarray:

@@ -33,11 +33,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from polaris_cli.errors import ParameterError
+
+if TYPE_CHECKING:
+    from polaris_cli.robot import RobotSpec
 
 G = 9.81  # m/s^2
 
@@ -347,3 +350,79 @@ def is_capturable(
 ) -> bool:
     """True unless the capture point is beyond reach: see :func:`judge_capture`."""
     return judge_capture(com_xy, com_vel_xy, support, z0, n_steps, l_max, dt_step, g).capturable
+
+
+# --------------------------------------------------------------------------- a robot's bounds
+
+
+def ray_to_polygon(origin: ArrayLike2, direction: ArrayLike2, polygon: np.ndarray) -> float:
+    """Distance (m) from ``origin`` (inside a convex polygon) to its edge along ``direction``."""
+    poly = convex_hull(polygon)
+    o = np.asarray(origin, dtype=float).reshape(2)
+    u = np.asarray(direction, dtype=float).reshape(2)
+    u = u / np.linalg.norm(u)
+    best = math.inf
+    for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        e = b - a
+        den = u[0] * e[1] - u[1] * e[0]
+        if abs(den) < 1e-12:
+            continue
+        rel = a - o
+        t = (rel[0] * e[1] - rel[1] * e[0]) / den  # along the ray
+        s = (rel[0] * u[1] - rel[1] * u[0]) / den  # along the edge
+        if t >= 0 and -1e-12 <= s <= 1 + 1e-12:
+            best = min(best, t)
+    return 0.0 if best == math.inf else float(best)
+
+
+@dataclass(frozen=True)
+class RobotBounds:
+    """The N-step capturability limits of one robot, with the values they came from."""
+
+    robot: str
+    mass: float  # kg
+    z0: float  # m, CoM height above the soles in the walking stance
+    omega: float  # 1/s
+    dt_step: float  # s, the shortest step_pace in robot.toml
+    by_direction: dict[str, dict[str, float]]  # side hit -> r_max, l_max, J0, J1, J2, Jinf
+
+    def impulse(self, direction: str, n_steps: int | float) -> float:
+        key = "J_inf" if n_steps == math.inf else f"J{int(n_steps)}"
+        return self.by_direction[direction][key]
+
+
+def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2)) -> RobotBounds:
+    """Largest impulse (N·s) Polaris-like ``spec`` survives with 0, 1, 2, ∞ steps, per side hit.
+
+    Values: mass and the CoM from Pinocchio at the home pose; ``r_max`` = distance from
+    the CoM's ground point to the edge of the home support polygon (both feet) along the
+    push; ``l_max`` = how far the step ranges (step_x, step_y of robot.toml) reach along
+    the push; ``dt_step`` = the shortest step_pace.  Standing start, instantaneous
+    impulse, point-mass LIPM at constant height: an upper bound, not a promise.
+    """
+    from polaris_cli.kinematics import Kinematics
+    from polaris_cli.types import Direction, push_unit_vector
+
+    kin = Kinematics(spec)
+    q = spec.home_q
+    com = kin.com(q)
+    soles = kin.sole_poses(q)
+    z0 = float(com[2] - min(p.translation[2] for p in soles.values()))
+    mass = kin.total_mass()
+    poly = kin.support_polygon(q)
+    w = omega(z0)
+    dt_step = spec.ranges["step_pace"][0]
+    sx = max(abs(v) for v in spec.ranges["step_x"])
+    sy = max(abs(v) for v in spec.ranges["step_y"])
+    out: dict[str, dict[str, float]] = {}
+    for d in Direction:
+        u = push_unit_vector(d.value)[:2]
+        r_max = ray_to_polygon(com[:2], u, poly)
+        l_max = min(sx / abs(u[0]) if abs(u[0]) > 1e-9 else math.inf,
+                    sy / abs(u[1]) if abs(u[1]) > 1e-9 else math.inf)
+        row = {"r_max_m": r_max, "l_max_m": l_max}
+        for n in (*steps, math.inf):
+            key = "J_inf" if n == math.inf else f"J{n}"
+            row[key] = max_recoverable_impulse(n, mass, z0, r_max, l_max, dt_step)
+        out[d.label] = row
+    return RobotBounds(spec.name, mass, z0, w, dt_step, out)

@@ -11,7 +11,8 @@ import pinocchio as pin
 import pytest
 
 from polaris_cli.errors import KinematicsError
-from polaris_cli.kinematics import Kinematics, convex_hull, leg_ik, leg_ik_batch, sole_ik
+from polaris_cli.kinematics import Kinematics, leg_ik, leg_ik_batch, sole_ik
+from polaris_cli.lipm import convex_hull
 from polaris_cli.robot import RobotSpec, load_robot_folder
 
 SIDES = (("left", 1.0), ("right", -1.0))

@@ -1,0 +1,46 @@
+"""``polaris bounds``: the largest push a robot could survive, by physics alone."""
+
+from __future__ import annotations
+
+import typer
+from rich.table import Table
+
+from polaris_cli.commands.robot import ROBOT_HELP
+from polaris_cli.output import console, print_json
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("bounds")
+    def bounds_cmd(
+        robot: str = typer.Option("polaris", "--robot", help=ROBOT_HELP),
+        json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+    ) -> None:
+        """Largest recoverable impulse with 0, 1, 2 and infinitely many steps, per side hit.
+
+        N-step capturability of the LIPM (Koolen et al. 2012, eq. 26) from the robot's
+        mass, CoM height, feet and step ranges.  An upper bound: a real robot does worse.
+        """
+        from polaris_cli import __version__
+        from polaris_cli.lipm import robot_bounds
+        from polaris_cli.push import pendulum_impulse
+        from polaris_cli.robot import load_robot
+
+        b = robot_bounds(load_robot(robot))
+        thesis = {f"{d}cm": pendulum_impulse(d / 100) for d in (30, 40, 50)}
+        doc = {"robot": b.robot, "version": __version__, "mass_kg": b.mass, "z0_m": b.z0,
+               "omega_1_s": b.omega, "dt_step_s": b.dt_step, "directions": b.by_direction,
+               "thesis_push_impulses_ns": thesis}
+        if json_out:
+            print_json(doc)
+            return
+        console.print(f"[bold]{b.robot}[/bold]: mass {b.mass:.3f} kg, CoM height {b.z0:.3f} m "
+                      f"(ω = {b.omega:.2f} 1/s), shortest step {b.dt_step:.3f} s")
+        t = Table(title="largest recoverable impulse, N·s (LIPM capturability)")
+        for c in ("side hit", "r_max m", "l_max m", "0 steps", "1 step", "2 steps", "∞ steps"):
+            t.add_column(c)
+        for d, row in b.by_direction.items():
+            t.add_row(d, f"{row['r_max_m']:.3f}", f"{row['l_max_m']:.3f}", f"{row['J0']:.2f}",
+                      f"{row['J1']:.2f}", f"{row['J2']:.2f}", f"{row['J_inf']:.2f}")
+        console.print(t)
+        console.print("thesis pendulum pushes (m·v): " + ", ".join(
+            f"{k} {v:.2f} N·s" for k, v in thesis.items()))
