@@ -453,18 +453,27 @@ class SerialBackend(Backend):
 
     def _trip(self, why: str) -> None:
         """Torque off, remember why, raise the one message."""
-        ok = self.torque_off()
-        msg = f"safety stop: {why}; torque " + (
-            "switched off" if ok else "could NOT be switched off"
-        )
+        left = self._torque_off()
+        if left is None:
+            state = "torque could NOT be switched off (no bus): switch the robot's power off"
+        elif left:
+            names = ", ".join(str(i) for i in left)
+            state = f"torque switched off, not confirmed by servo(s) {names}"
+        else:
+            state = "torque switched off"
+        msg = f"safety stop: {why}; {state}"
         self.stopped = msg
         self.events.append(msg)
         raise SafetyStop(msg)
 
     def torque_off(self) -> bool:
         """Broadcast torque off, then confirm per servo; True when every servo confirmed."""
+        return self._torque_off() == []
+
+    def _torque_off(self) -> list[int] | None:
+        """Torque off; the ids that did not confirm it, or None when there is no bus."""
         if self.bus is None or not self._joints:
-            return False
+            return None
         reg = self._joints[0].table.reg("torque_enable")
         try:
             for _ in range(2):
@@ -480,10 +489,10 @@ class SerialBackend(Backend):
                         left.append(sid)
                 pending = left
                 if not pending:
-                    return True
-            return False
+                    break
+            return pending
         except PortLost:
-            return False
+            return None
 
     def _reconnect(self, why: str) -> None:
         """The port failed: find it again, re-ping, hold present positions, ramp from there."""
