@@ -82,6 +82,7 @@ def register(app: typer.Typer) -> None:
         help="Find, set up and home the robot's Dynamixel servos.", no_args_is_help=True
     )
     app.add_typer(servo_app, name="servo")
+    _register_imu(servo_app)
 
     @servo_app.command("scan")
     def scan(
@@ -222,7 +223,8 @@ def register(app: typer.Typer) -> None:
         capture: bool = typer.Option(
             False,
             "--capture",
-            help="Torque off; hold the robot in its home pose; print the offsets that make it read home.",
+            help="Torque off; hold the robot in its home pose; print the offsets that make it "
+            "read home.",
         ),
         out: str | None = typer.Option(
             None, "--out", help="With --capture: write the offsets (TOML) here."
@@ -305,3 +307,58 @@ def register(app: typer.Typer) -> None:
         console.print(t)
         if capture and not out:
             console.print("paste into robot.toml (per joint):\n" + snippet)
+
+
+def _register_imu(servo_app: typer.Typer) -> None:
+    @servo_app.command("imu")
+    def imu(
+        kind: str = typer.Option("phidget", "--imu", help="phidget (PhidgetSpatial) or mpu6050."),
+        imu_port: str | None = typer.Option(
+            None, "--imu-port", help="The Arduino's port (mpu6050)."
+        ),
+        seconds: float = typer.Option(1.0, "--seconds", help="How long to listen."),
+        json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+    ) -> None:
+        """Listen to the IMU: sample rate, longest silence, gravity magnitude (should be 9.8)."""
+        import numpy as np
+
+        from polaris_cli.backends.serial.imu import make_imu
+
+        if seconds <= 0:
+            raise ParameterError(f"--seconds {seconds}: give a positive duration")
+        reader = make_imu(kind, imu_port)
+        if reader is None:
+            raise ParameterError("--imu none: nothing to listen to; choose phidget or mpu6050")
+        accs, gaps = [], []
+        with reader:
+            reader.wait_first()
+            n0 = reader.samples
+            last = reader.latest()[1]  # type: ignore[index]
+            t_end = time.monotonic() + seconds
+            while time.monotonic() < t_end:
+                got = reader.latest()
+                if got is not None and got[1] != last:
+                    gaps.append(got[1] - last)
+                    last = got[1]
+                    accs.append(got[0].acc)
+                time.sleep(0.0005)
+            n = reader.samples - n0
+            rejected = reader.rejected
+        mean = np.mean(accs, axis=0) if accs else np.full(3, np.nan)
+        doc = {
+            "imu": reader.name,
+            "samples": n,
+            "rate_hz": n / seconds,
+            "longest_silence_ms": 1e3 * max(gaps, default=float("nan")),
+            "rejected_lines": rejected,
+            "mean_acc": mean,
+            "gravity_m_s2": float(np.linalg.norm(mean)),
+        }
+        if json_out:
+            print_json(doc)
+            return
+        console.print(
+            f"{reader.name}: {n} samples in {seconds:g} s ({doc['rate_hz']:.0f} Hz), longest "
+            f"silence {doc['longest_silence_ms']:.1f} ms, {rejected} bad lines, |g| = "
+            f"{doc['gravity_m_s2']:.3f} m/s^2"
+        )

@@ -374,7 +374,8 @@ class SerialBackend(Backend):
                 self._trip(f"{who} at {temp[i]:.0f} degC, above {s.max_temperature_c:.0f} degC")
             if not s.min_voltage <= volt[i] <= s.max_voltage:
                 self._trip(
-                    f"{who} supply {volt[i]:.1f} V, outside {s.min_voltage:.1f}-{s.max_voltage:.1f} V"
+                    f"{who} supply {volt[i]:.1f} V, "
+                    f"outside {s.min_voltage:.1f}-{s.max_voltage:.1f} V"
                 )
 
     def _imu_sample(self):  # noqa: ANN202 - ImuSample
@@ -385,7 +386,8 @@ class SerialBackend(Backend):
         if got is None or now - got[1] > self.safety.imu_silence_s:
             age = "never" if got is None else f"{(now - got[1]) * 1e3:.0f} ms"
             self._trip(
-                f"IMU {self.imu.name} silent ({age}; limit {self.safety.imu_silence_s * 1e3:.0f} ms)"
+                f"IMU {self.imu.name} silent ({age}; "
+                f"limit {self.safety.imu_silence_s * 1e3:.0f} ms)"
             )
         return got[0]  # type: ignore[index]
 

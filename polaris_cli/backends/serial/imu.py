@@ -113,11 +113,23 @@ def load_phidget22():  # noqa: ANN201 - the Phidget22 Spatial class
             f"if your platform's wheel lacks it) [{exc}]"
         ) from None
     except OSError as exc:  # the native library is missing or the wrong architecture
-        raise DeviceError(
-            f"Phidget22 is installed but its native library libphidget22 cannot load "
-            f"({exc}); install it from https://www.phidgets.com/docs/OS_-_Linux"
-        ) from None
+        raise _native_missing(exc) from None
+    try:  # the native library loads on first use: probe it before building a channel
+        from Phidget22._phidget_support import PhidgetSupport
+    except ImportError:  # another layout: the constructor below will tell
+        return Spatial
+    try:
+        PhidgetSupport.getDll()
+    except OSError as exc:
+        raise _native_missing(exc) from None
     return Spatial
+
+
+def _native_missing(exc: OSError) -> DeviceError:
+    return DeviceError(
+        f"Phidget22 is installed but its native library cannot load ({exc}); install "
+        "libphidget22 and libusb-1.0 (https://www.phidgets.com/docs/OS_-_Linux)"
+    )
 
 
 class PhidgetSpatialReader(ImuReader):
@@ -141,7 +153,10 @@ class PhidgetSpatialReader(ImuReader):
 
     def open(self) -> PhidgetSpatialReader:
         spatial_cls = load_phidget22()
-        dev = spatial_cls()
+        try:
+            dev = spatial_cls()
+        except OSError as exc:
+            raise _native_missing(exc) from None
         try:
             if self.serial_number is not None:
                 dev.setDeviceSerialNumber(self.serial_number)

@@ -1,0 +1,251 @@
+"""The serial backend against the emulated robot, through the real dynamixel-sdk."""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from polaris_cli.backends.serial.backend import SafetyConfig, SerialBackend
+from polaris_cli.backends.serial.bus import (
+    DynamixelBus,
+    latency_warning,
+    make_port_handler,
+    resolve_port,
+)
+from polaris_cli.backends.serial.imu import Mpu6050SerialReader
+from polaris_cli.emulated.dynamixel import ERR_OVERLOAD, EmulatedBus, robot_bus
+from polaris_cli.emulated.imu import EmulatedImu
+from polaris_cli.emulated.soak import sweep_targets
+from polaris_cli.errors import DeviceError, SafetyStop
+from polaris_cli.robot import RobotSpec
+from polaris_cli.types import JointTargets
+
+
+def _backend(
+    bus: EmulatedBus, protocol: float, imu: EmulatedImu | None = None, **safety: float
+) -> SerialBackend:
+    return SerialBackend(
+        bus.pattern,
+        protocol=protocol,
+        home_on_reset=False,
+        imu=Mpu6050SerialReader(imu.path) if imu is not None else None,
+        safety=SafetyConfig(**safety),  # type: ignore[arg-type]
+    )
+
+
+def _run(be: SerialBackend, robot: RobotSpec, ticks: int, k0: int = 0) -> None:
+    for k in range(k0, k0 + ticks):
+        be.read()
+        be.write(JointTargets(sweep_targets(robot, k)))
+        be.step()
+
+
+def _all_off(bus: EmulatedBus) -> bool:
+    return not any(s.torque_on for s in bus.servos)
+
+
+def test_reset_read_write(
+    bus: EmulatedBus, robot: RobotSpec, protocol: float, imu: EmulatedImu
+) -> None:
+    with _backend(bus, protocol, imu) as be:
+        obs = be.reset(robot)
+        np.testing.assert_allclose(obs.q, robot.home_q, atol=2e-3)  # 1 tick = 1.5 mrad
+        assert obs.servo is not None and np.allclose(obs.servo.voltage, 14.8)
+        assert abs(np.linalg.norm(obs.imu.acc) - 9.81) < 0.5
+        assert all(s.torque_on for s in bus.servos)
+        target = robot.home_q.copy()
+        target[3] += 0.2  # l_knee
+        for _ in range(15):
+            be.write(JointTargets(target))
+            be.step()
+        assert abs(be.read().q[3] - target[3]) < 2e-3
+    assert _all_off(bus)  # close() torques off
+
+
+def test_no_goal_outside_limits_ever_reaches_the_bus(
+    bus: EmulatedBus, robot: RobotSpec, protocol: float
+) -> None:
+    with _backend(bus, protocol) as be:
+        be.reset(robot)
+        wild = [
+            robot.upper + 5.0,
+            robot.lower - 5.0,
+            np.full(robot.dof, np.nan),
+            np.full(robot.dof, np.inf),
+            robot.upper + 1e-7,
+            robot.lower - 1e-7,
+        ]
+        for q in wild:
+            be.write(JointTargets(q))
+        _run(be, robot, 30)
+        obs = be.read()
+    assert bus.goals_out_of_limits == 0
+    assert sum(s.goal_writes for s in bus.servos) >= 20 * 36
+    assert np.all(obs.q >= robot.lower - 2e-3) and np.all(obs.q <= robot.upper + 2e-3)
+
+
+def test_single_spoiled_replies_are_survived(
+    bus: EmulatedBus, robot: RobotSpec, protocol: float
+) -> None:
+    with _backend(bus, protocol) as be:
+        be.reset(robot)
+        for kind in ("drop", "corrupt", "late"):
+            bus.inject(kind, 1, servo_id=7)
+            _run(be, robot, 6)
+        assert be.stale_reads >= 3 and be.stopped is None
+        assert bus.stats.applied == {"drop": 1, "corrupt": 1, "late": 1}
+
+
+@pytest.mark.parametrize("fault", ["error_bits", "temperature", "voltage", "servo_vanish"])
+def test_watchdogs_torque_off_with_one_message(
+    bus: EmulatedBus, robot: RobotSpec, protocol: float, fault: str
+) -> None:
+    be = _backend(bus, protocol)
+    be.reset(robot)
+    _run(be, robot, 3)
+    s = bus.servo(9)
+    if fault == "error_bits":
+        bus.set_error_bits(9, ERR_OVERLOAD)
+        want = "error bits 0x20 (overload)"
+    elif fault == "temperature":
+        s.temperature = 75.0
+        want = "75 degC"
+    elif fault == "voltage":
+        s.voltage = 9.6
+        want = "9.6 V"
+    else:
+        bus.vanish_servo(9)
+        want = "no valid reply 5 reads in a row"
+    with pytest.raises(SafetyStop, match=re.escape(want)) as info:
+        _run(be, robot, 10)
+    assert "servo 9 (r_hip_pitch)" in str(info.value) and "\n" not in str(info.value)
+    if fault == "servo_vanish":
+        assert "not confirmed by servo(s) 9" in str(info.value)
+        assert sum(x.torque_on for x in bus.servos) == 1  # the one that cannot hear
+        bus.vanish_servo(9, gone=False)
+    else:
+        assert "torque switched off" in str(info.value)
+    be.close()
+    assert _all_off(bus)
+    with pytest.raises(SafetyStop):
+        be.read()  # a stopped backend stays stopped
+
+
+def test_imu_silence_stops(robot: RobotSpec) -> None:
+    with robot_bus(robot, 1.0) as bus, EmulatedImu(rate_hz=1000.0) as emu:
+        be = _backend(bus, 1.0, emu)
+        be.reset(robot)
+        _run(be, robot, 5)
+        emu.silence(0.2)
+        with pytest.raises(SafetyStop, match=r"IMU MPU-6050 silent \(\d+ ms; limit 20 ms\)"):
+            _run(be, robot, 10)
+        be.close()
+        assert _all_off(bus)
+
+
+def test_unplug_replug_at_new_path_resumes_from_present(robot: RobotSpec) -> None:
+    with robot_bus(robot, 1.0) as bus:
+        be = _backend(bus, 1.0)
+        be.reset(robot)
+        first = bus.path
+        _run(be, robot, 5)
+        bus.vanish_port()
+        # while the adapter is away the robot is moved (pushed): servo 4 is elsewhere
+        knee = bus.servo(4)
+        knee.pos += 200
+        knee.set("goal_position", int(knee.pos))
+        threading.Timer(0.05, bus.reappear_port).start()
+        obs = be.read()
+        assert be.reconnects == 1 and bus.path != first
+        assert be.bus is not None and be.bus.port_name == bus.path
+        time.sleep(0.02)
+        held = knee.get("goal_position")
+        assert abs(held - int(knee.pos)) <= 1  # holds where the robot is, not the old goal
+        far = robot.home_q.copy()
+        be.write(JointTargets(far))  # the controller asks for the old pose at once...
+        time.sleep(0.02)  # SYNC_WRITE has no reply: let the emulator take it
+        step = abs(knee.get("goal_position") - held)
+        assert 0 < step <= int(0.5 * be.dt / (2 * np.pi / 4096)) + 1  # ...it gets a ramp
+        assert obs.q.shape == (robot.dof,)
+        be.close()
+        assert _all_off(bus)
+
+
+def test_port_that_never_comes_back_is_one_clear_stop(robot: RobotSpec) -> None:
+    with robot_bus(robot, 2.0) as bus:
+        be = _backend(bus, 2.0, reconnect_timeout_s=0.2)
+        be.reset(robot)
+        bus.vanish_port()
+        t = time.monotonic()
+        with pytest.raises(SafetyStop, match="did not come back within 0.2 s"):
+            _run(be, robot, 3)
+        assert time.monotonic() - t < 1.0
+        be.close()  # must not raise
+
+
+def test_wrong_model_or_missing_servo(robot: RobotSpec) -> None:
+    models = {j.servo_id: j.servo_model for j in robot.joints}
+    models[20] = "MX-64"
+    from polaris_cli.emulated.dynamixel import polaris_bus
+
+    with polaris_bus(1.0, models=models) as bus:
+        with pytest.raises(DeviceError, match=r"servo 20 \(neck_pitch\) reports model number 310"):
+            _backend(bus, 1.0).reset(robot)
+    with polaris_bus(1.0, ids=range(1, 20)) as bus:
+        with pytest.raises(DeviceError, match=r"servo 20 \(neck_pitch\) does not answer"):
+            _backend(bus, 1.0).reset(robot)
+    with pytest.raises(DeviceError, match="no Dynamixel bus at /nonexistent/tty"):
+        SerialBackend("/nonexistent/tty*").reset(robot)
+
+
+def test_sdk_traps(robot: RobotSpec, tmp_path) -> None:  # noqa: ANN001
+    # the reply timeout follows the adapter's latency, not the SDK's LATENCY_TIMER = 16
+    port = make_port_handler("/dev/null", latency_ms=1.0, margin_ms=2.0)
+    port.tx_time_per_byte = 0.005
+    port.setPacketTimeout(100)
+    assert port.packet_timeout == pytest.approx(0.5 + 2.0 + 2.0)
+    import dynamixel_sdk.port_handler as ph
+
+    assert ph.LATENCY_TIMER == 16  # untouched global
+    msg = latency_warning("/dev/ttyUSB0", 16)
+    assert msg is not None and "set it to 1" in msg and "latency_timer" in msg
+    assert latency_warning("/dev/ttyUSB0", 1) is None
+    for name in ("ttyUSB3", "ttyUSB1"):
+        (tmp_path / name).touch()
+    assert resolve_port(str(tmp_path / "ttyUSB*")) == [
+        str(tmp_path / n) for n in ("ttyUSB1", "ttyUSB3")
+    ]
+    # protocol 1.0 block read works although the SDK's GroupBulkRead raises TypeError
+    with robot_bus(robot, 1.0) as bus, DynamixelBus(bus.path, 2_000_000, 1.0) as dxl:
+        from polaris_cli.backends.serial.control_table import load_table
+
+        tables = {i: load_table("MX-106", 1.0) for i in range(1, 13)}
+        out = dxl.read_block(
+            tables,
+            "present_position",
+            "present_temperature",
+            ["present_position", "present_temperature"],
+        )
+        assert all(r.ok and r.values["present_temperature"] == 38 for r in out.values())
+
+
+def test_a_late_reply_is_never_taken_for_the_next_answer(robot: RobotSpec) -> None:
+    from polaris_cli.backends.serial.control_table import load_table
+
+    with (
+        robot_bus(robot, 2.0, late_delay_s=0.012) as bus,
+        DynamixelBus(bus.path, 2_000_000, 2.0, margin_ms=5.0, flush_guard_s=0.02) as dxl,
+    ):  # timeout ~7 ms < the late reply at 12 ms < the flush at ~27 ms
+        reg = load_table("MX-106", 2.0).reg("present_position")
+        before, _ = dxl.read(5, reg)
+        bus.inject("late", 1, servo_id=5)
+        assert dxl.read(5, reg) == (None, 0)  # timed out; its reply lands after the flush
+        s = bus.servo(5)
+        s.pos += 100
+        s.set("goal_position", int(s.pos))
+        time.sleep(0.01)
+        assert dxl.read(5, reg)[0] == before + 100
