@@ -192,12 +192,12 @@ def test_wrong_model_or_missing_servo(robot: RobotSpec) -> None:
     models[20] = "MX-64"
     from polaris_cli.emulated.dynamixel import polaris_bus
 
-    with polaris_bus(1.0, models=models) as bus:
-        with pytest.raises(DeviceError, match=r"servo 20 \(neck_pitch\) reports model number 310"):
-            _backend(bus, 1.0).reset(robot)
-    with polaris_bus(1.0, ids=range(1, 20)) as bus:
-        with pytest.raises(DeviceError, match=r"servo 20 \(neck_pitch\) does not answer"):
-            _backend(bus, 1.0).reset(robot)
+    wrong = r"servo 20 \(neck_pitch\) reports model number 310"
+    with polaris_bus(1.0, models=models) as bus, pytest.raises(DeviceError, match=wrong):
+        _backend(bus, 1.0).reset(robot)
+    missing = r"servo 20 \(neck_pitch\) does not answer"
+    with polaris_bus(1.0, ids=range(1, 20)) as bus, pytest.raises(DeviceError, match=missing):
+        _backend(bus, 1.0).reset(robot)
     with pytest.raises(DeviceError, match="no Dynamixel bus at /nonexistent/tty"):
         SerialBackend("/nonexistent/tty*").reset(robot)
 
