@@ -283,7 +283,8 @@ class DynamixelBus:
     def scan(self, ids: Iterable[int] = range(0, 253)) -> list[Found]:
         wanted = set(ids)
         found: list[Found] = []
-        models = self.broadcast_ping()
+        # 2.0's broadcast ping waits ~0.8 s whatever answers; per-id pings beat it for few ids
+        models = self.broadcast_ping() if len(wanted) > 40 else None
         if models is None:
             models = {}
             for i in sorted(wanted):

@@ -209,8 +209,15 @@ def apply_setup(
                 ok, err = bus.write(sid, table.reg(c.register), c.new, torque_off_checked=True)
                 if not ok and c.register != "baud_rate":
                     ok, err = bus.write(sid, table.reg(c.register), c.new, torque_off_checked=True)
-                if c.register == "id":
+                if c.register == "id":  # firmware may answer from either id: ask the new one
                     sid = c.new
+                    ok = bus.ping(sid) is not None or bus.ping(sid) is not None
+                    if not ok:
+                        raise DeviceError(
+                            f"servo {c.old} ({name}) silent after the id change to {sid}"
+                        )
+                    done.append(c)
+                    continue
                 if c.register == "baud_rate":
                     bus.set_host_baud(plan.baud)
                     if bus.ping(sid) is None and bus.ping(sid) is None:
