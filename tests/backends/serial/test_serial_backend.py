@@ -184,7 +184,8 @@ def test_port_that_never_comes_back_is_one_clear_stop(robot: RobotSpec) -> None:
         with pytest.raises(SafetyStop, match="did not come back within 0.2 s"):
             _run(be, robot, 3)
         assert time.monotonic() - t < 1.0
-        be.close()  # must not raise
+        with pytest.warns(UserWarning, match="without confirming torque off"):
+            be.close()  # must not raise; it says the one thing left to do
 
 
 def test_wrong_model_or_missing_servo(robot: RobotSpec) -> None:
