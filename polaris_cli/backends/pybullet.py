@@ -1,0 +1,484 @@
+"""The pybullet backend: Polaris on a surface, servos as torque-and-speed-limited motors.
+
+DIRECT mode (no display) by default; ``gui=True`` opens the pybullet window.
+
+Servo model (what the real Dynamixel MX does, and why it is honest)
+-------------------------------------------------------------------
+pybullet's own joint motors are switched off (``VELOCITY_CONTROL`` with ``force=0``) and
+every joint is driven in ``TORQUE_CONTROL`` by our model of the servo, evaluated at the
+physics rate (every sub-step), not the 100 Hz control rate:
+
+* The MX firmware (protocol 1.0, position mode) is a P(ID) loop from encoder error to
+  motor PWM: ``Kp = P_gain / 8`` PWM counts per encoder tick (Robotis e-manual, MX-106
+  control table; ``Ki = I·1000/2048``, ``Kd = D·4/1000``; defaults P = 32, I = D = 0).
+  We take full PWM (1023 counts = full supply voltage) at ``1023 / Kp`` ticks of
+  error, so the duty cycle is ``u = clip(Kp · e_ticks / 1023, −1, 1)``.  With the
+  default P = 32 that is full duty at 256 ticks = 22.5° of error.
+* A DC motor behind a gearbox at duty ``u`` gives ``τ = τ_stall · (u − ω/ω₀)``:
+  voltage minus back-EMF.  We add the D term of the firmware and clip the result to
+  the issue's envelope ``|τ| ≤ τ_stall · max(0, 1 − |ω|/ω₀)`` (servos.ServoModel.
+  torque_limit), which is the datasheet line and is conservative when the joint is
+  back-driven (a real motor can brake harder than stall; ours does not).
+* Datasheet figures at the robot's supply voltage (14.8 V: MX-106 10.0 N·m, 55 rpm).
+  So the position loop's stiffness is ``τ_stall · Kp · 4096 / (1023 · 2π)``:
+  25.5 N·m/rad for an MX-106 at P = 32, its damping the back-EMF ``τ_stall/ω₀`` =
+  1.74 N·m·s/rad.  These are the numbers the default ``p_gain`` gives; they are not
+  chosen to make anything walk.  The URDF's joint damping (0.1 N·m·s/rad, gear
+  friction) acts as well.  Encoder quantisation (0.088°) is applied to the *reading*:
+  ``q`` in the Observation is quantised to 4096 ticks/turn.  Backlash (0.33°) is not
+  modelled.
+
+Measured with ``benchmarks/sim_speed.py`` (walking in place, concrete, one core of
+the development machine; see that script's docstring for the full table):
+
+=========  ==========  =====================================================
+physics    solver it.  result
+=========  ==========  =====================================================
+ 500 Hz        50      stands and walks; the PD at 500 Hz is still stable
+                        (Kp·dt²/I ≪ 1 for the lightest link)
+1000 Hz        50      default: contact penetration < 1 mm on concrete,
+                        IMU at 1 kHz as on the real robot (§3.4.2)
+=========  ==========  =====================================================
+
+The Observation carries joint states (quantised), the simulated IMU and, for judges
+only, :class:`SimTruth` (torso pose and velocity, whole-body CoM, foot contacts and
+whether anything other than a foot touches the ground).
+
+Simulated IMU (at the ``imu`` link of the URDF, rigid with the torso)
+--------------------------------------------------------------------
+Specific force ``f = Rᵀ (a − g)`` with ``g = (0, 0, −9.81)`` and ``a`` the
+finite difference of the IMU link's world velocity over one IMU sample period (a
+boxcar average of the acceleration over the sample, like a sensor's integrating
+front end), so level and still it reads +9.81 on z.  Rate ``ω`` is ``Rᵀ ω_world``.
+Bias and white noise come from :mod:`polaris_cli.imu` (PhidgetSpatial Precision by
+default, MPU-6050 selectable), one unit's bias drawn from the backend seed.
+``imu_rate`` (default: the model's 1000 Hz) gives several samples per control tick;
+:meth:`PybulletBackend.imu_samples` returns those of the last tick, the Observation
+carries the newest.
+
+Pushes: :meth:`apply_push` queues a :class:`Push`; from ``t_start`` for ``duration``
+the force (torso frame, rotated by the torso's yaw into the world, kept horizontal)
+acts on the torso at the torso origin (the bottom centre of the torso), every
+physics sub-step.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from polaris_cli.backends.base import Backend
+from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.types import ImuSample, JointTargets, Observation, Push, SimTruth, Surface
+
+if TYPE_CHECKING:
+    from polaris_cli.robot import RobotSpec
+
+G = 9.81
+
+#: Reflected rotor inertia (armature, kg·m²) per servo model: N² · I_rotor.  Robotis
+#: does not publish rotor inertias; these scale the 0.045 kg·m² that MuJoCo Menagerie's
+#: Robotis OP3 model uses for the XM430 (353:1) by the gear ratio squared: MX-106 225:1,
+#: MX-64 200:1, MX-28 193:1.  An estimate, and it dominates the leg joints' inertia.
+ARMATURE = {"MX-106": 0.045 * (225 / 353) ** 2, "MX-64": 0.045 * (200 / 353) ** 2,
+            "MX-28": 0.045 * (193 / 353) ** 2}
+TICKS_PER_RAD = 4096.0 / (2.0 * math.pi)
+PWM_MAX = 885.0  # MX(2.0) PWM limit (100 % duty)
+GROUND_HALF = 50.0  # m, the ground is a 100 m x 100 m slab
+P_GAIN_DEFAULT = 850.0  # MX-106(2.0) factory Position P Gain (addr 84)
+
+
+def _import_pybullet():  # noqa: ANN202 - the module
+    try:
+        import pybullet
+        import pybullet_data  # noqa: F401
+    except ImportError as exc:  # pragma: no cover - pybullet is a dependency
+        raise DeviceError(f"the pybullet backend needs pybullet ({exc}); "
+                          "pip install pybullet") from exc
+    return pybullet
+
+
+def servo_gains(stall_torque: float, p_gain: float, d_gain: float = 0.0) -> tuple[float, float]:
+    """(stiffness N·m/rad, D-term N·m·s/rad) of an MX(2.0) position loop.
+
+    Robotis e-manual (MX-106(2.0) control table): ``KPP = Position_P_Gain / 128`` and
+    ``KPD = Position_D_Gain / 16`` PWM counts per encoder pulse of error (per pulse/ms
+    for D, our reading), PWM limit 885 = 100 % duty.  Duty times stall torque gives
+    ``stiffness = τ_stall · (P/128) · ticks_per_rad / 885``.  Back-EMF damping
+    ``τ_stall/ω₀`` comes on top, in the motor model.
+    """
+    kp = stall_torque * (p_gain / 128.0) * TICKS_PER_RAD / PWM_MAX
+    kd = stall_torque * (d_gain / 16.0) * TICKS_PER_RAD / PWM_MAX * 1e-3
+    return kp, kd
+
+
+class PybulletBackend(Backend):
+    """Polaris in pybullet, DIRECT mode unless ``gui``; implements Pushable.
+
+    Options (all keyword): ``gui`` open a window; ``physics_hz`` physics rate (default
+    1000); ``solver_iterations`` (default 50, pybullet's default); ``imu_rate`` IMU
+    samples per second (default: the IMU model's rate); ``imu_model`` overrides the
+    robot's ``[imu] model`` ("phidget_spatial_precision" | "mpu6050" | "ideal");
+    ``p_gain`` / ``d_gain`` the Dynamixel position-loop registers (default 32 / 0, the
+    factory values); ``quantise`` encoder quantisation of the reading (default on);
+    ``truth`` compute SimTruth in every read (default on).
+    """
+
+    name: ClassVar[str] = "pybullet"
+    description: ClassVar[str] = "pybullet physics, torque/speed-limited servo model, sim IMU"
+
+    def __init__(self, gui: bool = False, physics_hz: float = 1000.0,
+                 solver_iterations: int = 50, imu_rate: float | None = None,
+                 imu_model: str | None = None, p_gain: float = P_GAIN_DEFAULT,
+                 d_gain: float = 0.0,
+                 quantise: bool = True, truth: bool = True) -> None:
+        if physics_hz <= 0 or not math.isfinite(physics_hz):
+            raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
+        if p_gain <= 0 or d_gain < 0:
+            raise ParameterError(f"servo gains P = {p_gain}, D = {d_gain}; need P > 0, D >= 0")
+        self.gui, self.physics_hz = gui, float(physics_hz)
+        self.solver_iterations = int(solver_iterations)
+        self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
+        self.p_gain, self.d_gain = float(p_gain), float(d_gain)
+        self.quantise, self.want_truth = quantise, truth
+        self.p = _import_pybullet()
+        self.cid: int | None = None
+        self.robot: RobotSpec | None = None
+        self._pushes: list[Push] = []
+        self._imu_batch: tuple[ImuSample, ...] = ()
+
+    # ------------------------------------------------------------------ set-up
+    def _connect(self) -> None:
+        p = self.p
+        if self.cid is not None:
+            p.resetSimulation(physicsClientId=self.cid)
+            return
+        self.cid = p.connect(p.GUI if self.gui else p.DIRECT)
+        if self.cid < 0:
+            raise DeviceError("pybullet could not connect (no display for --gui?)")
+        if self.gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=self.cid)
+
+    def reset(self, robot: RobotSpec, surface: Surface, seed: int) -> Observation:
+        from polaris_cli.surfaces import apply_surface
+
+        p = self.p
+        self._connect()
+        cid = self.cid
+        self.robot, self.surface, self.seed = robot, surface, int(seed)
+        self.dt = 1.0 / robot.control_hz
+        self.substeps = max(1, round(self.physics_hz * self.dt))
+        self.h = self.dt / self.substeps
+        p.setGravity(0, 0, -G, physicsClientId=cid)
+        p.setPhysicsEngineParameter(fixedTimeStep=self.h, numSubSteps=0,
+                                    numSolverIterations=self.solver_iterations,
+                                    deterministicOverlappingPairs=1, physicsClientId=cid)
+        # the ground: a large box so that soft contacts have a face to sink into
+        # (a box, not an infinite plane: a plane's AABB overlaps every link, so the
+        # broadphase would send all 20 links to the narrowphase every sub-step)
+        half = [GROUND_HALF, GROUND_HALF, 0.5]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half,
+                                  rgbaColor=surface_colour(surface.name), physicsClientId=cid)
+        self.ground = p.createMultiBody(0, col, vis, basePosition=[0, 0, -0.5],
+                                        physicsClientId=cid)
+
+        self.body = p.loadURDF(str(robot.urdf_path), [0, 0, 1.0], useFixedBase=False,
+                               flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
+        names: dict[str, int] = {}
+        links: dict[str, int] = {}
+        parent: dict[int, int] = {}
+        for i in range(p.getNumJoints(self.body, physicsClientId=cid)):
+            info = p.getJointInfo(self.body, i, physicsClientId=cid)
+            names[info[1].decode()] = i
+            links[info[12].decode()] = i
+            parent[i] = info[16]
+        links[robot.frames["torso"]] = -1
+        try:
+            self.jidx = [names[j.name] for j in robot.joints]
+        except KeyError as exc:
+            raise DeviceError(f"joint {exc} of robot.toml is not in the URDF that pybullet "
+                              "loaded") from exc
+        self.nlinks = len(names)
+        self.imu_link = links[robot.imu_link]
+        self.sole_links = (links[robot.frames["left_sole"]], links[robot.frames["right_sole"]])
+        # the collision bodies of the feet are the soles' parents (the sole is a frame)
+        self.foot_links = tuple(parent[s] for s in self.sole_links)
+        self.link_ids = list(range(self.nlinks))
+        # no air drag (pybullet's default 0.04 damping on every link is not physics)
+        for li in [-1, *self.link_ids]:
+            p.changeDynamics(self.body, li, linearDamping=0.0, angularDamping=0.0,
+                             physicsClientId=cid)
+        self.masses = np.array([p.getDynamicsInfo(self.body, li, physicsClientId=cid)[0]
+                                for li in [-1, *self.link_ids]])
+        self.mass = float(self.masses.sum())
+        self.base_inertial = np.array(p.getDynamicsInfo(self.body, -1, physicsClientId=cid)[3])
+        self._add_armature(robot, names)
+        apply_surface(p, cid, self.ground, self.body, self.foot_links, surface)
+
+        # servo models, one row per joint
+        kp, kd, stall, w0 = [], [], [], []
+        for j in robot.joints:
+            m = robot.servo_models[j.servo_model]
+            a, b = servo_gains(m.stall_torque, self.p_gain, self.d_gain)
+            kp.append(a)
+            kd.append(b)
+            stall.append(m.stall_torque)
+            w0.append(m.no_load_speed)
+        self.kp, self.kd = np.array(kp), np.array(kd)
+        self.stall, self.w0 = np.array(stall), np.array(w0)
+        self.duty_gain = self.kp / self.stall  # duty per radian of error
+        self.lower, self.upper = robot.lower, robot.upper
+        # pybullet's default velocity motors off: the joints are ours
+        n = len(self.jidx)
+        p.setJointMotorControlArray(self.body, self.jidx, p.VELOCITY_CONTROL,
+                                    forces=[0.0] * n, physicsClientId=cid)
+
+        # home pose, standing with the soles on the ground
+        self.goal = robot.clamp(robot.home_q.copy())
+        for k, qi in zip(self.jidx, self.goal, strict=True):
+            p.resetJointState(self.body, k, float(qi), 0.0, physicsClientId=cid)
+        p.resetBasePositionAndOrientation(self.body, [0, 0, 1.0], [0, 0, 0, 1],
+                                          physicsClientId=cid)
+        zmin = min(p.getAABB(self.body, fl, physicsClientId=cid)[0][2] for fl in self.foot_links)
+        sink = float(surface.extra.get("rest_sink_m", 0.0))
+        p.resetBasePositionAndOrientation(self.body, [0, 0, 1.0 - zmin - sink], [0, 0, 0, 1],
+                                          physicsClientId=cid)
+        self.t = 0.0
+        self.nstep = 0
+        self._pushes = []
+
+        # IMU: noise model, rate, one unit's bias from the seed
+        self.rng = np.random.default_rng(self.seed)
+        self.noise = _noise_model(self.imu_model_opt or robot.imu_model, self.rng)
+        rate = float(self.imu_rate_opt or (self.noise.sample_rate if self.noise else 1000.0))
+        self.imu_every = max(1, round(self.physics_hz / rate))
+        self.imu_dt = self.imu_every * self.h
+        if self.noise is not None and abs(1.0 / self.imu_dt - self.noise.sample_rate) > 1e-6:
+            # white noise density is what a sensor fixes: σ scales with sqrt(rate)
+            s = math.sqrt((1.0 / self.imu_dt) / self.noise.sample_rate)
+            self._acc_sigma = np.array(self.noise.acc_noise) * s
+            self._gyro_sigma = np.array(self.noise.gyro_noise) * s
+        elif self.noise is not None:
+            self._acc_sigma = np.array(self.noise.acc_noise)
+            self._gyro_sigma = np.array(self.noise.gyro_noise)
+        ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
+                            physicsClientId=cid)
+        self._imu_v_prev = np.array(ls[6])
+        self._imu_buf_t: list[float] = []
+        self._imu_buf_acc: list[np.ndarray] = []
+        self._imu_buf_gyro: list[np.ndarray] = []
+        self._sample_imu()  # the first reading: still, reads gravity
+        self._flush_imu()
+        self.torque = np.zeros(n)
+        self._read_joints()
+        return self.read()
+
+    def _add_armature(self, robot: RobotSpec, names: dict[str, int]) -> None:
+        """Reflected rotor inertia of each servo, added to its child link about the axis."""
+        p, cid = self.p, self.cid
+        for j in robot.joints:
+            k = names[j.name]
+            ia = ARMATURE.get(j.servo_model, 0.0)
+            if ia <= 0.0:
+                continue
+            info = p.getJointInfo(self.body, k, physicsClientId=cid)
+            axis = np.abs(np.array(info[13]))
+            dyn = p.getDynamicsInfo(self.body, k, physicsClientId=cid)
+            inertia = np.array(dyn[2]) + ia * axis / max(axis.sum(), 1e-12)
+            p.changeDynamics(self.body, k, localInertiaDiagonal=inertia.tolist(),
+                             physicsClientId=cid)
+
+    # ------------------------------------------------------------------ the loop
+    def _require(self) -> RobotSpec:
+        if self.robot is None or self.cid is None:
+            raise DeviceError("pybullet backend used before reset(); call reset(robot, surface, "
+                              "seed)")
+        return self.robot
+
+    def _read_joints(self) -> None:
+        st = self.p.getJointStates(self.body, self.jidx, physicsClientId=self.cid)
+        self.q = np.fromiter((s[0] for s in st), float, len(st))
+        self.dq = np.fromiter((s[1] for s in st), float, len(st))
+
+    def read(self) -> Observation:
+        self._require()
+        q = self.q
+        if self.quantise:
+            q = np.round(q * TICKS_PER_RAD) / TICKS_PER_RAD
+        truth = self.truth() if self.want_truth else None
+        return Observation(self.t, q, self.dq.copy(), self._imu_batch[-1], truth)
+
+    def imu_samples(self) -> tuple[ImuSample, ...]:
+        """Every IMU sample taken during the last control tick, oldest first."""
+        return self._imu_batch
+
+    def write(self, targets: JointTargets) -> None:
+        robot = self._require()
+        q = np.asarray(targets.q, dtype=float)
+        if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
+            raise ParameterError(f"joint targets must be {robot.dof} finite angles, got "
+                                 f"shape {q.shape}")
+        self.goal = np.clip(q, self.lower, self.upper)
+
+    def servo_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The torques the servo model gives at joint state (q, dq) for ``self.goal``."""
+        u = np.clip(self.duty_gain * (self.goal - q), -1.0, 1.0)
+        tau = self.stall * (u - dq / self.w0) - self.kd * dq
+        lim = self.stall * np.maximum(0.0, 1.0 - np.abs(dq) / self.w0)
+        return np.clip(tau, -lim, lim)
+
+    def step(self) -> None:
+        self._require()
+        p, cid, body, jidx = self.p, self.cid, self.body, self.jidx
+        torque_mode = p.TORQUE_CONTROL
+        for _ in range(self.substeps):
+            tau = self.servo_torque(self.q, self.dq)
+            self.torque = tau
+            p.setJointMotorControlArray(body, jidx, torque_mode, forces=tau.tolist(),
+                                        physicsClientId=cid)
+            if self._pushes:
+                self._apply_pushes()
+            p.stepSimulation(physicsClientId=cid)
+            self.nstep += 1
+            self.t = self.nstep * self.h
+            self._read_joints()
+            if self.nstep % self.imu_every == 0:
+                self._sample_imu()
+        self._flush_imu()
+
+    # ------------------------------------------------------------------ IMU
+    def _sample_imu(self) -> None:
+        ls = self.p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
+                                 physicsClientId=self.cid)
+        v = np.array(ls[6])
+        a = (v - self._imu_v_prev) / self.imu_dt if self.nstep else np.zeros(3)
+        self._imu_v_prev = v
+        R = np.array(self.p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        self._imu_buf_t.append(self.t)
+        self._imu_buf_acc.append(R.T @ (a + np.array([0.0, 0.0, G])))
+        self._imu_buf_gyro.append(R.T @ np.array(ls[7]))
+
+    def _flush_imu(self) -> None:
+        if not self._imu_buf_t:
+            return
+        acc = np.array(self._imu_buf_acc)
+        gyro = np.array(self._imu_buf_gyro)
+        if self.noise is not None:
+            acc = acc + np.array(self.noise.acc_bias) + \
+                self.rng.standard_normal(acc.shape) * self._acc_sigma
+            gyro = gyro + np.array(self.noise.gyro_bias) + \
+                self.rng.standard_normal(gyro.shape) * self._gyro_sigma
+        self._imu_batch = tuple(ImuSample(t, acc[i], gyro[i])
+                                for i, t in enumerate(self._imu_buf_t))
+        self._imu_buf_t, self._imu_buf_acc, self._imu_buf_gyro = [], [], []
+
+    @property
+    def imu_bias(self) -> tuple[np.ndarray, np.ndarray]:
+        """(accelerometer, gyroscope) bias of this simulated unit (judges and tests)."""
+        if self.noise is None:
+            return np.zeros(3), np.zeros(3)
+        return np.array(self.noise.acc_bias), np.array(self.noise.gyro_bias)
+
+    # ------------------------------------------------------------------ truth
+    def torso_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(torso origin in the world, quaternion xyzw): the URDF link frame."""
+        pos, quat = self.p.getBasePositionAndOrientation(self.body, physicsClientId=self.cid)
+        R = np.array(self.p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        return np.array(pos) - R @ self.base_inertial, np.array(quat)
+
+    def sole_positions(self) -> np.ndarray:
+        """(2, 3) world positions of the left and right sole frames (sim truth)."""
+        st = self.p.getLinkStates(self.body, list(self.sole_links), physicsClientId=self.cid)
+        return np.array([s[4] for s in st])
+
+    def contacts(self) -> tuple[tuple[bool, bool], bool]:
+        """((left foot, right foot) touch the ground, anything else touches it)."""
+        pts = self.p.getContactPoints(self.body, self.ground, physicsClientId=self.cid)
+        left = right = other = False
+        lf, rf = self.foot_links
+        for c in pts:
+            li = c[3]
+            if li == lf:
+                left = True
+            elif li == rf:
+                right = True
+            else:
+                other = True
+        return (left, right), other
+
+    def truth(self) -> SimTruth:
+        p, cid, body = self.p, self.cid, self.body
+        pos, quat = self.torso_pose()
+        lin, ang = p.getBaseVelocity(body, physicsClientId=cid)
+        bpos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        st = p.getLinkStates(body, self.link_ids, computeLinkVelocity=1, physicsClientId=cid)
+        cps = np.array([bpos] + [s[0] for s in st])
+        cvs = np.array([lin] + [s[6] for s in st])
+        com = self.masses @ cps / self.mass
+        com_vel = self.masses @ cvs / self.mass
+        feet, other = self.contacts()
+        return SimTruth(pos, quat, np.array(lin), np.array(ang), com, com_vel, feet, other)
+
+    def tilt(self) -> float:
+        """Angle (rad) between the torso's z axis and the vertical."""
+        _, quat = self.p.getBasePositionAndOrientation(self.body, physicsClientId=self.cid)
+        R = self.p.getMatrixFromQuaternion(quat)
+        return math.acos(max(-1.0, min(1.0, R[8])))
+
+    def fallen(self) -> bool:
+        """Sim-truth fall: a body other than the feet touches the ground, or the torso
+        tilts more than the robot's ``fall_tilt``."""
+        robot = self._require()
+        return self.contacts()[1] or self.tilt() > robot.fall_tilt
+
+    # ------------------------------------------------------------------ pushes
+    def apply_push(self, push: Push) -> None:
+        """Queue a push: force (torso frame) at the torso origin from ``t_start``."""
+        self._require()
+        if push.duration <= 0 or push.force < 0:
+            raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
+                                 "force >= 0 and duration > 0")
+        self._pushes.append(push)
+
+    def _apply_pushes(self) -> None:
+        t = self.t  # the sub-step about to run covers [t, t + h)
+        live = []
+        for push in self._pushes:
+            if t + 1e-12 >= push.t_start + push.duration:
+                continue
+            live.append(push)
+            if t + 1e-12 < push.t_start:
+                continue
+            pos, quat = self.torso_pose()
+            yaw = self.p.getEulerFromQuaternion(quat)[2]
+            f = push.force_vector()
+            c, s = math.cos(yaw), math.sin(yaw)
+            fw = [c * f[0] - s * f[1], s * f[0] + c * f[1], 0.0]
+            self.p.applyExternalForce(self.body, -1, fw, pos.tolist(), self.p.WORLD_FRAME,
+                                      physicsClientId=self.cid)
+        self._pushes = live
+
+    # ------------------------------------------------------------------ close
+    def close(self) -> None:
+        if self.cid is not None:
+            with contextlib.suppress(Exception):  # already gone
+                self.p.disconnect(physicsClientId=self.cid)
+            self.cid = None
+
+
+def _noise_model(name: str, rng: np.random.Generator):  # noqa: ANN202
+    """The IMU noise model ``name`` with one unit's bias drawn from ``rng``; None = ideal."""
+    if name in ("ideal", "none"):
+        return None
+    from polaris_cli.imu import noise_preset
+
+    return noise_preset(name).draw_unit(rng)
+
+
+def surface_colour(name: str) -> list[float]:
+    return {"concrete": [0.6, 0.6, 0.6, 1], "carpet": [0.55, 0.25, 0.25, 1],
+            "turf": [0.2, 0.55, 0.2, 1]}.get(name, [0.5, 0.5, 0.5, 1])

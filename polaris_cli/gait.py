@@ -1,0 +1,443 @@
+"""Walking engines: the single-step engine (Table 3.4) and the stride engine (Table 3.3).
+
+Both are open loop (thesis §3.4.1): they turn walking parameters into joint targets
+through the analytic leg IK (kinematics.py) and never read a sensor.
+
+Single-step engine (:class:`SingleStepEngine`, the one strategies drive)
+-----------------------------------------------------------------------
+Every step has its own :class:`WalkParams` (the nine parameters of Table 3.4).  Steps
+come from a queue, one per step, alternating feet; :meth:`SingleStepEngine.set_plan`
+replaces the queue with a :class:`StepPlan` and says which foot moves first; when the
+queue runs dry the engine walks on with its ``default`` parameters (``spec.walk``
+unless told otherwise).  Every parameter set is checked against the robot's ranges
+(``spec.check_params``): out of range is a :class:`ParameterError`.
+
+The engine plans in its own odometry frame (x forward, y left, on the ground):
+
+* Footholds.  A step moves the walk centre ``C`` by ``(step_x, step_y)``; the swing
+  foot lands at ``C + (0, ±y_offset)``.  Feet may not interpenetrate: a landing closer
+  to the stance foot than the foot width is pushed out to that distance
+  (counted in ``clamped_steps``), which is how a sideways walk closes its feet.
+* Timing.  A step lasts ``step_pace``: a double-support phase (``double_support``
+  fraction, default 0.2) and then single support.
+* Centre of mass (LIPM, thesis §2.3.1, lipm.py).  In single support the CoM reference
+  follows the pendulum about the stance ankle, ``x(t) = c1 e^{ωt} + c2 e^{−ωt}``,
+  ``ω = sqrt(g / z0)`` with ``z0`` the CoM height, between two key frames: at the
+  start of single support the CoM is at ``S + ρ (M₀ − S)`` and at its end at
+  ``S + ρ (M₁ − S)``, with ``S`` the stance ankle and ``M₀``, ``M₁`` the feet's midpoints
+  before and after the step.  ``ρ`` per axis is the steady-state LIPM gait's value
+  for which the CoM velocity is continuous through a double support that moves the
+  CoM at constant velocity: ``ρ_y = 2 / (2 + ω T_ds tanh(ω T_ss / 2))`` laterally,
+  ``ρ_x = 2 / (2 + ω T_ds coth(ω T_ss / 2))`` fore/aft.  In double support the CoM
+  moves linearly between key frames (the thesis's key-frame interpolation).
+* The torso is placed so that the whole-body CoM (Pinocchio, kinematics.py) lands on
+  the reference: two fixed-point iterations of torso position ← torso + (reference −
+  CoM) per tick.
+* Swing foot: horizontal move with a smooth step ``s − sin(2πs)/(2π)``, height
+  ``step_height · (1 − cos 2πs) / 2`` (zero velocity at lift-off and touch-down).
+* Posture: ``z_offset`` (torso origin to ankle), ``x_offset`` (the feet ahead of the
+  CoM reference, i.e. the body shifted back by ``x_offset``), ``hip_pitch`` (torso
+  tilt, + forward: the IK targets are expressed in the tilted torso frame and the
+  ankles keep the soles level) and ``ankle_pitch``
+  (+ leans the robot forward about the ankles: subtracted from the ankle-pitch joints)
+  move linearly from the last step's value to this step's over the step.
+
+Stride engine (:class:`StrideEngine`, Table 3.3)
+-----------------------------------------------
+A thin layer over the single-step engine: torso tilt angle, hip height (hip pitch
+axis above the ankle), step length, step height and walking frequency ``f = 1/T``
+with ``T`` one full cycle of two steps (the thesis's test used T = 650,000 µs), turned
+into one :class:`WalkParams` per step, two per cycle.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from polaris_cli.errors import ParameterError
+from polaris_cli.lipm import G, lipm_coefficients, omega
+from polaris_cli.robot import RobotSpec
+from polaris_cli.types import StepPlan, WalkParams
+
+SIDES = ("left", "right")
+_SIGN = {"left": 1.0, "right": -1.0}
+#: the servo P gain the sag feed-forward assumes (the pybullet backend's default)
+P_GAIN_FOR_SAG = 850.0
+FOOT_CLEARANCE = 0.0  # m, least gap between the two soles' inner edges
+
+
+def _other(side: str) -> str:
+    return "right" if side == "left" else "left"
+
+
+@dataclass
+class _Step:
+    """One planned step in the odometry frame (x, y arrays of shape (2,))."""
+
+    params: WalkParams
+    swing: str
+    t0: float
+    pace: float
+    t_ds: float
+    stance: np.ndarray  # stance ankle (x, y)
+    start: np.ndarray  # swing foot at lift-off
+    land: np.ndarray  # swing foot at touch-down
+    com_ds0: np.ndarray  # CoM reference at the start of double support
+    com_ss0: np.ndarray  # ... at the start of single support
+    com_ss1: np.ndarray  # ... at the end of single support
+    w: float
+    prev: WalkParams  # posture at the start of the step
+
+
+class SingleStepEngine:
+    """Single-step walking engine: one :class:`WalkParams` per step (Table 3.4)."""
+
+    def __init__(self, spec: RobotSpec, default: WalkParams | None = None,
+                 double_support: float = 0.2, first_foot: str = "left",
+                 kinematics: object | None = None,
+                 sag_compensation: float | None = P_GAIN_FOR_SAG) -> None:
+        from polaris_cli.kinematics import Kinematics
+
+        if spec.ik is None:
+            raise ParameterError(f"robot '{spec.name}' declares no analytic leg IK "
+                                 "([ik] in robot.toml); the walking engine needs it")
+        if not 0.0 <= double_support < 0.9:
+            raise ParameterError(f"double_support = {double_support}; use a fraction in "
+                                 "[0, 0.9)")
+        if first_foot not in SIDES:
+            raise ParameterError(f"first_foot = '{first_foot}'; use 'left' or 'right'")
+        self.spec = spec
+        self.kin = kinematics or Kinematics(spec)
+        self.double_support = float(double_support)
+        self.default = spec.check_params(default or spec.walk)
+        self._first = first_foot
+        self.queue: deque[WalkParams] = deque()
+        self.walking = True
+        #: feed-forward for servo sag, modelled with this Position P Gain (None = off)
+        self.sag = None if sag_compensation is None else SagCompensation(
+            spec, self.kin, sag_compensation)
+        self.load = {"left": 0.5, "right": 0.5}
+        self.reset()
+
+    # ------------------------------------------------------------------ inputs
+    def reset(self) -> None:
+        """Stand in the home stance of ``default`` at the origin; no step in progress."""
+        p = self.default
+        self.t = 0.0
+        self.steps_taken = 0
+        self.clamped_steps = 0
+        self.posture = p
+        self.feet = {"left": np.array([0.0, p.y_offset]), "right": np.array([0.0, -p.y_offset])}
+        self.centre = np.zeros(2)
+        com_t = self.kin.com_fast(self.spec.home_q)
+        self._com_torso = np.array(com_t, dtype=float)
+        self.com_ref = np.zeros(2)
+        self.next_swing = self._first
+        self.step: _Step | None = None
+        self.queue.clear()
+        self.q = self.spec.home_q.copy()
+        # torso origin in the odometry frame (updated every tick by _solve)
+        self.torso = -np.array([p.x_offset, 0.0]) - self._com_xy(self.q, p.hip_pitch)
+
+    def push(self, params: WalkParams) -> None:
+        """Queue one step (validated against the robot's ranges)."""
+        self.queue.append(self.spec.check_params(params))
+
+    def extend(self, params: Iterable[WalkParams]) -> None:
+        for p in params:
+            self.push(p)
+
+    def set_plan(self, plan: StepPlan) -> None:
+        """Replace the queue with ``plan``: from the next step boundary, ``first_foot``
+        takes ``plan.steps[0]`` and the feet alternate from there.
+
+        The step in progress finishes first (a foot in the air cannot be recalled); if
+        the foot now swinging is ``first_foot``, it steps again (two steps in a row).
+        """
+        if plan.first_foot not in SIDES:
+            raise ParameterError(f"StepPlan.first_foot = '{plan.first_foot}'; use 'left' or "
+                                 "'right'")
+        steps = [self.spec.check_params(p) for p in plan.steps]
+        self.queue.clear()
+        self.queue.extend(steps)
+        self.next_swing = plan.first_foot
+
+    def set_default(self, params: WalkParams) -> None:
+        """The parameters used whenever the queue is empty."""
+        self.default = self.spec.check_params(params)
+
+    # ------------------------------------------------------------------ planning
+    def _com_xy(self, q: np.ndarray, pitch: float) -> np.ndarray:
+        """Whole-body CoM (x, y) relative to the torso origin, torso pitched by ``pitch``."""
+        c = self.kin.com_fast(q)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        return np.array([cp * c[0] + sp * c[2], c[1]])
+
+    def _z0(self, p: WalkParams) -> float:
+        return p.z_offset + self.spec.ik.ankle_height + float(self._com_torso[2])
+
+    def _begin_step(self) -> None:
+        p = self.queue.popleft() if self.queue else self.default
+        swing = self.next_swing
+        stance = _other(swing)
+        s = _SIGN[swing]
+        S = self.feet[stance].copy()
+        A = self.feet[swing].copy()
+        centre = self.centre + np.array([p.step_x, p.step_y])
+        B = centre + np.array([0.0, s * p.y_offset])
+        min_gap = self.spec.foot.width + FOOT_CLEARANCE
+        if s * (B[1] - S[1]) < min_gap:
+            B[1] = S[1] + s * min_gap
+            centre[1] = B[1] - s * p.y_offset
+            self.clamped_steps += 1
+        pace = p.step_pace
+        t_ds = self.double_support * pace
+        t_ss = pace - t_ds
+        w = omega(self._z0(p), G)
+        rho_y = 2.0 / (2.0 + w * t_ds * math.tanh(w * t_ss / 2.0))
+        rho_x = 2.0 / (2.0 + w * t_ds / math.tanh(w * t_ss / 2.0))
+        rho = np.array([rho_x, rho_y])
+        M0, M1 = 0.5 * (S + A), 0.5 * (S + B)
+        self.step = _Step(p, swing, self.t, pace, t_ds, S, A, B, self.com_ref.copy(),
+                          S + rho * (M0 - S), S + rho * (M1 - S), w, self.posture)
+        self.centre = centre
+
+    def _end_step(self) -> None:
+        st = self.step
+        assert st is not None
+        self.feet[st.swing] = st.land.copy()
+        self.posture = st.params
+        self.steps_taken += 1
+        self.next_swing = _other(st.swing)
+        self.step = None
+
+    # ------------------------------------------------------------------ output
+    def tick(self, dt: float) -> np.ndarray:
+        """Advance ``dt`` seconds; joint targets (robot order) for the new time."""
+        self.t += dt
+        if self.step is None and self.walking:
+            self._begin_step()
+        st = self.step
+        if st is not None and self.t >= st.t0 + st.pace - 1e-9:
+            # finish this step exactly at its end, then start the next one
+            self._end_step()
+            if self.walking:
+                self._begin_step()
+            st = self.step
+        feet_z = {"left": 0.0, "right": 0.0}
+        feet = {k: v.copy() for k, v in self.feet.items()}
+        if st is None:
+            post = self.posture
+        else:
+            tau = self.t - st.t0
+            a = min(1.0, tau / st.pace)
+            post = _lerp_params(st.prev, st.params, a)
+            if tau < st.t_ds:
+                u = tau / st.t_ds if st.t_ds > 0 else 1.0
+                self.com_ref = st.com_ds0 + (st.com_ss0 - st.com_ds0) * u
+            else:
+                t_ss = st.pace - st.t_ds
+                ts = tau - st.t_ds
+                self.com_ref = _lipm_between(st.com_ss0 - st.stance, st.com_ss1 - st.stance,
+                                             st.w, t_ss, ts) + st.stance
+                sp = ts / t_ss
+                smooth = sp - math.sin(2.0 * math.pi * sp) / (2.0 * math.pi)
+                feet[st.swing] = st.start + (st.land - st.start) * smooth
+                feet_z[st.swing] = st.params.step_height * 0.5 * (1.0 - math.cos(2 * math.pi * sp))
+        # each foot's share of the weight: by the CoM reference between the feet, all
+        # of it on the stance foot in single support
+        if st is not None and self.t - st.t0 >= st.t_ds:
+            self.load = {st.swing: 0.0, _other(st.swing): 1.0}
+        else:
+            yl, yr = feet["left"][1], feet["right"][1]
+            wl = (self.com_ref[1] - yr) / (yl - yr) if abs(yl - yr) > 1e-6 else 0.5
+            wl = min(1.0, max(0.0, wl))
+            self.load = {"left": wl, "right": 1.0 - wl}
+        self.q = self._solve(feet, feet_z, post)
+        return self.q
+
+    def _solve(self, feet: dict[str, np.ndarray], feet_z: dict[str, float],
+               post: WalkParams) -> np.ndarray:
+        """Joint targets putting the whole-body CoM over ``com_ref`` with ``feet``."""
+        pitch = post.hip_pitch
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        h = post.z_offset  # torso origin above the ankles when the feet are on the ground
+        q = self.q.copy()
+        torso = self.torso
+        target = self.com_ref - np.array([post.x_offset, 0.0])
+        for _ in range(2):
+            ankles = []
+            for side in SIDES:
+                f = feet[side]
+                # ankle in the level frame at the torso origin, then into the tilted torso
+                dx, dy, dz = f[0] - torso[0], f[1] - torso[1], -h + feet_z[side]
+                ankles.append((cp * dx - sp * dz, dy, sp * dx + cp * dz))
+            self.kin.legs_ik_into(q, ankles[0], ankles[1])
+            torso = target - self._com_xy(q, pitch)
+        self.torso = torso
+        self.q_ik = q.copy()
+        if self.sag is not None:
+            q = q + self.sag.offsets(q, pitch, self.load)
+        for side in SIDES:
+            i = self.spec.index(f"{side}_ankle_pitch")
+            q[i] += -pitch - post.ankle_pitch
+        return q
+
+
+class SagCompensation:
+    """Feed-forward for servo compliance: the static torque each leg joint must give,
+    divided by the servo's position-loop stiffness, added to its target.
+
+    A position servo holds ``τ = K (q* − q)``, so under a load ``τ`` it settles
+    ``τ/K`` short of its goal: Polaris's crouched knees (≈ 4 N·m each standing,
+    twice that in single support) sag several degrees and the torso tips back.  This
+    is open-loop and model-based (no sensor): for each leg joint the torque that holds
+    the links below it plus that foot's share of the ground reaction (the whole
+    weight under the stance foot in single support, shared by the CoM reference's
+    lateral position in double support, acting under the ankle), from Pinocchio's
+    subtree masses and centres of mass, in the torso pose the gait plans.
+    ``K = τ_stall · (P/128) · 4096/(2π) / 885`` as in backends/pybullet.py.
+    """
+
+    def __init__(self, spec: RobotSpec, kin: object, p_gain: float) -> None:
+        import pinocchio as pin
+
+        from polaris_cli.backends.pybullet import servo_gains
+
+        self.pin = pin
+        self.kin = kin
+        self.model = kin.model  # type: ignore[attr-defined]
+        self.data = self.model.createData()
+        self.mass = float(sum(i.mass for i in self.model.inertias))
+        self.legs: dict[str, list[tuple[int, int, int, float]]] = {}
+        axes = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+        for side in SIDES:
+            rows = []
+            for i in spec.leg_indices(side):
+                j = spec.joints[i]
+                jid = self.model.getJointId(j.name)
+                ax = axes.get(self.model.joints[jid].shortname())
+                if ax is None:
+                    continue
+                m = spec.servo_models[j.servo_model]
+                k, _ = servo_gains(m.stall_torque, p_gain)
+                rows.append((i, jid, ax, k))
+            self.legs[side] = rows
+        self.ankle_height = spec.ik.ankle_height if spec.ik else 0.0
+
+    def offsets(self, q: np.ndarray, pitch: float, load: dict[str, float]) -> np.ndarray:
+        """Target offsets (rad, robot order) for pose ``q``, torso pitch, foot loads."""
+        pin = self.pin
+        qp = self.kin._q.copy()  # type: ignore[attr-defined]
+        qp[self.kin.q_index] = q  # type: ignore[attr-defined]
+        # base orientation: torso pitched about y (quaternion x y z w in q[3:7])
+        qp[:3] = 0.0
+        qp[3:7] = [0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)]
+        pin.centerOfMass(self.model, self.data, qp, True)  # with subtree CoMs
+        out = np.zeros(len(q))
+        gz = -G
+        for side in SIDES:
+            rows = self.legs[side]
+            if not rows:
+                continue
+            ankle_jid = rows[-1][1]
+            a = self.data.oMi[ankle_jid].translation
+            cop = (a[0], a[1], a[2] - self.ankle_height)
+            fz = load[side] * self.mass * G
+            for i, jid, ax, k in rows:
+                o = self.data.oMi[jid]
+                pj = o.translation
+                axis = o.rotation[:, ax]
+                m = self.data.mass[jid]
+                c = o.rotation @ self.data.com[jid] + pj  # subtree CoM, joint frame -> world
+                # moments about the joint: gravity on the links below, ground reaction
+                gx, gy = (c[0] - pj[0]), (c[1] - pj[1])
+                rx, ry = (cop[0] - pj[0]), (cop[1] - pj[1])
+                # r x F with F = (0, 0, f): (r_y f, -r_x f, 0)
+                mx = gy * m * gz + ry * fz
+                my = -gx * m * gz - rx * fz
+                tau = -(mx * axis[0] + my * axis[1])
+                out[i] = tau / k
+        return out
+
+
+def _lerp_params(a: WalkParams, b: WalkParams, u: float) -> WalkParams:
+    """Posture parameters of ``b`` reached linearly from ``a``; step fields from ``b``."""
+    def mix(x: float, y: float) -> float:
+        return x + (y - x) * u
+
+    return replace(b, x_offset=mix(a.x_offset, b.x_offset), z_offset=mix(a.z_offset, b.z_offset),
+                   hip_pitch=mix(a.hip_pitch, b.hip_pitch),
+                   ankle_pitch=mix(a.ankle_pitch, b.ankle_pitch))
+
+
+def _lipm_between(x0: np.ndarray, x1: np.ndarray, w: float, T: float, t: float) -> np.ndarray:
+    """LIPM position at ``t`` going from ``x0`` (t=0) to ``x1`` (t=T) about a pivot at 0.
+
+    Solves ``c1 + c2 = x0``, ``c1 e^{ωT} + c2 e^{−ωT} = x1`` for the closed form
+    ``x(t) = c1 e^{ωt} + c2 e^{−ωt}`` and evaluates it; with ``ẋ0`` recovered from the
+    boundary values, ``lipm.lipm_coefficients`` gives the same (c1, c2).
+    """
+    sh = math.sinh(w * T)
+    v0 = w * (x1 - x0 * math.cosh(w * T)) / sh
+    c1, c2 = lipm_coefficients(x0, v0, w)
+    return c1 * math.exp(w * t) + c2 * math.exp(-w * t)
+
+
+# ---------------------------------------------------------------------------- stride
+
+
+@dataclass(frozen=True)
+class StrideParams:
+    """Table 3.3, SI: torso tilt (rad), hip height (m), step length (m), step height (m),
+    walking frequency (Hz, cycles of two steps per second)."""
+
+    torso_tilt: float = 0.0
+    hip_height: float = 0.325
+    step_length: float = 0.0
+    step_height: float = 0.03
+    frequency: float = 1.0 / 0.65
+
+    @property
+    def cycle_time(self) -> float:
+        """T = 1/f, one full cycle (two steps), s."""
+        return 1.0 / self.frequency
+
+
+class StrideEngine:
+    """Stride engine (Table 3.3): whole cycles of two steps on the single-step engine."""
+
+    def __init__(self, spec: RobotSpec, stride: StrideParams | None = None,
+                 double_support: float = 0.2) -> None:
+        self.spec = spec
+        self.engine = SingleStepEngine(spec, double_support=double_support)
+        self.set_stride(stride or StrideParams(hip_height=self._hip_height(spec.walk)))
+
+    def _hip_height(self, p: WalkParams) -> float:
+        d = self.spec.ik
+        assert d is not None
+        return p.z_offset - d.thdz - d.hthfz
+
+    def to_walk_params(self, s: StrideParams) -> WalkParams:
+        """The per-step parameters one stride means (validated)."""
+        if not (math.isfinite(s.frequency) and s.frequency > 0):
+            raise ParameterError(f"walking frequency = {s.frequency} Hz; it must be > 0")
+        d = self.spec.ik
+        assert d is not None
+        p = replace(self.spec.walk, hip_pitch=s.torso_tilt,
+                    z_offset=s.hip_height + d.thdz + d.hthfz, step_x=s.step_length,
+                    step_height=s.step_height, step_pace=0.5 * s.cycle_time)
+        return self.spec.check_params(p)
+
+    def set_stride(self, s: StrideParams) -> None:
+        """Walk with ``s`` from the next step on (whole cycles, two steps each)."""
+        self.stride = s
+        self.engine.set_default(self.to_walk_params(s))
+
+    def tick(self, dt: float) -> np.ndarray:
+        return self.engine.tick(dt)
