@@ -7,3 +7,5 @@ from polaris_cli.plugins import Registry, hookimpl
 def polaris_register(registry: Registry) -> None:
     registry.add_backend("fake", "polaris_cli.backends.fake:FakeBackend",
                          "deterministic, no physics engine; for tests and demos")
+    registry.add_backend("pybullet", "polaris_cli.backends.pybullet:PybulletBackend",
+                         "pybullet physics: torque/speed-limited servo model, simulated IMU")
