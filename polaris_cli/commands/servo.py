@@ -69,11 +69,14 @@ def parse_protocols(text: str, allow_auto: bool) -> list[float]:
 
 
 def _one_port(port: str) -> str:
-    from polaris_cli.backends.serial.bus import resolve_port
+    from polaris_cli.backends.serial.bus import ftdi_latency_ms, latency_warning, resolve_port
 
     paths = resolve_port(port)
     if not paths:
         raise DeviceError(f"no serial port matches {port}; plug the U2D2 in or pass --port")
+    warning = latency_warning(paths[0], ftdi_latency_ms(paths[0]))
+    if warning:
+        console.print(f"[yellow]warning:[/yellow] {warning}")
     return paths[0]
 
 
