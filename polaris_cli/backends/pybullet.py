@@ -250,6 +250,8 @@ class PybulletBackend(Backend):
         self.t = 0.0
         self.nstep = 0
         self._pushes = []
+        self._pile_drag = float(surface.extra.get("pile_drag_ns_per_m", 0.0))
+        self._pile_depth = float(surface.extra.get("pile_depth_m", 0.0))
 
         # IMU: noise model, rate, one unit's bias from the seed
         self.rng = np.random.default_rng(self.seed)
@@ -342,6 +344,8 @@ class PybulletBackend(Backend):
                                         physicsClientId=cid)
             if self._pushes:
                 self._apply_pushes()
+            if self._pile_drag > 0.0:
+                self._apply_pile_drag()
             p.stepSimulation(physicsClientId=cid)
             self.nstep += 1
             self.t = self.nstep * self.h
@@ -461,6 +465,22 @@ class PybulletBackend(Backend):
             self.p.applyExternalForce(self.body, -1, fw, pos.tolist(), self.p.WORLD_FRAME,
                                       physicsClientId=self.cid)
         self._pushes = live
+
+    def _apply_pile_drag(self) -> None:
+        """Deep pile (turf): a foot below the pile top is dragged against its horizontal
+        velocity, ``F = −c · v_h · immersion``, immersion = (depth − sole height)/depth."""
+        p, cid, body = self.p, self.cid, self.body
+        st = p.getLinkStates(body, list(self.sole_links), computeLinkVelocity=1,
+                             physicsClientId=cid)
+        for fl, s in zip(self.foot_links, st, strict=True):
+            z = s[4][2]
+            if z >= self._pile_depth:
+                continue
+            imm = min(1.0, (self._pile_depth - z) / self._pile_depth)
+            v = s[6]
+            c = -self._pile_drag * imm
+            p.applyExternalForce(body, fl, [c * v[0], c * v[1], 0.0], list(s[4]),
+                                 p.WORLD_FRAME, physicsClientId=cid)
 
     # ------------------------------------------------------------------ close
     def close(self) -> None:
