@@ -81,7 +81,8 @@ class SafetyConfig:
 
 @dataclass
 class TickStats:
-    """Tick timing of the control loop: lateness against the schedule, overruns."""
+    """Tick timing: each tick's lateness against its schedule; overruns = ticks whose
+    read + control + write ran past the deadline."""
 
     period: float
     lateness: list[float] = field(default_factory=list)
@@ -417,20 +418,20 @@ class SerialBackend(Backend):
         self.bus.sync_write(self._joints[0].table.reg("goal_position"), self.goal_ticks(q))
 
     def step(self) -> None:
-        """Sleep to the next tick; a tick that starts a whole period late is an overrun."""
+        """Sleep to the next tick.  A tick whose work ran past its deadline is an overrun;
+        one more than a whole period late gives up its slot instead of bursting."""
         now = time.perf_counter()
-        if now < self._next_tick:
-            time.sleep(max(0.0, self._next_tick - now - 0.0005))
-            while time.perf_counter() < self._next_tick:
-                pass
-            now = time.perf_counter()
         late = now - self._next_tick
-        self.stats.lateness.append(max(0.0, late))
-        if late > self.dt:
+        if late > 0.0:
             self.stats.overruns += 1
-            self._next_tick = now + self.dt
-        else:
-            self._next_tick += self.dt
+            self.stats.lateness.append(late)
+            self._next_tick = now + self.dt if late > self.dt else self._next_tick + self.dt
+            return
+        time.sleep(max(0.0, -late - 0.0005))
+        while time.perf_counter() < self._next_tick:
+            pass
+        self.stats.lateness.append(time.perf_counter() - self._next_tick)
+        self._next_tick += self.dt
 
     def move_to(self, q_goal: np.ndarray, speed: float) -> None:
         """Ramp from the present goal to ``q_goal`` at ``speed`` rad/s (homing)."""
