@@ -122,6 +122,7 @@ class SingleStepEngine:
         self.sag = None if sag_compensation is None else SagCompensation(
             spec, self.kin, sag_compensation)
         self.load = {"left": 0.5, "right": 0.5}
+        self._ankle_pitch_idx = [spec.index(f"{s}_ankle_pitch") for s in SIDES]
         self.reset()
 
     # ------------------------------------------------------------------ inputs
@@ -280,12 +281,11 @@ class SingleStepEngine:
             self.kin.legs_ik_into(q, ankles[0], ankles[1])
             torso = target - self._com_xy(q, pitch)
         self.torso = torso
-        self.q_ik = q.copy()
+        for i in self._ankle_pitch_idx:
+            q[i] += -pitch - post.ankle_pitch
+        self.q_ik = q.copy()  # the pose the gait wants the joints at
         if self.sag is not None:
             q = q + self.sag.offsets(q, pitch, self.load)
-        for side in SIDES:
-            i = self.spec.index(f"{side}_ankle_pitch")
-            q[i] += -pitch - post.ankle_pitch
         return q
 
 
@@ -295,13 +295,14 @@ class SagCompensation:
 
     A position servo holds ``τ = K (q* − q)``, so under a load ``τ`` it settles
     ``τ/K`` short of its goal: Polaris's crouched knees (≈ 4 N·m each standing,
-    twice that in single support) sag several degrees and the torso tips back.  This
-    is open-loop and model-based (no sensor): for each leg joint the torque that holds
-    the links below it plus that foot's share of the ground reaction (the whole
-    weight under the stance foot in single support, shared by the CoM reference's
-    lateral position in double support, acting under the ankle), from Pinocchio's
-    subtree masses and centres of mass, in the torso pose the gait plans.
-    ``K = τ_stall · (P/128) · 4096/(2π) / 885`` as in backends/pybullet.py.
+    twice that in single support) sag several degrees and the torso tips back (6.9°
+    standing on concrete without this, measured).  This is open loop and model based
+    (no sensor): Pinocchio's static torque ``g(q) − Jᵀ f`` for the planned pose, with
+    each foot's share of the weight as a vertical ground reaction under its ankle
+    (all of it under the stance foot in single support, shared by the CoM reference's
+    lateral position in double support).  ``K = τ_stall · (P/128) · 4096/(2π) / 885``
+    as in backends/pybullet.py; the real robot's servos have the same compliance, so
+    the same feed-forward serves hardware.
     """
 
     def __init__(self, spec: RobotSpec, kin: object, p_gain: float) -> None:
@@ -314,55 +315,33 @@ class SagCompensation:
         self.model = kin.model  # type: ignore[attr-defined]
         self.data = self.model.createData()
         self.mass = float(sum(i.mass for i in self.model.inertias))
-        self.legs: dict[str, list[tuple[int, int, int, float]]] = {}
-        axes = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
-        for side in SIDES:
-            rows = []
-            for i in spec.leg_indices(side):
-                j = spec.joints[i]
-                jid = self.model.getJointId(j.name)
-                ax = axes.get(self.model.joints[jid].shortname())
-                if ax is None:
-                    continue
-                m = spec.servo_models[j.servo_model]
-                k, _ = servo_gains(m.stall_torque, p_gain)
-                rows.append((i, jid, ax, k))
-            self.legs[side] = rows
-        self.ankle_height = spec.ik.ankle_height if spec.ik else 0.0
+        self.fext = pin.StdVec_Force()
+        for _ in range(self.model.njoints):
+            self.fext.append(pin.Force.Zero())
+        self.ankle_jid = {s: self.model.getJointId(spec.joints[spec.leg_indices(s)[-1]].name)
+                          for s in SIDES}
+        leg = [i for s in SIDES for i in spec.leg_indices(s)]
+        self.leg = np.array(leg, dtype=np.intp)
+        self.v_cols = np.asarray(kin.v_index, dtype=np.intp)[self.leg]  # type: ignore[attr-defined]
+        self.inv_k = np.array([
+            1.0 / servo_gains(spec.servo_models[spec.joints[i].servo_model].stall_torque,
+                              p_gain)[0] for i in leg])
+        self.qp = kin._q.copy()  # type: ignore[attr-defined]
+        self.q_index = kin.q_index  # type: ignore[attr-defined]
 
     def offsets(self, q: np.ndarray, pitch: float, load: dict[str, float]) -> np.ndarray:
         """Target offsets (rad, robot order) for pose ``q``, torso pitch, foot loads."""
         pin = self.pin
-        qp = self.kin._q.copy()  # type: ignore[attr-defined]
-        qp[self.kin.q_index] = q  # type: ignore[attr-defined]
-        # base orientation: torso pitched about y (quaternion x y z w in q[3:7])
+        qp = self.qp
+        qp[self.q_index] = q
         qp[:3] = 0.0
-        qp[3:7] = [0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2)]
-        pin.centerOfMass(self.model, self.data, qp, True)  # with subtree CoMs
-        out = np.zeros(len(q))
-        gz = -G
+        qp[3:7] = (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2))  # x y z w
         for side in SIDES:
-            rows = self.legs[side]
-            if not rows:
-                continue
-            ankle_jid = rows[-1][1]
-            a = self.data.oMi[ankle_jid].translation
-            cop = (a[0], a[1], a[2] - self.ankle_height)
-            fz = load[side] * self.mass * G
-            for i, jid, ax, k in rows:
-                o = self.data.oMi[jid]
-                pj = o.translation
-                axis = o.rotation[:, ax]
-                m = self.data.mass[jid]
-                c = o.rotation @ self.data.com[jid] + pj  # subtree CoM, joint frame -> world
-                # moments about the joint: gravity on the links below, ground reaction
-                gx, gy = (c[0] - pj[0]), (c[1] - pj[1])
-                rx, ry = (cop[0] - pj[0]), (cop[1] - pj[1])
-                # r x F with F = (0, 0, f): (r_y f, -r_x f, 0)
-                mx = gy * m * gz + ry * fz
-                my = -gx * m * gz - rx * fz
-                tau = -(mx * axis[0] + my * axis[1])
-                out[i] = tau / k
+            self.fext[self.ankle_jid[side]] = pin.Force(
+                np.array([0.0, 0.0, load[side] * self.mass * G]), np.zeros(3))
+        tau = pin.computeStaticTorque(self.model, self.data, qp, self.fext)
+        out = np.zeros(len(q))
+        out[self.leg] = tau[self.v_cols] * self.inv_k
         return out
 
 

@@ -129,8 +129,9 @@ class PybulletBackend(Backend):
 
     name: ClassVar[str] = "pybullet"
     description: ClassVar[str] = "pybullet physics, torque/speed-limited servo model, sim IMU"
+    model_label: ClassVar[str] = "pybullet rigid-body physics (MX servo model, armature)"
 
-    def __init__(self, gui: bool = False, physics_hz: float = 1000.0,
+    def __init__(self, gui: bool = False, physics_hz: float = 500.0,
                  solver_iterations: int = 50, imu_rate: float | None = None,
                  imu_model: str | None = None, p_gain: float = P_GAIN_DEFAULT,
                  d_gain: float = 0.0,
@@ -149,6 +150,8 @@ class PybulletBackend(Backend):
         self.robot: RobotSpec | None = None
         self._pushes: list[Push] = []
         self._imu_batch: tuple[ImuSample, ...] = ()
+        self._since_read: list[ImuSample] = []
+        self._burst: tuple[ImuSample, ...] = ()
 
     # ------------------------------------------------------------------ set-up
     def _connect(self) -> None:
@@ -229,6 +232,7 @@ class PybulletBackend(Backend):
             stall.append(m.stall_torque)
             w0.append(m.no_load_speed)
         self.kp, self.kd = np.array(kp), np.array(kd)
+        self._has_kd = bool(np.any(self.kd > 0))
         self.stall, self.w0 = np.array(stall), np.array(w0)
         self.duty_gain = self.kp / self.stall  # duty per radian of error
         self.lower, self.upper = robot.lower, robot.upper
@@ -257,22 +261,23 @@ class PybulletBackend(Backend):
         self.rng = np.random.default_rng(self.seed)
         self.noise = _noise_model(self.imu_model_opt or robot.imu_model, self.rng)
         rate = float(self.imu_rate_opt or (self.noise.sample_rate if self.noise else 1000.0))
+        if rate <= 0 or not math.isfinite(rate):
+            raise ParameterError(f"imu_rate = {rate} Hz; it must be > 0")
         self.imu_every = max(1, round(self.physics_hz / rate))
         self.imu_dt = self.imu_every * self.h
-        if self.noise is not None and abs(1.0 / self.imu_dt - self.noise.sample_rate) > 1e-6:
-            # white noise density is what a sensor fixes: σ scales with sqrt(rate)
-            s = math.sqrt((1.0 / self.imu_dt) / self.noise.sample_rate)
-            self._acc_sigma = np.array(self.noise.acc_noise) * s
-            self._gyro_sigma = np.array(self.noise.gyro_noise) * s
-        elif self.noise is not None:
+        if self.noise is not None:
+            # the finite difference averages over the sample period, so the bandwidth
+            # follows the rate: σ scales with sqrt(rate) at the sensor's noise density
+            self.noise = self.noise.at_rate(1.0 / self.imu_dt)
             self._acc_sigma = np.array(self.noise.acc_noise)
             self._gyro_sigma = np.array(self.noise.gyro_noise)
+            self._acc_bias = np.array(self.noise.acc_bias)
+            self._gyro_bias = np.array(self.noise.gyro_bias)
         ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
                             physicsClientId=cid)
         self._imu_v_prev = np.array(ls[6])
-        self._imu_buf_t: list[float] = []
-        self._imu_buf_acc: list[np.ndarray] = []
-        self._imu_buf_gyro: list[np.ndarray] = []
+        self._imu_raw: list[tuple] = []
+        self._since_read = []
         self._sample_imu()  # the first reading: still, reads gravity
         self._flush_imu()
         self.torque = np.zeros(n)
@@ -308,6 +313,8 @@ class PybulletBackend(Backend):
 
     def read(self) -> Observation:
         self._require()
+        self._burst = tuple(self._since_read)
+        self._since_read = []
         q = self.q
         if self.quantise:
             q = np.round(q * TICKS_PER_RAD) / TICKS_PER_RAD
@@ -315,8 +322,16 @@ class PybulletBackend(Backend):
         return Observation(self.t, q, self.dq.copy(), self._imu_batch[-1], truth)
 
     def imu_samples(self) -> tuple[ImuSample, ...]:
-        """Every IMU sample taken during the last control tick, oldest first."""
+        """The IMU samples of the last step(), oldest first (reset's one before any)."""
         return self._imu_batch
+
+    def imu_burst(self) -> tuple[ImuSample, ...]:
+        """IMU samples taken between the read() before the last one and the last one.
+
+        A loop that reads once per tick gets ``imu_rate · dt`` samples, the last being
+        ``read().imu``; a second read() without a step() in between gets none.
+        """
+        return self._burst
 
     def write(self, targets: JointTargets) -> None:
         robot = self._require()
@@ -327,58 +342,102 @@ class PybulletBackend(Backend):
         self.goal = np.clip(q, self.lower, self.upper)
 
     def servo_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """The torques the servo model gives at joint state (q, dq) for ``self.goal``."""
+        """The torques the servo model gives at joint state (q, dq) for ``self.goal``.
+
+        ``u = clip(K/τ_stall · (q* − q), ±1)``; ``τ = τ_stall (u − q̇/ω₀) − K_D q̇``,
+        clipped to ``±τ_stall · max(0, 1 − |q̇|/ω₀)``.
+        """
         u = np.clip(self.duty_gain * (self.goal - q), -1.0, 1.0)
         tau = self.stall * (u - dq / self.w0) - self.kd * dq
         lim = self.stall * np.maximum(0.0, 1.0 - np.abs(dq) / self.w0)
         return np.clip(tau, -lim, lim)
 
     def step(self) -> None:
+        """Advance one control period: ``substeps`` physics steps, the servo model and
+        the IMU evaluated at every one (allocation-light: this is the hot loop)."""
         self._require()
         p, cid, body, jidx = self.p, self.cid, self.body, self.jidx
         torque_mode = p.TORQUE_CONTROL
+        set_motors, sim_step, joint_states = (p.setJointMotorControlArray, p.stepSimulation,
+                                              p.getJointStates)
+        link_state, imu_link = p.getLinkState, self.imu_link
+        goal, dg, stall, w0, kd = self.goal, self.duty_gain, self.stall, self.w0, self.kd
+        n = len(jidx)
+        u, tau, lim, tmp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        q, dq = self.q, self.dq
+        imu_raw = self._imu_raw
         for _ in range(self.substeps):
-            tau = self.servo_torque(self.q, self.dq)
-            self.torque = tau
-            p.setJointMotorControlArray(body, jidx, torque_mode, forces=tau.tolist(),
-                                        physicsClientId=cid)
+            # servo model (see servo_torque), in place
+            np.subtract(goal, q, out=u)
+            u *= dg
+            np.clip(u, -1.0, 1.0, out=u)
+            np.divide(dq, w0, out=tmp)
+            np.subtract(u, tmp, out=tau)
+            tau *= stall
+            if self._has_kd:
+                tau -= kd * dq
+            np.abs(tmp, out=lim)
+            np.subtract(1.0, lim, out=lim)
+            np.maximum(lim, 0.0, out=lim)
+            lim *= stall
+            np.minimum(tau, lim, out=tau)
+            np.negative(lim, out=lim)
+            np.maximum(tau, lim, out=tau)
+            set_motors(body, jidx, torque_mode, forces=tau.tolist(), physicsClientId=cid)
             if self._pushes:
                 self._apply_pushes()
             if self._pile_drag > 0.0:
                 self._apply_pile_drag()
-            p.stepSimulation(physicsClientId=cid)
+            sim_step(physicsClientId=cid)
             self.nstep += 1
-            self.t = self.nstep * self.h
-            self._read_joints()
+            st = joint_states(body, jidx, physicsClientId=cid)
+            q = np.array([s[0] for s in st])
+            dq = np.array([s[1] for s in st])
             if self.nstep % self.imu_every == 0:
-                self._sample_imu()
+                ls = link_state(body, imu_link, computeLinkVelocity=1, physicsClientId=cid)
+                imu_raw.append((self.nstep * self.h, ls[5], ls[6], ls[7]))
+        self.t = self.nstep * self.h
+        self.q, self.dq, self.torque = q, dq, tau
         self._flush_imu()
 
     # ------------------------------------------------------------------ IMU
     def _sample_imu(self) -> None:
         ls = self.p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
                                  physicsClientId=self.cid)
-        v = np.array(ls[6])
-        a = (v - self._imu_v_prev) / self.imu_dt if self.nstep else np.zeros(3)
-        self._imu_v_prev = v
-        R = np.array(self.p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
-        self._imu_buf_t.append(self.t)
-        self._imu_buf_acc.append(R.T @ (a + np.array([0.0, 0.0, G])))
-        self._imu_buf_gyro.append(R.T @ np.array(ls[7]))
+        self._imu_raw.append((self.t, ls[5], ls[6], ls[7]))
 
     def _flush_imu(self) -> None:
-        if not self._imu_buf_t:
+        """Turn the raw link states of this tick into IMU samples (vectorised).
+
+        a_k = (v_k − v_{k−1}) / Δt_imu,  f_k = R_kᵀ (a_k − g),  ω_k = R_kᵀ ω_world,k
+        """
+        raw = self._imu_raw
+        if not raw:
             return
-        acc = np.array(self._imu_buf_acc)
-        gyro = np.array(self._imu_buf_gyro)
+        mat = self.p.getMatrixFromQuaternion
+        n = len(raw)
+        R = np.array([mat(r[1]) for r in raw]).reshape(n, 3, 3)  # body -> world
+        v = np.array([r[2] for r in raw])
+        w = np.array([r[3] for r in raw])
+        a = np.empty_like(v)
+        if self.nstep:
+            a[0] = v[0] - self._imu_v_prev
+            a[1:] = v[1:] - v[:-1]
+            a *= 1.0 / self.imu_dt
+        else:
+            a[:] = 0.0
+        self._imu_v_prev = v[-1]
+        a[:, 2] += G
+        acc = (a[:, None, :] @ R)[:, 0, :]  # Rᵀ a, row-wise
+        gyro = (w[:, None, :] @ R)[:, 0, :]
         if self.noise is not None:
-            acc = acc + np.array(self.noise.acc_bias) + \
-                self.rng.standard_normal(acc.shape) * self._acc_sigma
-            gyro = gyro + np.array(self.noise.gyro_bias) + \
-                self.rng.standard_normal(gyro.shape) * self._gyro_sigma
-        self._imu_batch = tuple(ImuSample(t, acc[i], gyro[i])
-                                for i, t in enumerate(self._imu_buf_t))
-        self._imu_buf_t, self._imu_buf_acc, self._imu_buf_gyro = [], [], []
+            noise = self.rng.standard_normal((2, n, 3))
+            acc += self._acc_bias + noise[0] * self._acc_sigma
+            gyro += self._gyro_bias + noise[1] * self._gyro_sigma
+        t = [r[0] for r in raw]
+        self._imu_batch = tuple(ImuSample(ti, acc[i], gyro[i]) for i, ti in enumerate(t))
+        self._since_read.extend(self._imu_batch)
+        self._imu_raw = []
 
     @property
     def imu_bias(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,244 @@
+"""The pybullet backend: servo model, IMU, sim truth, pushes, falls, and the CI walk."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pybullet")
+
+from polaris_cli.backends.base import Pushable  # noqa: E402
+from polaris_cli.backends.pybullet import (  # noqa: E402
+    P_GAIN_DEFAULT,
+    TICKS_PER_RAD,
+    PybulletBackend,
+    servo_gains,
+)
+from polaris_cli.control import ControlLoop, WalkJudge, tilt_of  # noqa: E402
+from polaris_cli.errors import DeviceError, ParameterError  # noqa: E402
+from polaris_cli.gait import SingleStepEngine  # noqa: E402
+from polaris_cli.lipm import convex_hull, signed_distance  # noqa: E402
+from polaris_cli.surfaces import load_surface  # noqa: E402
+from polaris_cli.types import JointTargets, Push  # noqa: E402
+
+
+def _standing(spec, surface="concrete", seed=0, seconds=1.0, **kw):
+    be = PybulletBackend(**kw)
+    be.reset(spec, load_surface(surface), seed)
+    gait = SingleStepEngine(spec)
+    gait.walking = False
+    loop = ControlLoop(be, spec, gait)
+    loop.run(seconds)
+    return be, loop
+
+
+def _walk(spec, seconds, surface="concrete", **params):
+    be = PybulletBackend()
+    be.reset(spec, load_surface(surface), 0)
+    gait = SingleStepEngine(spec, default=replace(spec.walk, **params))
+    judge = WalkJudge(spec.fall_tilt)
+    loop = ControlLoop(be, spec, gait, judges=[judge])
+    loop.run(seconds, stop_on_fall=True, fallen=lambda: judge.fell)
+    be.close()
+    return judge.summary(), gait
+
+
+# ----------------------------------------------------------------------- servo model
+
+
+def test_servo_gains_follow_the_mx_control_table():
+    # KPP = P/128 PWM per pulse, 885 = 100 % duty: stiffness = stall * KPP * ticks/rad / 885
+    kp, kd = servo_gains(10.0, 850.0)
+    assert kp == pytest.approx(10.0 * 850 / 128 * TICKS_PER_RAD / 885, rel=1e-12)
+    assert kp == pytest.approx(48.9, abs=0.1)
+    assert kd == 0.0
+    assert P_GAIN_DEFAULT == 850.0
+
+
+def test_servo_torque_stays_inside_the_torque_speed_line(polaris_spec):
+    be = PybulletBackend()
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        be.goal = rng.uniform(-3, 3, polaris_spec.dof)
+        q = rng.uniform(-3, 3, polaris_spec.dof)
+        dq = rng.uniform(-12, 12, polaris_spec.dof)
+        tau = be.servo_torque(q, dq)
+        lim = be.stall * np.maximum(0.0, 1.0 - np.abs(dq) / be.w0)
+        assert np.all(np.abs(tau) <= lim + 1e-12)
+    # at rest with a large error it gives its stall torque, at no-load speed nothing
+    be.goal = np.full(polaris_spec.dof, 1.0)
+    tau = be.servo_torque(np.zeros(polaris_spec.dof), np.zeros(polaris_spec.dof))
+    np.testing.assert_allclose(tau, be.stall)
+    assert np.all(be.servo_torque(np.zeros(polaris_spec.dof), be.w0 * 1.0) == 0.0)
+    be.close()
+
+
+def test_servo_speed_is_limited_by_the_no_load_speed(polaris_spec):
+    # a free arm joint asked to move far never exceeds its servo's no-load speed
+    be = PybulletBackend()
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    i = polaris_spec.index("left_shoulder_pitch")
+    goal = be.q.copy()
+    goal[i] = -2.5
+    top = 0.0
+    for _ in range(60):
+        be.write(JointTargets(goal))
+        be.step()
+        top = max(top, abs(be.dq[i]))
+    w0 = polaris_spec.servo_models["MX-64"].no_load_speed
+    assert 0.5 * w0 < top <= w0 * 1.01
+    be.close()
+
+
+# ----------------------------------------------------------------------- standing
+
+
+def test_standing_com_inside_support_polygon_and_imu_reads_gravity(polaris_spec):
+    be, loop = _standing(polaris_spec, seconds=1.0)
+    f = polaris_spec.foot
+    corners = np.array([[f.toe, f.width / 2], [f.toe, -f.width / 2],
+                        [-f.heel, -f.width / 2], [-f.heel, f.width / 2]])
+    acc = []
+    margin = []
+    for _ in range(100):
+        obs = loop.tick()
+        soles = be.sole_positions()
+        poly = convex_hull(np.vstack([corners + s[:2] for s in soles]))
+        margin.append(signed_distance(obs.truth.com[:2], poly))
+        acc += [s.acc for s in be.imu_burst()]
+    assert obs.truth.foot_contacts == (True, True) and not obs.truth.other_contact
+    # lipm.signed_distance is negative inside: the CoM stays > 3 cm inside the two feet
+    assert max(margin) < -0.03
+    bias, _ = be.imu_bias
+    g = np.linalg.norm(np.mean(acc, axis=0) - bias)
+    assert abs(g - 9.81) < 0.05
+    assert not be.fallen()
+    be.close()
+
+
+@pytest.mark.parametrize("model", ["phidget_spatial_precision", "mpu6050"])
+def test_imu_noise_models_are_seeded(polaris_spec, model):
+    def samples(seed):
+        be, loop = _standing(polaris_spec, seconds=0.05, seed=seed, imu_model=model)
+        out = np.array([s.acc for s in be.imu_samples()])
+        bias = be.imu_bias
+        be.close()
+        return out, bias
+
+    a1, b1 = samples(7)
+    a2, b2 = samples(7)
+    a3, b3 = samples(8)
+    np.testing.assert_array_equal(a1, a2)
+    np.testing.assert_array_equal(b1[0], b2[0])
+    assert not np.array_equal(b1[0], b3[0])
+
+
+def test_imu_rate_gives_several_samples_per_tick(polaris_spec):
+    be = PybulletBackend(physics_hz=1000, imu_rate=1000)
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    be.read()
+    be.step()
+    be.read()
+    burst = be.imu_burst()
+    assert len(burst) == 10
+    assert np.all(np.diff([s.t for s in burst]) > 0)
+    assert burst[-1].t == pytest.approx(be.t)
+    be.close()
+
+
+# ----------------------------------------------------------------------- truth, pushes
+
+
+def test_push_moves_the_torso_in_the_push_direction(polaris_spec):
+    be, loop = _standing(polaris_spec, seconds=0.5, imu_model="ideal")
+    assert isinstance(be, Pushable)
+    t0 = be.t
+    be.apply_push(Push(angle_deg=90.0, force=27.0, duration=0.1, t_start=t0))  # hit right
+    ay = []
+    for _ in range(10):
+        loop.tick()
+        ay += [s.acc[1] for s in be.imu_burst()]
+    v = be.truth().base_lin_vel
+    assert v[1] > 0.05  # pushed to the left (+y)
+    assert abs(v[1]) > 3 * abs(v[0])
+    # the accelerometer saw it: specific force along +y, of the order of F/m = 3.9 m/s^2
+    assert max(ay) > 1.0
+    be.close()
+
+
+def test_a_strong_push_is_a_fall_in_sim_truth(polaris_spec):
+    be, loop = _standing(polaris_spec, seconds=0.3)
+    be.apply_push(Push(angle_deg=180.0, force=150.0, duration=0.2, t_start=be.t))
+    judge = WalkJudge(polaris_spec.fall_tilt)
+    loop.judges = [judge]
+    loop.run(3.0, stop_on_fall=True, fallen=lambda: judge.fell)
+    assert judge.fell and be.fallen()
+    tr = be.truth()
+    assert tr.other_contact or tilt_of(tr.base_quat) > polaris_spec.fall_tilt
+    assert tr.base_lin_vel is not None
+    be.close()
+
+
+def test_misuse_is_a_clear_error(polaris_spec):
+    be = PybulletBackend()
+    with pytest.raises(DeviceError):
+        be.read()
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    with pytest.raises(ParameterError):
+        be.write(JointTargets(np.zeros(3)))
+    with pytest.raises(ParameterError):
+        be.apply_push(Push(0.0, 10.0, duration=0.0))
+    with pytest.raises(ParameterError):
+        PybulletBackend(physics_hz=0)
+    be.close()
+
+
+def test_targets_are_clamped_to_joint_limits(polaris_spec):
+    be = PybulletBackend()
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    be.write(JointTargets(np.full(polaris_spec.dof, 100.0)))
+    np.testing.assert_array_equal(be.goal, polaris_spec.upper)
+    be.close()
+
+
+# ----------------------------------------------------------------------- the CI walk
+
+
+def test_ci_walk_five_seconds_forward_no_fall(polaris_spec):
+    res, gait = _walk(polaris_spec, 5.0, step_x=0.03)
+    assert not res["fell"]
+    assert res["forward_m"] > 0.15  # 15 steps of 3 cm, minus the start-up
+    assert abs(res["left_m"]) < 0.1
+    assert res["torso_tilt_max_deg"] < 15
+    assert gait.steps_taken >= 15
+
+
+# ----------------------------------------------------------------------- acceptance (slow)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surface", ["concrete", "carpet", "turf"])
+def test_walk_in_place_sixty_seconds(polaris_spec, surface):
+    res, _ = _walk(polaris_spec, 60.0, surface=surface)
+    assert not res["fell"], res
+
+
+@pytest.mark.slow
+def test_walk_forward_two_metres_on_concrete(polaris_spec):
+    res, _ = _walk(polaris_spec, 40.0, step_x=0.03)
+    assert not res["fell"] and res["forward_m"] >= 2.0, res
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("params,axis,sign", [({"step_y": 0.03}, "left_m", 1),
+                                              ({"step_y": -0.03}, "left_m", -1),
+                                              ({"step_x": -0.03}, "forward_m", -1)])
+def test_walk_sideways_and_backwards(polaris_spec, params, axis, sign):
+    res, _ = _walk(polaris_spec, 20.0, **params)
+    assert not res["fell"], res
+    assert sign * res[axis] > 0.3, res
+    assert math.isfinite(res["foot_slip_m"])
