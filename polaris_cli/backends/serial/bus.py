@@ -287,10 +287,13 @@ class DynamixelBus:
         models = self.broadcast_ping() if len(wanted) > 40 else None
         if models is None:
             models = {}
+            tries = 2 if len(wanted) <= 40 else 1  # a lost reply must not lose a servo
             for i in sorted(wanted):
-                m = self.ping(i)
-                if m is not None:
-                    models[i] = m
+                for _ in range(tries):
+                    m = self.ping(i)
+                    if m is not None:
+                        models[i] = m
+                        break
         for i, number in sorted(models.items()):
             if i not in wanted:
                 continue
