@@ -1,0 +1,165 @@
+"""Walking engines: validation, footholds, step queue and StepPlan, LIPM CoM, swing, stride."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from polaris_cli.errors import ParameterError
+from polaris_cli.gait import (
+    SingleStepEngine,
+    StrideEngine,
+    StrideParams,
+    _lipm_between,
+)
+from polaris_cli.lipm import lipm_state, omega
+from polaris_cli.types import StepPlan, WalkParams
+
+DT = 0.01
+
+
+@pytest.fixture
+def engine(polaris_spec, polaris_kin):
+    return SingleStepEngine(polaris_spec, kinematics=polaris_kin)
+
+
+def _run_steps(eng, n):
+    """Tick until ``n`` more steps have finished; the swing sides in order."""
+    sides = []
+    start = eng.steps_taken
+    while eng.steps_taken < start + n:
+        eng.tick(DT)
+        if eng.step is not None and (not sides or sides[-1][1] != eng.step.t0):
+            sides.append((eng.step.swing, eng.step.t0))
+    return [s for s, _ in sides]
+
+
+def test_out_of_range_parameters_are_clear_errors(polaris_spec, engine):
+    with pytest.raises(ParameterError, match="step_x"):
+        engine.push(replace(polaris_spec.walk, step_x=0.07))
+    with pytest.raises(ParameterError, match="hip_pitch"):
+        engine.set_default(replace(polaris_spec.walk, hip_pitch=math.radians(20)))
+    with pytest.raises(ParameterError, match="step_pace"):
+        engine.set_plan(StepPlan((replace(polaris_spec.walk, step_pace=0.1),)))
+    with pytest.raises(ParameterError):
+        SingleStepEngine(polaris_spec, default=WalkParams(z_offset=0.30))
+    with pytest.raises(ParameterError):
+        engine.set_plan(StepPlan((polaris_spec.walk,), first_foot="middle"))
+
+
+def test_first_targets_are_the_home_stance(polaris_spec, engine):
+    engine.walking = False
+    q = engine.tick(DT)
+    assert np.max(np.abs(q - polaris_spec.home_q)) < math.radians(8)  # sag offsets incl.
+    np.testing.assert_allclose(engine.q_ik[:12], engine.q_ik[:12])
+    legs = polaris_spec.leg_indices("left") + polaris_spec.leg_indices("right")
+    # the pose without the sag feed-forward is the IK of the stance: within 2 deg of home
+    assert np.max(np.abs(engine.q_ik[legs] - polaris_spec.home_q[legs])) < math.radians(2)
+
+
+def test_feet_alternate_and_walk_forward(polaris_spec, engine):
+    engine.set_default(replace(polaris_spec.walk, step_x=0.03))
+    sides = _run_steps(engine, 6)
+    assert sides[:6] == ["left", "right"] * 3
+    # 6 steps of 3 cm done and the 7th begun: the walk centre is 21 cm on; the feet
+    # landed at the centre of their own step, y_offset either side
+    assert engine.centre[0] == pytest.approx(0.21)
+    assert engine.feet["left"][0] == pytest.approx(0.15)
+    assert engine.feet["right"][0] == pytest.approx(0.18)
+    assert engine.feet["left"][1] - engine.feet["right"][1] == pytest.approx(0.11)
+
+
+def test_sideways_steps_never_cross_the_feet(polaris_spec, engine):
+    engine.set_default(replace(polaris_spec.walk, step_y=-0.04))  # to the right
+    _run_steps(engine, 8)
+    gap = engine.feet["left"][1] - engine.feet["right"][1]
+    assert gap >= polaris_spec.foot.width - 1e-9
+    assert engine.clamped_steps > 0
+    assert engine.centre[1] < -0.1
+
+
+def test_step_plan_replaces_the_queue_and_picks_the_foot(polaris_spec, engine):
+    engine.extend([polaris_spec.walk] * 5)
+    big = replace(polaris_spec.walk, step_y=-0.02, step_pace=0.25)
+    _run_steps(engine, 1)  # the left foot stepped; the right would be next
+    engine.set_plan(StepPlan((big, polaris_spec.walk), first_foot="left"))
+    assert len(engine.queue) == 2
+    _run_steps(engine, 1)
+    assert engine.step is not None
+    done = []
+    while len(done) < 2:
+        st = engine.step
+        engine.tick(DT)
+        if engine.step is not st and st is not None:
+            done.append((st.swing, st.params))
+    assert done[0] == ("left", big)  # the plan's foot, the plan's parameters
+    assert done[1][0] == "right"
+    assert not engine.queue  # then the default walk goes on
+    assert engine.step.params == engine.default
+
+
+def test_swing_foot_lifts_to_step_height(polaris_spec, polaris_kin):
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin, sag_compensation=None)
+    eng.set_default(replace(polaris_spec.walk, step_height=0.05))
+    lift = []
+    for _ in range(int(2 * polaris_spec.walk.step_pace / DT)):
+        eng.tick(DT)
+        polaris_kin.fk_com_fast(eng.q)
+        left, right = (np.array(v) for v in polaris_kin.sole_positions_fast())
+        lift.append(abs(left[2] - right[2]))
+    assert max(lift) == pytest.approx(0.05, abs=0.003)
+
+
+def test_lipm_com_sway_stays_between_the_feet(polaris_spec, engine):
+    ys = []
+    for _ in range(int(4 * polaris_spec.walk.step_pace / DT)):
+        engine.tick(DT)
+        ys.append(engine.com_ref[1])
+    ys = np.array(ys)
+    assert ys.max() > 0.005 and ys.min() < -0.005  # it sways toward each stance foot
+    assert np.all(np.abs(ys) < polaris_spec.walk.y_offset)  # never past the ankle
+    assert np.max(np.abs(np.diff(ys))) < 0.004  # continuous at 100 Hz
+
+
+def test_lipm_between_is_the_closed_form():
+    w = omega(0.42)
+    x0, x1, T = -0.01, 0.012, 0.26
+    assert _lipm_between(x0, x1, w, T, 0.0) == pytest.approx(x0)
+    assert _lipm_between(x0, x1, w, T, T) == pytest.approx(x1)
+    v0 = w * (x1 - x0 * math.cosh(w * T)) / math.sinh(w * T)
+    for t in (0.05, 0.13, 0.2):
+        assert _lipm_between(x0, x1, w, T, t) == pytest.approx(lipm_state(x0, v0, w, t)[0])
+
+
+def test_sag_feed_forward_bends_less_under_load(polaris_spec, engine):
+    k = polaris_spec.index("left_knee")
+    both = engine.sag.offsets(polaris_spec.home_q, 0.0, {"left": 0.5, "right": 0.5})
+    one = engine.sag.offsets(polaris_spec.home_q, 0.0, {"left": 1.0, "right": 0.0})
+    assert both[k] < 0  # the knee sags into more bend: aim less bent
+    assert one[k] < both[k]  # single support: twice the load
+    arms = [polaris_spec.index("left_elbow")]
+    assert one[arms] == 0.0
+
+
+def test_stride_engine_table_3_3(polaris_spec):
+    st = StrideEngine(polaris_spec)
+    s = StrideParams(torso_tilt=math.radians(5), hip_height=0.31, step_length=0.02,
+                     step_height=0.04, frequency=1 / 0.65)
+    p = st.to_walk_params(s)
+    assert p.step_pace == pytest.approx(0.325)  # T = 650,000 us is two steps
+    assert p.step_x == 0.02 and p.step_height == 0.04
+    assert p.hip_pitch == pytest.approx(math.radians(5))
+    d = polaris_spec.ik
+    assert p.z_offset == pytest.approx(0.31 + d.thdz + d.hthfz)
+    st.set_stride(s)
+    for _ in range(70):
+        q = st.tick(DT)
+    assert np.all(np.isfinite(q))
+    assert st.engine.steps_taken >= 2
+    with pytest.raises(ParameterError):
+        st.to_walk_params(replace(s, frequency=0.0))
+    with pytest.raises(ParameterError):
+        st.to_walk_params(replace(s, frequency=10.0))  # 50 ms steps: out of range
