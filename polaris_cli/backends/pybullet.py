@@ -390,9 +390,8 @@ class PybulletBackend(Backend):
                 self._apply_pile_drag()
             sim_step(physicsClientId=cid)
             self.nstep += 1
-            st = joint_states(body, jidx, physicsClientId=cid)
-            q = np.array([s[0] for s in st])
-            dq = np.array([s[1] for s in st])
+            qd = np.array([s[:2] for s in joint_states(body, jidx, physicsClientId=cid)])
+            q, dq = qd[:, 0], qd[:, 1]
             if self.nstep % self.imu_every == 0:
                 ls = link_state(body, imu_link, computeLinkVelocity=1, physicsClientId=cid)
                 imu_raw.append((self.nstep * self.h, ls[5], ls[6], ls[7]))
