@@ -120,8 +120,13 @@ _FALL_H = 1e-3
 
 
 def _hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Counter-clockwise convex hull (Andrew's monotone chain) of a few 2-D points."""
-    pts = sorted(set(points))
+    """Counter-clockwise convex hull (Andrew's monotone chain) of a few 2-D points.
+
+    Points are snapped to a 1 nm grid and collinear points dropped with an exact test:
+    an absolute tolerance on the cross product would drop a real corner when two
+    corners differ by float noise (1e-17 m) in x, as side-by-side soles from FK do.
+    """
+    pts = sorted({(round(x, 9), round(y, 9)) for x, y in points})
     if len(pts) <= 2:
         return pts
 
@@ -130,12 +135,12 @@ def _hull(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
     lower: list[tuple[float, float]] = []
     for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 1e-15:
+        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0.0:
             lower.pop()
         lower.append(p)
     upper: list[tuple[float, float]] = []
     for p in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 1e-15:
+        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0.0:
             upper.pop()
         upper.append(p)
     return lower[:-1] + upper[:-1]
@@ -386,18 +391,24 @@ class FakeBackend(Backend):
         """Which feet touch; latch the world place of each foot that comes down."""
         (lx, ly, lz), (rx, ry, rz) = self._soles
         zmin = lz if lz < rz else rz
-        tol = self.contact_tol
-        now = (lz - zmin <= tol, rz - zmin <= tol)
         was = self._contact
+        # hysteresis: down within contact_tol of the lowest sole, up beyond twice that
+        tl = self.contact_tol * (2.0 if was[0] else 1.0)
+        tr = self.contact_tol * (2.0 if was[1] else 1.0)
+        now = (lz - zmin <= tl, rz - zmin <= tr)
         if now[0] == was[0] and now[1] == was[1]:
             return
-        bx, by = self._x - self._ct[0], self._y - self._ct[1]
+        # a landing foot goes where the legs put it relative to the feet that were down
+        if was[0] or was[1]:
+            tx, ty = self._anchor(was)
+        else:  # reset: the torso origin starts above the world origin
+            tx, ty = self._x - self._ct[0], self._y - self._ct[1]
         yaws = None
         for i, (sx, sy) in enumerate(((lx, ly), (rx, ry))):
             if now[i] and not was[i]:
                 if yaws is None:
                     yaws = self._sole_yaws()
-                self._feet[i] = (bx + sx, by + sy, yaws[i])
+                self._feet[i] = (tx + sx, ty + sy, yaws[i])
                 if self.n_tick > 0:
                     self.touchdowns += 1
                     self._out_ticks = 0  # a new support: a new chance to capture
@@ -411,18 +422,24 @@ class FakeBackend(Backend):
         self._poly = _hull(pts)
         self._edges = _edges(self._poly)
 
-    def _reference(self) -> tuple[float, float]:
-        """Where the joints put the CoM, given the latched feet (world x y)."""
+    def _anchor(self, feet: tuple[bool, bool] | list[bool]) -> tuple[float, float]:
+        """Torso origin (world x y) as the legs place it over the latched ``feet``: the
+        mean over them of (foot world position − its sole offset in the torso frame)."""
         sx = sy = 0.0
         n = 0
         for i in (0, 1):
-            if self._contact[i]:
+            if feet[i]:
                 fx, fy, _ = self._feet[i]
                 s = self._soles[i]
                 sx += fx - s[0]
                 sy += fy - s[1]
                 n += 1
-        return sx / n + self._ct[0], sy / n + self._ct[1]
+        return sx / n, sy / n
+
+    def _reference(self) -> tuple[float, float]:
+        """Where the joints put the CoM, given the latched feet (world x y)."""
+        tx, ty = self._anchor(self._contact)
+        return tx + self._ct[0], ty + self._ct[1]
 
     def _base_now(self) -> tuple[float, float, float]:
         """Torso origin in the world (upright): LIPM CoM minus the kinematic CoM."""
@@ -611,11 +628,18 @@ class FakeBackend(Backend):
                 vz * c + cz * s + az * dot)
 
     def _fall_state(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        """CoM position and velocity (world) for the current tilt and tilt rate."""
-        r = self._rotate(self._fall_r0, self._tilt)
+        """CoM position and velocity (world) for the current tilt and tilt rate.
+
+        The CoM turns with the body about the edge until it reaches the ground (its
+        angle from the vertical φ0 + tilt = 90°); the rest of the turn to a flat torso
+        happens about the CoM.
+        """
+        cap = 0.5 * math.pi - self._fall_phi0
+        turn = self._tilt if self._tilt < cap else cap
+        wr = self._tilt_rate if self._tilt < cap else 0.0
+        r = self._rotate(self._fall_r0, turn)
         ex, ey, ez = self._fall_pivot
         ax, ay, az = self._axis
-        wr = self._tilt_rate
         vel = (wr * (ay * r[2] - az * r[1]), wr * (az * r[0] - ax * r[2]),
                wr * (ax * r[1] - ay * r[0]))
         return (ex + r[0], ey + r[1], ez + r[2]), vel
@@ -633,21 +657,17 @@ class FakeBackend(Backend):
             for _ in range(m):
                 if self._lying:
                     break
-                # rigid tipping about the edge; keep it going over once it has fallen
-                acc = k * max(math.sin(self._tilt + phi0), 0.05)
-                self._tilt_rate += hh * acc
+                phi = self._tilt + phi0
+                if phi < end:  # rigid tipping about the edge; it keeps going over
+                    self._tilt_rate += hh * k * max(math.sin(phi), 0.05)
                 self._tilt += hh * self._tilt_rate
-                if self._tilt >= end or self._tilt + phi0 >= end:
-                    self._tilt = min(self._tilt, end)
-                    self._tilt_rate = 0.0
-                    self._lying = True
+                if self._tilt >= end:
+                    self._tilt, self._tilt_rate, self._lying = end, 0.0, True
             self._fall_com, self._fall_vel = self._fall_state()
-            a_w = tuple((self._fall_vel[j] - v_start[j]) / h for j in range(3))
             out[0][i] = t0 + (i + 1) * h
             for j in range(3):
-                out[1 + j][i] = a_w[j]
-            for j, g in enumerate(self._tilt_rate * a for a in self._axis):
-                out[4 + j][i] = g
+                out[1 + j][i] = (self._fall_vel[j] - v_start[j]) / h
+                out[4 + j][i] = self._tilt_rate * self._axis[j]
         self._emit_imu(out[0], out[1], out[2], out[3], out[4], out[5], out[6], self._tilt)
         self._x, self._y = self._fall_com[0], self._fall_com[1]
         self._vx, self._vy = self._fall_vel[0], self._fall_vel[1]
@@ -737,11 +757,15 @@ class FakeBackend(Backend):
     def sole_positions(self) -> np.ndarray:
         """(2, 3) world positions of the left and right sole frames.
 
-        A foot on the ground reports its latched x, y (fake feet never slip).
+        A foot on the ground reports its latched x, y (fake feet never slip); a lifted
+        foot is where the legs put it relative to the feet on the ground (where it
+        would land), not relative to the LIPM-displaced torso.
         """
         self._require()
         out = np.empty((2, 3))
         b = self._base
+        if not self.fallen:
+            tx, ty = self._anchor(self._contact)
         for i in (0, 1):
             s = self._soles[i]
             if self.fallen:
@@ -751,7 +775,7 @@ class FakeBackend(Backend):
                 fx, fy, _ = self._feet[i]
                 out[i] = (fx, fy, b[2] + s[2])
             else:
-                out[i] = (b[0] + s[0], b[1] + s[1], b[2] + s[2])
+                out[i] = (tx + s[0], ty + s[1], b[2] + s[2])
         return out
 
     @property
