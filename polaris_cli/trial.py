@@ -1,0 +1,181 @@
+"""One push trial, judged: walk two steps, push, detect, react, recover (or fall).
+
+Protocol (thesis section 4): the robot walks in place with its ``[walk]`` parameters;
+after two steps it is hit (or, with ``push_phase``, at that fraction of the next
+two-step cycle, for pushes at a random gait phase).  Each control tick the push
+detector reads the IMU samples of that tick; the strategy sees the first push event
+(and only the observation without sim truth) and may answer with a step plan, which
+the walking engine starts at the next step boundary.
+
+Judging uses sim truth only: the robot *fell* if a body other than the feet touched
+the ground, or the torso tilted beyond the robot's ``[fall] tilt_deg``, within
+``window`` seconds (default 3 s) after the push started.  *Success*, as in the
+thesis, means it did not fall and took its recovery action; a strategy that never
+acts (``uses_imu = False``, base case 1) succeeds by not falling.  Both ``survived``
+and ``acted`` are recorded, so either definition can be tabulated.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from polaris_cli.experiment import TrialResult, TrialSpec
+from polaris_cli.strategy import Strategy
+from polaris_cli.types import Observation, Push, PushEvent, StepPlan
+
+#: seconds after the push in which a fall counts against the strategy
+WINDOW = 3.0
+#: the thesis's Δt of the pendulum force model
+PUSH_DURATION = 0.1
+
+
+def make_push(spec: TrialSpec, t_start: float) -> Push:
+    """The spec's push: pendulum force model from a distance, or a given impulse."""
+    from polaris_cli.push import make_push as pendulum_push
+    from polaris_cli.push import parse_direction
+
+    angle = parse_direction(spec.direction)
+    if spec.impulse_ns is not None:
+        if not (math.isfinite(spec.impulse_ns) and spec.impulse_ns >= 0):
+            from polaris_cli.errors import ParameterError
+
+            raise ParameterError(f"impulse {spec.impulse_ns} N·s must be >= 0")
+        return Push(angle, spec.impulse_ns / PUSH_DURATION, PUSH_DURATION, t_start)
+    assert spec.distance_m is not None
+    return pendulum_push(angle, spec.distance_m, t_start)
+
+
+def make_strategy(name: str, policy: str | None = None) -> Strategy:
+    """A strategy instance from the registry; learned ones take their policy file."""
+    from polaris_cli.plugins import get_registry
+
+    cls = get_registry().get("strategy", name)
+    if policy is not None:
+        return cls(policy)
+    return cls()
+
+
+def make_backend(name: str, options: dict[str, Any], gui: bool = False) -> Any:
+    """A backend instance from the registry with the options it understands."""
+    from polaris_cli.plugins import get_registry
+
+    cls = get_registry().get("backend", name)
+    kw: dict[str, Any] = {k: v for k, v in options.items() if k in BACKEND_OPTIONS}
+    if gui:
+        kw["gui"] = True
+    return cls(**kw)
+
+
+#: TrialSpec options passed to the backend constructor
+BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz")
+
+
+@dataclass
+class _Reactor:
+    """The tick hook: detector over the tick's IMU samples, then the strategy."""
+
+    detector: Any
+    strategy: Strategy
+    backend: Any
+    t_push: float
+    timeline: list[tuple[float, str]] = field(default_factory=list)
+    first: PushEvent | None = None
+    plan: StepPlan | None = None
+    plan_t: float | None = None
+
+    def __call__(self, obs: Observation) -> StepPlan | None:
+        if not self.strategy.uses_imu:
+            return None
+        burst = getattr(self.backend, "imu_burst", None)
+        samples = burst() if burst is not None else ()
+        if not samples:
+            samples = (obs.imu,)
+        for s in samples:
+            ev = self.detector.update(s)
+            if ev is None or self.first is not None:
+                continue
+            self.first = ev
+            self.timeline.append((ev.t, f"detected {ev.state.name} "
+                                        f"({ev.magnitude:.2f}, {ev.angle_deg:.0f}°)"))
+            plan = self.strategy.react(ev, obs)
+            if plan is not None:
+                self.plan, self.plan_t = plan, obs.t
+                self.timeline.append((obs.t, f"plan: {plan.note or 'steps'}, first foot "
+                                             f"{plan.first_foot}, {len(plan.steps)} step(s)"))
+                return plan
+        return None
+
+
+def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
+              window: float = WINDOW) -> TrialResult:
+    """Run one push trial and judge it from sim truth."""
+    from polaris_cli.control import ControlLoop, WalkJudge
+    from polaris_cli.gait import SingleStepEngine
+    from polaris_cli.imu import ImuCalibration, make_detector
+    from polaris_cli.robot import load_robot
+    from polaris_cli.surfaces import load_surface
+
+    robot = load_robot(spec.robot)
+    surface = load_surface(spec.surface)
+    options = dict(spec.options)
+    strategy = make_strategy(spec.strategy, spec.policy)
+    strategy.reset(robot, spec.seed)
+    cal_path = options.get("calibration")
+    cal = ImuCalibration.load(cal_path) if cal_path else None
+    detector = make_detector(options.get("detector", "accel"), cal)
+    be = make_backend(spec.backend, options, gui)
+    rec = None
+    if video is not None:
+        from polaris_cli.video import VideoRecorder
+
+        rec = VideoRecorder(video)
+    try:
+        be.reset(robot, surface, spec.seed)
+        gait = SingleStepEngine(robot)
+        cycle = 2 * robot.walk.step_pace
+        phase = 0.0 if spec.push_phase is None else float(spec.push_phase) % 1.0
+        t_push = cycle * (1.0 + phase)
+        push = make_push(spec, t_push)
+        be.apply_push(push)
+        reactor = _Reactor(detector, strategy, be, t_push)
+        judge = WalkJudge(robot.fall_tilt)
+        loop = ControlLoop(be, robot, gait, hooks=[reactor], judges=[judge],
+                           on_tick=(lambda _o: rec.capture(be)) if rec else None)
+        steps_at_plan: int | None = None
+        n = round((t_push + window) / be.dt)
+        for _ in range(n):
+            loop.tick()
+            if reactor.plan is not None and steps_at_plan is None:
+                steps_at_plan = gait.steps_taken
+            if judge.fell:
+                break
+        written = rec.close() if rec is not None else None
+    finally:
+        be.close()
+    fell_at = None if judge.fell_at is None else judge.fell_at - t_push
+    survived = not judge.fell
+    # acted: a plan came and the engine started at least one of its steps
+    acted = reactor.plan is not None and steps_at_plan is not None and (
+        gait.steps_taken > steps_at_plan or gait.step is not None)
+    success = survived and (acted or not strategy.uses_imu)
+    timeline = [(t_push, f"push {push.force:.1f} N for {push.duration:.2f} s on the "
+                         f"{spec.direction} ({push.angle_deg:.0f}°)")]
+    timeline += reactor.timeline
+    timeline.append((judge.fell_at, "fell") if judge.fell else
+                    (t_push + window, "survived"))
+    if written:
+        timeline.append((t_push + window, f"video {written}"))
+    ev = reactor.first
+    plan = reactor.plan
+    return TrialResult(
+        spec=spec, success=success, survived=survived, acted=acted, fell_at=fell_at,
+        detected=ev.state.name if ev else None,
+        detect_latency=(ev.t - t_push) if ev else None,
+        impulse_ns=push.impulse, force_n=push.force, angle_deg=push.angle_deg,
+        model_label=getattr(be, "model_label", spec.backend),
+        plan=tuple({k: getattr(p, k) for k in p.names()} for p in plan.steps) if plan else (),
+        timeline=tuple(sorted(timeline, key=lambda e: e[0])),
+    )
