@@ -8,12 +8,13 @@ A surface file looks like ``polaris_cli/data/surfaces/turf.toml``::
     lateral_friction = 0.9          # Coulomb coefficient, sole rubber on the surface
     rolling_friction = 0.002        # m (pybullet's rolling resistance)
     spinning_friction = 0.002       # m
-    contact_stiffness_n_per_m = 2.0e4   # per contact point; omit or 0 = rigid
-    contact_damping_ns_per_m = 600.0
+    contact_stiffness_n_per_m = 8.0e3   # per contact point; omit both = rigid
+    contact_damping_ns_per_m = 400.0
     restitution = 0.0
 
     [extra]                         # optional numbers, kept in Surface.extra
-    pile_depth_m = 0.045
+    pile_depth_m = 0.045            # with pile_drag_ns_per_m: a deep surface
+    pile_drag_ns_per_m = 10.0
 
 ``load_surface(ref)`` resolves, in order: a path to a ``.toml`` file, a name a plugin
 registered (``registry.add_surface(name, path)``), a built-in name (concrete, carpet,
@@ -24,18 +25,28 @@ How the numbers act in pybullet (``apply_surface``): friction, stiffness and dam
 are set on the ground *and* on the two feet (Bullet combines friction as the product
 of the two bodies' coefficients, so the feet get 1.0 and the ground the surface's
 value; stiffness and damping replace the rigid contact with a spring-damper per
-contact point).  A box foot on a plane makes 4 contact points, so a foot carrying the
-whole robot (6.9 kg, 68 N) sinks about ``68 / (4 k)``.  What each built-in surface is
-meant to be, and the sinkage its numbers give (measured, tests/test_surfaces.py):
+contact point, 4 per foot).  ``[extra] pile_depth_m`` and ``pile_drag_ns_per_m`` make
+a surface deep: a foot below the top of the pile is dragged against its horizontal
+velocity, ``F = −c · v · immersion`` (backends/pybullet.py).  The built-ins, with the
+deepest sole position measured while walking in place (tests/test_surfaces.py checks
+the standing values):
 
-* concrete: rigid, μ 0.9 (rubber on dry concrete).
-* carpet: short pile, μ 0.8, k 1.5e5 N/m per point, a few mm of give.
-* turf: soft and deep (thesis §5.4: 4-5 cm pile), μ 0.9 but the foot sinks
-  about a centimetre under one-leg stance and is damped hard; some rolling and
-  spinning resistance from the blades.
+* concrete: rigid, μ 0.9 (rubber on dry concrete); 0.25 mm penetration at 500 Hz.
+* carpet: short pile, μ 0.8, k 1.6e4 N/m per point; 1.1 mm standing, 1.8 mm on one
+  foot.
+* turf: soft and deep (thesis §5.4: a 4-5 cm pile), μ 0.9, k 8e3 N/m per point,
+  damped hard; 2.2 mm standing, 3.3 mm on one foot; pile drag 10 N·s/m over 4.5 cm,
+  so a swing foot lifted less than the pile is slowed (the thesis's point that low
+  steps fail on turf).  Some rolling and spinning resistance from the blades.
 
-These are physical estimates of the materials, written down before any walking was
-tried on them; they were not adjusted to make the walk pass.
+Where the numbers come from: material estimates, not measurements of the thesis's
+surfaces.  One was revised after a run, and why: turf first had k = 2e3 N/m per point
+(8 mm standing).  The robot toppled in 3.3 s walking in place because one foot on it
+was softer in roll (≈ 11 N·m/rad, estimated from the measured sinkage and the 11 cm
+sole width) than gravity's toppling stiffness of the robot (m·g·h ≈ 28 N·m/rad): a
+surface on which Polaris could not stand on one foot, whereas the real robot walked on
+turf (thesis chapter 4).  k = 8e3 gives a foot roll stiffness of about 47 N·m/rad,
+1.7 × m·g·h.  Nothing else was adjusted to pass.
 """
 
 from __future__ import annotations

@@ -2,64 +2,79 @@
 
 DIRECT mode (no display) by default; ``gui=True`` opens the pybullet window.
 
-Servo model (what the real Dynamixel MX does, and why it is honest)
--------------------------------------------------------------------
+Servo model (what a Dynamixel MX does, and why it is honest)
+------------------------------------------------------------
 pybullet's own joint motors are switched off (``VELOCITY_CONTROL`` with ``force=0``) and
 every joint is driven in ``TORQUE_CONTROL`` by our model of the servo, evaluated at the
-physics rate (every sub-step), not the 100 Hz control rate:
+physics rate (every sub-step), not at the 100 Hz control rate:
 
-* The MX firmware (protocol 1.0, position mode) is a P(ID) loop from encoder error to
-  motor PWM: ``Kp = P_gain / 8`` PWM counts per encoder tick (Robotis e-manual, MX-106
-  control table; ``Ki = I·1000/2048``, ``Kd = D·4/1000``; defaults P = 32, I = D = 0).
-  We take full PWM (1023 counts = full supply voltage) at ``1023 / Kp`` ticks of
-  error, so the duty cycle is ``u = clip(Kp · e_ticks / 1023, −1, 1)``.  With the
-  default P = 32 that is full duty at 256 ticks = 22.5° of error.
-* A DC motor behind a gearbox at duty ``u`` gives ``τ = τ_stall · (u − ω/ω₀)``:
-  voltage minus back-EMF.  We add the D term of the firmware and clip the result to
-  the issue's envelope ``|τ| ≤ τ_stall · max(0, 1 − |ω|/ω₀)`` (servos.ServoModel.
-  torque_limit), which is the datasheet line and is conservative when the joint is
-  back-driven (a real motor can brake harder than stall; ours does not).
-* Datasheet figures at the robot's supply voltage (14.8 V: MX-106 10.0 N·m, 55 rpm).
-  So the position loop's stiffness is ``τ_stall · Kp · 4096 / (1023 · 2π)``:
-  25.5 N·m/rad for an MX-106 at P = 32, its damping the back-EMF ``τ_stall/ω₀`` =
-  1.74 N·m·s/rad.  These are the numbers the default ``p_gain`` gives; they are not
-  chosen to make anything walk.  The URDF's joint damping (0.1 N·m·s/rad, gear
-  friction) acts as well.  Encoder quantisation (0.088°) is applied to the *reading*:
-  ``q`` in the Observation is quantised to 4096 ticks/turn.  Backlash (0.33°) is not
-  modelled.
+* Position loop (Robotis e-manual, MX-106(2.0) control table): the duty cycle is
+  ``u = clip(KPP · e, −1, 1)`` with ``KPP = Position_P_Gain / 128`` PWM counts per
+  encoder pulse of error ``e`` and 885 counts = 100 %; factory P = 850, D = I = 0.  So
+  full duty is reached at 133 pulses = 11.7° of error.
+* Motor: a DC motor behind its gearbox at duty ``u`` gives ``τ = τ_stall (u − ω/ω₀)``
+  (voltage minus back-EMF), clipped to the envelope ``|τ| ≤ τ_stall · max(0, 1 −
+  |ω|/ω₀)`` (servos.ServoModel.torque_limit): the datasheet line, conservative when the
+  joint is back-driven (a real motor brakes harder than stall; this one does not).
+  Datasheet figures at the robot's supply voltage (14.8 V: MX-106 10.0 N·m, 55 rpm).
+* Resulting gains, derived, not tuned: stiffness ``τ_stall · KPP · 4096/(2π) / 885`` =
+  48.9 N·m/rad for an MX-106 at P = 850 (MuJoCo Menagerie's Robotis OP3 uses
+  kp = 21.1 N·m/rad for the XM430, which the same formula gives to 5 %); damping the
+  back-EMF ``τ_stall/ω₀`` = 1.74 N·m·s/rad, plus the URDF's 0.1 N·m·s/rad of gear
+  friction.  ``p_gain`` / ``d_gain`` set other register values.
+* Reflected rotor inertia (armature, :data:`ARMATURE`) is added to each child link
+  about its joint axis (pybullet has no armature).  Exact for the joint's own
+  rotation; it over-counts the coupling when the parent turns about the same axis.
+  Without it the explicit servo law at 1 kHz chattered on the light ankle and foot
+  links (back-EMF damping × dt / link inertia > 2; standing, the IMU read up to
+  20 m/s² off gravity); with it the loop is stable at 500 Hz and 1 kHz.
+* Encoder quantisation (0.088°) is applied to the *reading*: ``q`` in the Observation
+  is quantised to 4096 ticks/turn.  Backlash (0.33°) is not modelled.
 
-Measured with ``benchmarks/sim_speed.py`` (walking in place, concrete, one core of
-the development machine; see that script's docstring for the full table):
+Compliance is real: at the factory gain Polaris's crouched knees sag 4.8° standing
+and the torso tips back 6.9° (concrete, measured); the walking engine's feed-forward
+(gait.SagCompensation) takes that out, as a team would on the real robot.
 
-=========  ==========  =====================================================
-physics    solver it.  result
-=========  ==========  =====================================================
- 500 Hz        50      stands and walks; the PD at 500 Hz is still stable
-                        (Kp·dt²/I ≪ 1 for the lightest link)
-1000 Hz        50      default: contact penetration < 1 mm on concrete,
-                        IMU at 1 kHz as on the real robot (§3.4.2)
-=========  ==========  =====================================================
+Time step and solver (measured, ``benchmarks/sim_speed.py`` and the acceptance runs;
+walking at step-x 3 cm on concrete, one core of the development machine)
+------------------------------------------------------------------------
+=========  =========================================================================
+physics    result
+=========  =========================================================================
+ 500 Hz    default.  15-17× real time; 0.64 m in the first 10 s; deepest sole
+           penetration on concrete 0.25 mm; IMU at 500 Hz (5 samples per tick)
+1000 Hz    9.5-10×; 0.62 m in 10 s; penetration 0.03 mm; IMU at 1 kHz as on the real
+           robot (§3.4.2): choose it where the push detector needs 1 kHz
+=========  =========================================================================
+
+Solver: pybullet's default 50 iterations (10 or 20 made no measurable difference in
+speed: the contact solve converges early); the ground is a 100 m box, not an
+infinite plane (a plane's AABB overlaps every link in the broadphase).  No self-
+collision (the two feet would touch at the default 5.5 cm y-offset; the walking
+engine keeps the soles from overlapping instead).
 
 The Observation carries joint states (quantised), the simulated IMU and, for judges
 only, :class:`SimTruth` (torso pose and velocity, whole-body CoM, foot contacts and
-whether anything other than a foot touches the ground).
+whether anything other than a foot touches the ground).  :meth:`fallen` is the
+sim-truth fall: a body other than the feet on the ground, or tilt > ``fall_tilt``.
 
 Simulated IMU (at the ``imu`` link of the URDF, rigid with the torso)
 --------------------------------------------------------------------
-Specific force ``f = Rᵀ (a − g)`` with ``g = (0, 0, −9.81)`` and ``a`` the
-finite difference of the IMU link's world velocity over one IMU sample period (a
-boxcar average of the acceleration over the sample, like a sensor's integrating
-front end), so level and still it reads +9.81 on z.  Rate ``ω`` is ``Rᵀ ω_world``.
-Bias and white noise come from :mod:`polaris_cli.imu` (PhidgetSpatial Precision by
-default, MPU-6050 selectable), one unit's bias drawn from the backend seed.
-``imu_rate`` (default: the model's 1000 Hz) gives several samples per control tick;
-:meth:`PybulletBackend.imu_samples` returns those of the last tick, the Observation
-carries the newest.
+Specific force ``f = Rᵀ (a − g)`` with ``g = (0, 0, −9.81)`` and ``a`` the finite
+difference of the IMU link's world velocity over one IMU sample period (a boxcar
+average of the acceleration over the sample, like a sensor's integrating front end),
+so level and still it reads +9.81 on z.  Rate ``ω`` is ``Rᵀ ω_world``.  Bias and white
+noise come from :mod:`polaris_cli.imu` (PhidgetSpatial Precision by default, MPU-6050
+selectable, or "ideal"), one unit's bias drawn from the backend seed, σ scaled to the
+sample rate (``ImuNoiseModel.at_rate``).  ``imu_rate`` (default: the model's 1000 Hz,
+at most one sample per physics step) gives several samples per control tick:
+:meth:`imu_burst` returns those since the previous read, the Observation the newest.
 
 Pushes: :meth:`apply_push` queues a :class:`Push`; from ``t_start`` for ``duration``
 the force (torso frame, rotated by the torso's yaw into the world, kept horizontal)
-acts on the torso at the torso origin (the bottom centre of the torso), every
-physics sub-step.
+acts on the torso at the torso origin (the bottom centre of the torso), every physics
+sub-step.  Deep surfaces (``pile_drag_ns_per_m`` in the surface's [extra]) drag a foot
+that is below the top of the pile, every sub-step (surfaces.py).
 """
 
 from __future__ import annotations
