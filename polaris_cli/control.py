@@ -3,16 +3,20 @@
 One loop serves simulation and hardware (DESIGN.md, "Data flow of one control tick")::
 
     obs = backend.read()
-    plan = hooks.before_gait(obs.without_truth())   # the seam: detector + strategy
-    if plan: gait.set_plan(plan)
+    for hook in hooks:                              # the seam: detector + strategy
+        plan = hook(obs.without_truth(), imu_burst)
+        if plan: gait.set_plan(plan)
     q = gait.tick(dt)                               # walking engine + leg IK
     backend.write(JointTargets(robot.clamp(q)))
     backend.step()
 
 The seam is :class:`TickHook`: later issues plug the push detector and the recovery
 strategy in there.  A hook sees the observation *without* sim truth (strategies never
-read it) and may return a :class:`StepPlan` for the gait.  Judges that need truth
-(``WalkJudge`` here, trial.py later) get the full observation through ``judges``.
+read it) and every IMU sample since the last tick (``imu_burst``: several per tick
+where the backend samples faster than the control rate, else just ``obs.imu``), and
+may return a :class:`StepPlan` for the gait, which takes it at the next step
+boundary.  Judges that need truth (``WalkJudge`` here, trial.py later) get the full
+observation through ``judges``.
 
 :class:`ControlLoop` also times itself: ``timing.control`` is the wall time spent in our
 code (hooks, gait, IK, clamp), ``timing.backend`` the time in the backend's read,
@@ -29,7 +33,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from polaris_cli.types import JointTargets, Observation, SimTruth, StepPlan
+from polaris_cli.types import ImuSample, JointTargets, Observation, SimTruth, StepPlan
 
 if TYPE_CHECKING:
     from polaris_cli.backends.base import Backend
@@ -40,7 +44,8 @@ if TYPE_CHECKING:
 class TickHook(Protocol):
     """Called once per tick before the gait: detector + strategy live here."""
 
-    def __call__(self, obs: Observation) -> StepPlan | None: ...
+    def __call__(self, obs: Observation,
+                 imu_burst: tuple[ImuSample, ...]) -> StepPlan | None: ...
 
 
 class Judge(Protocol):
@@ -163,8 +168,10 @@ class ControlLoop:
         t1 = clock()
         if self.hooks:
             seen = obs.without_truth()
+            burst_fn = getattr(be, "imu_burst", None)
+            burst = burst_fn() if burst_fn is not None else (obs.imu,)
             for hook in self.hooks:
-                plan = hook(seen)
+                plan = hook(seen, burst or (obs.imu,))
                 if plan is not None:
                     self.gait.set_plan(plan)
         q = self.robot.clamp(self.gait.tick(be.dt))

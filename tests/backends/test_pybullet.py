@@ -242,3 +242,27 @@ def test_walk_sideways_and_backwards(polaris_spec, params, axis, sign):
     assert not res["fell"], res
     assert sign * res[axis] > 0.3, res
     assert math.isfinite(res["foot_slip_m"])
+
+
+def test_control_loop_seam_hides_truth_and_passes_plans(polaris_spec):
+    from polaris_cli.types import StepPlan
+
+    be = PybulletBackend()
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    gait = SingleStepEngine(polaris_spec)
+    seen = []
+    big = replace(polaris_spec.walk, step_y=-0.02)
+
+    def hook(obs, burst):
+        assert obs.truth is None  # strategies never see sim truth
+        seen.append(len(burst))
+        if len(seen) == 5:
+            return StepPlan((big,), first_foot="right")
+        return None
+
+    loop = ControlLoop(be, polaris_spec, gait, hooks=[hook])
+    loop.run(1.0)
+    assert set(seen[1:]) == {5}  # 500 Hz physics: 5 IMU samples per 100 Hz tick
+    assert gait.steps_taken >= 2
+    assert loop.timing.ticks == 100 and 0 < loop.timing.control_share < 1
+    be.close()
