@@ -41,6 +41,17 @@ The engine plans in its own odometry frame (x forward, y left, on the ground):
   ankles keep the soles level) and ``ankle_pitch``
   (+ leans the robot forward about the ankles: subtracted from the ankle-pitch joints)
   move linearly from the last step's value to this step's over the step.
+* Servo sag feed-forward (:class:`SagCompensation`, on by default): the static torque
+  of each leg joint in the planned pose, divided by the servo's position-loop
+  stiffness, is added to its target.  Measured with the pybullet backend at the
+  factory P gain (850): without it the knees sag 4.8° standing and the torso leans
+  back 6.9° (concrete), and walking forward at step-x 3 cm falls backward after 1.5 s
+  on concrete and on turf; with it the standing joint errors are < 0.01° and that walk
+  covers 1.46 m in 20 s on concrete without a fall.  For comparison, P = 1700 without
+  the feed-forward walks 2.30 m in 20 s (concrete) and does not fall either.  We keep
+  the factory gain and the model-based feed-forward (it needs no sensor, and the real
+  servos have the same compliance; not tried on hardware).  ``sag_compensation`` is
+  the P gain it assumes (None turns it off): keep it equal to the backend's.
 
 Stride engine (:class:`StrideEngine`, Table 3.3)
 -----------------------------------------------
