@@ -18,6 +18,7 @@ from polaris_cli.errors import PolarisError
 #: command modules, in the order ``polaris --help`` lists them
 COMMAND_MODULES = [
     "robot",
+    "push",
     "bounds",
     "plugins",
 ]
@@ -65,10 +66,9 @@ def main() -> None:
     except KeyboardInterrupt:
         print("polaris: interrupted", file=sys.stderr)
         sys.exit(130)
-    except Exception as exc:  # click usage errors carry their own exit code
-        import click
-
-        if isinstance(exc, click.exceptions.ClickException):
+    except Exception as exc:  # usage errors (click's, vendored by typer) carry their code
+        if callable(getattr(exc, "show", None)) and isinstance(getattr(exc, "exit_code", None),
+                                                                 int):
             exc.show()
             sys.exit(exc.exit_code)
         raise

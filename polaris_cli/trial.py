@@ -18,13 +18,14 @@ and ``acted`` are recorded, so either definition can be tabulated.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from polaris_cli.experiment import TrialResult, TrialSpec
 from polaris_cli.strategy import Strategy
-from polaris_cli.types import Observation, Push, PushEvent, StepPlan
+from polaris_cli.types import ImuSample, Observation, Push, PushEvent, StepPlan
 
 #: seconds after the push in which a fall counts against the strategy
 WINDOW = 3.0
@@ -79,20 +80,15 @@ class _Reactor:
 
     detector: Any
     strategy: Strategy
-    backend: Any
     t_push: float
     timeline: list[tuple[float, str]] = field(default_factory=list)
     first: PushEvent | None = None
     plan: StepPlan | None = None
     plan_t: float | None = None
 
-    def __call__(self, obs: Observation) -> StepPlan | None:
+    def __call__(self, obs: Observation, samples: Sequence[ImuSample]) -> StepPlan | None:
         if not self.strategy.uses_imu:
             return None
-        burst = getattr(self.backend, "imu_burst", None)
-        samples = burst() if burst is not None else ()
-        if not samples:
-            samples = (obs.imu,)
         for s in samples:
             ev = self.detector.update(s)
             if ev is None or self.first is not None:
@@ -140,7 +136,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         t_push = cycle * (1.0 + phase)
         push = make_push(spec, t_push)
         be.apply_push(push)
-        reactor = _Reactor(detector, strategy, be, t_push)
+        reactor = _Reactor(detector, strategy, t_push)
         judge = WalkJudge(robot.fall_tilt)
         loop = ControlLoop(be, robot, gait, hooks=[reactor], judges=[judge],
                            on_tick=(lambda _o: rec.capture(be)) if rec else None)
@@ -179,3 +175,12 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         plan=tuple({k: getattr(p, k) for k in p.names()} for p in plan.steps) if plan else (),
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
     )
+
+
+def default_policy(strategy: str, robot: str) -> str | None:
+    """The last policy ``polaris train`` wrote for this strategy and robot, if any."""
+    from polaris_cli.paths import policy_path
+    from polaris_cli.robot import load_robot
+
+    path = policy_path(load_robot(robot).name, strategy)
+    return str(path) if path.exists() else None
