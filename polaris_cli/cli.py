@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "push",
     "bounds",
     "plugins",
+    "walk",
 ]
 
 app = typer.Typer(
