@@ -9,18 +9,30 @@ world axes coincide until the robot falls.
 
 Joints
     Each joint moves toward its target no faster than its servo's no-load speed
-    (``no_load_speed · dt`` per tick); no torque limit, no compliance, no backlash.
+    (``no_load_speed · dt`` per tick); no torque limit, no compliance, no backlash, and
+    no sag under load: a gait's sag feed-forward must be off on this backend
+    (:attr:`FakeBackend.servo_sag` is False; ``SingleStepEngine(sag_compensation=None)``),
+    else the stance leg is driven 8 mm long and the fake walks backwards and falls in
+    lateral steps.
 
 Feet and support
     Every tick that the joints moved, Pinocchio forward kinematics
     (``Kinematics.fk_com_fast``, about 3 µs) gives the whole-body CoM ``c_t`` and both
-    sole frames in the torso frame.  A foot whose sole is within ``contact_tol``
-    (default 5 mm) of the lowest sole (torso z) touches the ground.  A foot that comes
-    down is *latched*: its world x, y (and yaw) are fixed where it lands (torso world
-    position plus its sole offset at that tick) and stay put until it lifts again, so a
-    foot set down somewhere else moves the support polygon.  The support polygon is the
-    convex hull of the sole rectangles (robot.toml ``[foot]``) of the latched feet.
-    The lowest sole sits on the ground: torso z = −(lowest sole z).
+    sole frames in the torso frame.  The lowest sole is on the ground (torso z =
+    −lowest sole z).  A lifted foot touches down when its sole comes within
+    ``contact_tol`` (default 5 mm) of the lowest sole; a foot on the ground lifts off
+    when it is more than twice that above it (hysteresis, so a swing foot driven a few
+    mm below the stance foot does not make the stance foot chatter).  A foot that comes
+    down is *latched*: its world x, y (and yaw) are fixed and stay put until it lifts
+    again.  It lands where the legs put it relative to the feet that were on the
+    ground: at ``A + s`` with ``s`` its sole offset in the torso frame and ``A`` the
+    *anchor*, the mean over the feet on the ground of (world position − sole offset),
+    i.e. the torso origin as the stance legs place it.  So a step's length is measured
+    from the stance foot, as in the capturability bounds of lipm.py (reach ``l_max``
+    from the stance ankle), and a foot set down somewhere else moves the support
+    polygon: the convex hull of the latched soles' rectangles (robot.toml ``[foot]``).
+    :meth:`FakeBackend.sole_positions` reports the latched feet and, for a lifted foot,
+    ``A + s``.
 
 CoM: a LIPM (``lipm.Lipm3D`` dynamics, exact for inputs held over a sub-step)
     ``z0`` is the CoM height at the home pose (0.417 m on Polaris), ``m`` the URDF mass
@@ -32,19 +44,22 @@ CoM: a LIPM (``lipm.Lipm3D`` dynamics, exact for inputs held over a sub-step)
 
 CoP: ankle strategy, clamped to the support polygon
     The servos hold the posture, so the CoP goes where it brings the CoM back to where
-    the joints put it: the *reference* ``r`` = the mean over latched feet of (foot world
-    position − its sole offset) + ``c_t``.  The CoP is the capture-point controller
-    ``p = ξ + (k/ω)(ξ − r)`` (``ξ = x + ẋ/ω``), clamped to the support polygon (the
-    point of the polygon nearest the wish).  Unclamped it gives ``ξ̇ = −k (ξ − r)``;
-    ``k`` is ``ankle_gain`` (default ω, so the CoP wish is ``2ξ − r``).  We chose this
-    over "the CoP is the polygon point nearest ``r``" because that pivot makes the LIPM
-    diverge from the slightest offset (``ẍ = ω² (x − r)``): nothing would stand.  With
-    the clamp the model keeps the rule of the capture point: while ``ξ`` stays inside
-    the polygon the ankle alone recovers (for an impulse ``J`` from rest above the home
-    CoM that is ``J < m ω d`` with ``d`` the distance to the edge, the 0-step bound of
-    ``lipm.max_recoverable_impulse``; a push spread over 0.1 s gets a little more
-    because the CoP works during it); once ``ξ`` is outside, no CoP in the polygon
-    can stop it and the robot must step.
+    the joints put it, the *reference* ``r = A + c_t``.  The CoP is the capture-point
+    controller ``p = ξ + (k/ω)(ξ − r)`` (``ξ = x + ẋ/ω``), clamped to the support
+    polygon (the point of the polygon nearest the wish), held over each sub-step.
+    Unclamped it gives ``ξ̇ = −k (ξ − r)``; ``k`` is ``ankle_gain`` (default ω, so the
+    CoP wish is ``2ξ − r``).  We chose this over "the CoP is the polygon point nearest
+    ``r``" because that pivot makes the LIPM diverge from the slightest offset
+    (``ẍ = ω² (x − r)``): nothing would stand.  The difference ``x − r`` is the lean
+    the LIPM hides (no tilt is shown before a fall).  With the clamp the model keeps
+    the capture-point rule: while ``ξ`` stays inside the polygon the ankle alone
+    recovers; once it is outside no CoP in the polygon can stop it and the robot must
+    step.  For an impulse ``J`` from rest that is ``J < m ω d`` (``d`` the distance
+    from the CoM to the polygon's edge in the push direction), the 0-step bound of
+    ``lipm.max_recoverable_impulse``.  Measured on Polaris at 100 Hz (one sub-step per
+    tick): a 10 ms push is survived up to 0.98 × the bound (the CoP is held for the
+    tick), a 0.1 s push up to 1.10 × (the CoP works during the push); with
+    ``imu_rate=1000`` 1.01 × and 1.12 ×.
 
 Fall rule
     The robot falls at the end of a tick where either
@@ -55,11 +70,15 @@ Fall rule
     polygon.  From then on the robot is a rigid body tipping over the polygon point
     nearest ``ξ`` (the fall edge), toward ``ξ``: ``φ̈ = (g/ρ) sin φ`` for the CoM's
     angle from the vertical about that point (ρ its distance), starting from the CoM's
-    velocity, until the torso lies flat (tilt 90°).  ``truth.other_contact`` is True
-    from the fall on, the torso quaternion carries the tilt (so judges using
-    ``tilt > fall_tilt`` see it too), and :attr:`fallen`, :attr:`fall_t`,
-    :attr:`fall_direction`, :attr:`fall_reason` say when, where and why.  Foot contact
-    flags stay as they were at the fall.
+    velocity along the fall direction (at least 0.2 rad/s; the velocity across it is
+    dropped), until the CoM reaches the ground; the rest of the turn to a flat torso
+    (tilt 90°) happens about the CoM.  The tilt starts from 0 (the lean the LIPM hid is
+    not shown as a jump).  ``truth.other_contact`` is True from the fall on, the torso
+    quaternion carries the tilt (so judges using ``tilt > fall_tilt`` see it too), and
+    :attr:`fallen`, :attr:`fall_t`, :attr:`fall_direction`, :attr:`fall_reason` say
+    when, where and why.  Foot contact flags stay as they were at the fall.  On
+    Polaris a 0.1 s push of twice the 0-step bound, standing, falls by rule (b) about
+    0.4 s after the push starts, and the torso is flat about 0.35 s later.
 
 IMU (rigid with the torso, reading the CoM's acceleration)
     Specific force ``Rᵀ (a − g)``, g = (0, 0, −9.81): level and still it reads +9.81 on
@@ -74,7 +93,7 @@ IMU (rigid with the torso, reading the CoM's acceleration)
     tick; the LIPM is integrated in as many sub-steps (the CoP updated each one).
     ``read().imu`` is the newest sample; :meth:`imu_burst` returns every sample taken
     since the previous ``read()`` (for a detector that wants all of them), and
-    :meth:`imu_samples` those of the last ``step()`` (as the pybullet backend).
+    :meth:`imu_samples` those of the last ``step()`` (both as the pybullet backend).
 
 Pushes
     :meth:`apply_push` queues a :class:`~polaris_cli.types.Push`; it acts from its
@@ -253,6 +272,8 @@ class FakeBackend(Backend):
     description: ClassVar[str] = "reduced-order LIPM, no physics engine; for tests and demos"
     #: stored with every result this backend produces
     model_label: ClassVar[str] = "reduced-order LIPM (fake backend)"
+    #: the joints reach their targets under any load: gaits switch sag feed-forward off
+    servo_sag: ClassVar[bool] = False
 
     def __init__(self, dt: float | None = None, *, imu_rate: float | None = None,
                  imu_model: str | None = None, ankle_gain: float | None = None,
@@ -682,6 +703,14 @@ class FakeBackend(Backend):
                   gx: list[float], gy: list[float], gz: list[float], tilt: float) -> None:
         """Turn world accelerations (gravity not included) and rates into IMU samples."""
         n = len(ts)
+        if n == 1 and tilt == 0.0 and self._m.imu_rot is None:  # the common tick
+            v = np.array((ax[0], ay[0], az[0] + G, gx[0], gy[0], gz[0]))
+            if self.noise is not None:
+                v += self._bias + self.rng.standard_normal(6) * self._sigma
+            sample = ImuSample(ts[0], v[:3], v[3:])
+            self._last = (sample,)
+            self._pending.append(sample)
+            return
         if tilt == 0.0:
             rows = [(ax[i], ay[i], az[i] + G, gx[i], gy[i], gz[i]) for i in range(n)]
         else:
