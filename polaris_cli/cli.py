@@ -19,6 +19,7 @@ from polaris_cli.errors import PolarisError
 COMMAND_MODULES = [
     "robot",
     "push",
+    "eval",
     "bounds",
     "plugins",
     "walk",
