@@ -103,9 +103,12 @@ Pushes
 
 Determinism and speed
     Same seed, same calls → bit-identical observations (one ``numpy`` Generator seeded
-    at reset, plain float arithmetic).  The hot path is scalar Python on floats: about
-    20 µs per ``step()`` + ``read()`` on one core when the joints move, so a 5 s trial
-    at 100 Hz costs about 10 ms in the backend.  The Pinocchio model is built once per
+    at reset, plain float arithmetic).  The hot path is scalar Python on floats.
+    Measured on one core of the (shared, loaded) development machine, read + write +
+    step per 100 Hz tick: about 20 µs standing, 35 µs with the joints moving (FK each
+    tick), 45 µs at ``imu_rate=1000``; so a 5 s trial costs 10-18 ms in the backend
+    (60-100 trials/s/core), and about 55 ms with the single-step gait and the control
+    loop around it (about half of it theirs).  The Pinocchio model is built once per
     robot and thread (0.2 s) and shared by every FakeBackend of that thread.
 
 What it is not: no angular momentum, no foot roll before the fall, no slipping
