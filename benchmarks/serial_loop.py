@@ -40,37 +40,61 @@ def main() -> int:
     robot = load_robot(args.robot)
     protos = [1.0, 2.0] if args.protocol == "both" else [float(args.protocol)]
     kinds = tuple(k for k in args.kinds.split(",") if k)
-    doc: dict = {"robot": robot.name, "python": platform.python_version(),
-                 "cpus": os.cpu_count(), "runs": []}
+    doc: dict = {
+        "robot": robot.name,
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "runs": [],
+    }
     for proto in protos:
         t = time.perf_counter()
         loop = control_loop(robot, proto, args.seconds, seed=args.seed)
         soak = None
         if args.injections:
             soak = fault_soak(robot, proto, args.injections, kinds, seed=args.seed)
-        doc["runs"].append({"protocol": proto, "loop": loop, "soak": soak,
-                            "wall_s": round(time.perf_counter() - t, 1)})
+        doc["runs"].append(
+            {
+                "protocol": proto,
+                "loop": loop,
+                "soak": soak,
+                "wall_s": round(time.perf_counter() - t, 1),
+            }
+        )
         if not args.json:
-            print(f"protocol {proto:g}: {loop['ticks']} ticks at {loop['rate_hz']:g} Hz in "
-                  f"{loop['seconds']:.2f} s; jitter median {loop['jitter_median_ms']:.3f} ms, "
-                  f"p99 {loop['jitter_p99_ms']:.3f} ms, max {loop['jitter_max_ms']:.3f} ms; "
-                  f"overruns {loop['overruns']}; bus I/O per tick median "
-                  f"{loop['io_median_ms']:.2f} ms, p99 {loop['io_p99_ms']:.2f} ms; stale reads "
-                  f"{loop['stale_reads']}; out-of-limit goals {loop['out_of_limit_goals']} of "
-                  f"{loop['goal_writes']}")
+            print(
+                f"protocol {proto:g}: {loop['ticks']} ticks at {loop['rate_hz']:g} Hz in "
+                f"{loop['seconds']:.2f} s; jitter median {loop['jitter_median_ms']:.3f} ms, "
+                f"p99 {loop['jitter_p99_ms']:.3f} ms, max {loop['jitter_max_ms']:.3f} ms; "
+                f"overruns {loop['overruns']}; bus I/O per tick median "
+                f"{loop['io_median_ms']:.2f} ms, p99 {loop['io_p99_ms']:.2f} ms; stale reads "
+                f"{loop['stale_reads']}; out-of-limit goals {loop['out_of_limit_goals']} of "
+                f"{loop['goal_writes']}"
+            )
             if soak:
-                print(f"  fault soak ({soak['injections_per_kind']} per kind, "
-                      f"{soak['seconds']:.1f} s): out-of-limit goals {soak['out_of_limit_goals']}")
+                print(
+                    f"  fault soak ({soak['injections_per_kind']} per kind, "
+                    f"{soak['seconds']:.1f} s): out-of-limit goals {soak['out_of_limit_goals']}"
+                )
                 for kind, r in soak["kinds"].items():
-                    print(f"    {kind:13s} injected {r['injected']:4d}  survived {r['survived']:4d}"
-                          f"  torque-off {r['torque_off']:4d}  failed {r['failed']:4d}")
+                    print(
+                        f"    {kind:13s} injected {r['injected']:4d}  survived {r['survived']:4d}"
+                        f"  torque-off {r['torque_off']:4d}  failed {r['failed']:4d}"
+                    )
                     for m in r["messages"][:2] if r["failed"] else []:
                         print(f"      {m}")
     if args.json:
         print(json.dumps(doc, indent=2))
-    bad = any(r["loop"]["out_of_limit_goals"] or (r["soak"] and (
-        r["soak"]["out_of_limit_goals"] or any(k["failed"] for k in r["soak"]["kinds"].values())))
-        for r in doc["runs"])
+    bad = any(
+        r["loop"]["out_of_limit_goals"]
+        or (
+            r["soak"]
+            and (
+                r["soak"]["out_of_limit_goals"]
+                or any(k["failed"] for k in r["soak"]["kinds"].values())
+            )
+        )
+        for r in doc["runs"]
+    )
     return 1 if bad else 0
 
 

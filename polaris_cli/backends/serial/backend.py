@@ -241,6 +241,13 @@ class SerialBackend(Backend):
             j = _Joint(js, table, 0, table.max_tick)
             j.lo_tick, j.hi_tick = self.tick_range(j, lo, hi)
             joints.append(j)
+        for name in ("goal_position", "torque_enable"):  # one SYNC_WRITE serves them all
+            if len({(j.table.reg(name).addr, j.table.reg(name).size) for j in joints}) != 1:
+                self._abort()
+                raise DeviceError(
+                    f"the servos' {name} registers differ between models; one sync write "
+                    "cannot serve them (use one protocol and one servo family per bus)"
+                )
         self._joints = joints
         self._fails = np.zeros(len(joints), dtype=int)
         self._last_good = {}
@@ -249,12 +256,17 @@ class SerialBackend(Backend):
             reg = j.table.reg(j.table.torque_limit_register)
             value = int(round(self.safety.torque_limit * j.table.torque_limit_max))
             bus.write(j.spec.servo_id, reg, value)
+        if self.imu is not None:  # before torque on: a dead IMU must leave the robot limp
+            try:
+                self.imu.open()
+                self.imu.wait_first()
+            except DeviceError:
+                self.imu.close()
+                self._abort()
+                raise
         self._cmd_q = present.copy()
-        self._send_goals(present)
+        self._send_goals(present)  # hold where the robot is (clamped into the limits)
         bus.sync_write(joints[0].table.reg("torque_enable"), {j.spec.servo_id: 1 for j in joints})
-        if self.imu is not None:
-            self.imu.open()
-            self.imu.wait_first()
         self._t0 = time.monotonic()
         self._next_tick = time.perf_counter() + self.dt
         if self.home_on_reset:

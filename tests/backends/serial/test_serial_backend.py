@@ -250,3 +250,24 @@ def test_a_late_reply_is_never_taken_for_the_next_answer(robot: RobotSpec) -> No
         s.set("goal_position", int(s.pos))
         time.sleep(0.01)
         assert dxl.read(5, reg)[0] == before + 100
+
+
+def test_a_silent_imu_at_start_leaves_the_robot_limp(robot: RobotSpec) -> None:
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    try:
+        with robot_bus(robot, 1.0) as bus:
+            be = SerialBackend(
+                bus.pattern,
+                protocol=1.0,
+                home_on_reset=False,
+                imu=Mpu6050SerialReader(os.ttyname(slave)),
+            )
+            with pytest.raises(DeviceError, match="MPU-6050: no sample within 1 s"):
+                be.reset(robot)
+            assert _all_off(bus)
+    finally:
+        os.close(master)
+        os.close(slave)
