@@ -1,0 +1,47 @@
+"""One push trial on the fake backend: deterministic, judged from truth."""
+
+import pytest
+
+from polaris_cli.errors import ParameterError
+from polaris_cli.experiment import TrialSpec
+from polaris_cli.trial import make_push, run_trial
+
+
+def _spec(**kw) -> TrialSpec:  # noqa: ANN003
+    base = {"strategy": "cmp", "backend": "fake", "direction": "back", "distance_m": 0.4,
+            "seed": 3}
+    base.update(kw)
+    return TrialSpec(**base)
+
+
+def test_trial_is_deterministic_for_a_seed() -> None:
+    a, b = run_trial(_spec()), run_trial(_spec())
+    assert a == b
+    assert a.model_label.startswith("reduced-order LIPM")
+
+
+def test_pendulum_push_from_distance() -> None:
+    p = make_push(_spec(direction="front", distance_m=0.5), 1.0)
+    assert p.force == pytest.approx(26.9, abs=0.1) and p.duration == 0.1
+    assert p.angle_deg == 180.0 and p.t_start == 1.0
+
+
+def test_push_by_impulse() -> None:
+    p = make_push(_spec(distance_m=None, impulse_ns=3.0), 0.5)
+    assert p.impulse == pytest.approx(3.0)
+    with pytest.raises(ParameterError):
+        make_push(_spec(distance_m=None, impulse_ns=-1.0), 0.5)
+
+
+def test_no_push_is_survived_and_a_huge_one_is_not() -> None:
+    calm = run_trial(_spec(strategy="open_loop", distance_m=None, impulse_ns=0.0))
+    assert calm.survived and calm.success and not calm.acted
+    huge = run_trial(_spec(strategy="open_loop", distance_m=None, impulse_ns=20.0))
+    assert not huge.survived and not huge.success
+    assert huge.fell_at is not None and 0 < huge.fell_at < 3.0
+
+
+def test_reactive_strategy_records_detection_and_plan() -> None:
+    r = run_trial(_spec(strategy="cmp", direction="back", distance_m=0.4))
+    assert r.detected is not None and r.acted == bool(r.plan)
+    assert any("push" in e for _, e in r.timeline)
