@@ -29,7 +29,14 @@ The engine plans in its own odometry frame (x forward, y left, on the ground):
   for which the CoM velocity is continuous through a double support that moves the
   CoM at constant velocity: ``ρ_y = 2 / (2 + ω T_ds tanh(ω T_ss / 2))`` laterally,
   ``ρ_x = 2 / (2 + ω T_ds coth(ω T_ss / 2))`` fore/aft.  In double support the CoM
-  moves linearly between key frames (the thesis's key-frame interpolation).
+  is interpolated between key frames (the thesis's key-frame interpolation).
+  The double support is a cubic Hermite between the key frames, matching the CoM
+  velocity at the end of the last single support and at the start of the next: linear
+  in the steady state, continuous when parameters change from step to step.
+  ``start_prep`` adds that many step paces of double support to the first step from
+  standing (default 0: 0.5-1.5 paces did not reduce the first step's ≈ 6° torso roll
+  toward the swing side, measured; that roll comes from the stance hip roll sagging
+  before the sway has any speed, and the walk recovers within two steps).
 * The torso is placed so that the whole-body CoM (Pinocchio, kinematics.py) lands on
   the reference: two fixed-point iterations of torso position ← torso + (reference −
   CoM) per tick.
@@ -103,6 +110,10 @@ class _Step:
     com_ss1: np.ndarray  # ... at the end of single support
     w: float
     prev: WalkParams  # posture at the start of the step
+    dur: float = 0.0  # whole step: pace, plus the start-up double support if first
+    v_ds0: np.ndarray | None = None  # CoM reference velocity entering double support
+    v_ss0: np.ndarray | None = None  # ... at the start of single support (LIPM)
+    v_ss1: np.ndarray | None = None  # ... at the end of single support (LIPM)
 
 
 class SingleStepEngine:
@@ -111,7 +122,8 @@ class SingleStepEngine:
     def __init__(self, spec: RobotSpec, default: WalkParams | None = None,
                  double_support: float = 0.2, first_foot: str = "left",
                  kinematics: object | None = None,
-                 sag_compensation: float | None = P_GAIN_FOR_SAG) -> None:
+                 sag_compensation: float | None = P_GAIN_FOR_SAG,
+                 start_prep: float = 0.0) -> None:
         from polaris_cli.kinematics import Kinematics
 
         if spec.ik is None:
@@ -125,6 +137,10 @@ class SingleStepEngine:
         self.spec = spec
         self.kin = kinematics or Kinematics(spec)
         self.double_support = float(double_support)
+        if not 0.0 <= start_prep <= 4.0:
+            raise ParameterError(f"start_prep = {start_prep}; use 0..4 step paces")
+        #: extra double support, in step paces, of the first step from standing
+        self.start_prep = float(start_prep)
         self.default = spec.check_params(default or spec.walk)
         self._first = first_foot
         self.queue: deque[WalkParams] = deque()
@@ -149,6 +165,8 @@ class SingleStepEngine:
         com_t = self.kin.com_fast(self.spec.home_q)
         self._com_torso = np.array(com_t, dtype=float)
         self.com_ref = np.zeros(2)
+        self.com_vel = np.zeros(2)  # CoM reference velocity at the last key frame
+        self._from_rest = True
         self.next_swing = self._first
         self.step: _Step | None = None
         self.queue.clear()
@@ -215,14 +233,20 @@ class SingleStepEngine:
         rho_x = 2.0 / (2.0 + w * t_ds / math.tanh(w * t_ss / 2.0))
         rho = np.array([rho_x, rho_y])
         M0, M1 = 0.5 * (S + A), 0.5 * (S + B)
-        self.step = _Step(p, swing, self.t, pace, t_ds, S, A, B, self.com_ref.copy(),
-                          S + rho * (M0 - S), S + rho * (M1 - S), w, self.posture)
+        ss0, ss1 = S + rho * (M0 - S), S + rho * (M1 - S)
+        v_ss0, v_ss1 = _lipm_between_vel(ss0 - S, ss1 - S, w, t_ss)
+        prep = self.start_prep * pace if self._from_rest else 0.0
+        self.step = _Step(p, swing, self.t, pace, t_ds + prep, S, A, B, self.com_ref.copy(),
+                          ss0, ss1, w, self.posture, pace + prep, self.com_vel.copy(),
+                          v_ss0, v_ss1)
+        self._from_rest = False
         self.centre = centre
 
     def _end_step(self) -> None:
         st = self.step
         assert st is not None
         self.feet[st.swing] = st.land.copy()
+        self.com_vel = st.v_ss1.copy()
         self.posture = st.params
         self.steps_taken += 1
         self.next_swing = _other(st.swing)
@@ -235,7 +259,7 @@ class SingleStepEngine:
         if self.step is None and self.walking:
             self._begin_step()
         st = self.step
-        if st is not None and self.t >= st.t0 + st.pace - 1e-9:
+        if st is not None and self.t >= st.t0 + st.dur - 1e-9:
             # finish this step exactly at its end, then start the next one
             self._end_step()
             if self.walking:
@@ -247,13 +271,13 @@ class SingleStepEngine:
             post = self.posture
         else:
             tau = self.t - st.t0
-            a = min(1.0, tau / st.pace)
+            a = min(1.0, tau / st.dur)
             post = _lerp_params(st.prev, st.params, a)
             if tau < st.t_ds:
-                u = tau / st.t_ds if st.t_ds > 0 else 1.0
-                self.com_ref = st.com_ds0 + (st.com_ss0 - st.com_ds0) * u
+                self.com_ref = _hermite(st.com_ds0, st.v_ds0, st.com_ss0, st.v_ss0, st.t_ds,
+                                        tau)
             else:
-                t_ss = st.pace - st.t_ds
+                t_ss = st.dur - st.t_ds
                 ts = tau - st.t_ds
                 self.com_ref = _lipm_between(st.com_ss0 - st.stance, st.com_ss1 - st.stance,
                                              st.w, t_ss, ts) + st.stance
@@ -356,6 +380,16 @@ class SagCompensation:
         return out
 
 
+def standing_targets(spec: RobotSpec, p_gain: float | None = P_GAIN_FOR_SAG,
+                     params: WalkParams | None = None) -> np.ndarray:
+    """The joint targets the single-step engine starts from: the stance of ``params``
+    (default ``spec.walk``) through the IK, CoM over the feet, with the sag feed-forward
+    for servos at ``p_gain`` (None: without it).  Backends settle the robot on these."""
+    eng = SingleStepEngine(spec, default=params, sag_compensation=p_gain)
+    eng.walking = False
+    return eng.tick(0.0).copy()
+
+
 def _lerp_params(a: WalkParams, b: WalkParams, u: float) -> WalkParams:
     """Posture parameters of ``b`` reached linearly from ``a``; step fields from ``b``."""
     def mix(x: float, y: float) -> float:
@@ -364,6 +398,26 @@ def _lerp_params(a: WalkParams, b: WalkParams, u: float) -> WalkParams:
     return replace(b, x_offset=mix(a.x_offset, b.x_offset), z_offset=mix(a.z_offset, b.z_offset),
                    hip_pitch=mix(a.hip_pitch, b.hip_pitch),
                    ankle_pitch=mix(a.ankle_pitch, b.ankle_pitch))
+
+
+def _hermite(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, T: float,
+             t: float) -> np.ndarray:
+    """Cubic Hermite key-frame interpolation: positions and velocities at both ends."""
+    if T <= 0:
+        return p1.copy()
+    u = t / T
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * T * v0
+            + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * T * v1)
+
+
+def _lipm_between_vel(x0: np.ndarray, x1: np.ndarray, w: float,
+                      T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Velocities at t = 0 and t = T of the LIPM path of :func:`_lipm_between`."""
+    sh, ch = math.sinh(w * T), math.cosh(w * T)
+    v0 = w * (x1 - x0 * ch) / sh
+    v1 = w * (x1 * ch - x0) / sh
+    return v0, v1
 
 
 def _lipm_between(x0: np.ndarray, x1: np.ndarray, w: float, T: float, t: float) -> np.ndarray:

@@ -163,3 +163,20 @@ def test_stride_engine_table_3_3(polaris_spec):
         st.to_walk_params(replace(s, frequency=0.0))
     with pytest.raises(ParameterError):
         st.to_walk_params(replace(s, frequency=10.0))  # 50 ms steps: out of range
+
+
+def test_hermite_key_frames_and_lipm_velocities():
+    from polaris_cli.gait import _hermite, _lipm_between_vel
+
+    p0, v0 = np.array([0.0, 0.01]), np.array([0.1, -0.2])
+    p1, v1 = np.array([0.02, -0.01]), np.array([0.05, 0.3])
+    T, e = 0.065, 1e-7
+    np.testing.assert_allclose(_hermite(p0, v0, p1, v1, T, 0.0), p0)
+    np.testing.assert_allclose(_hermite(p0, v0, p1, v1, T, T), p1)
+    np.testing.assert_allclose((_hermite(p0, v0, p1, v1, T, e) - p0) / e, v0, atol=1e-5)
+    np.testing.assert_allclose((p1 - _hermite(p0, v0, p1, v1, T, T - e)) / e, v1, atol=1e-5)
+    w, Tss = omega(0.42), 0.26
+    x0, x1 = np.array([-0.01, 0.05]), np.array([0.012, 0.05])
+    a, b = _lipm_between_vel(x0, x1, w, Tss)
+    np.testing.assert_allclose(a, (_lipm_between(x0, x1, w, Tss, e) - x0) / e, rtol=1e-4)
+    np.testing.assert_allclose(b, (x1 - _lipm_between(x0, x1, w, Tss, Tss - e)) / e, rtol=1e-4)

@@ -139,7 +139,10 @@ class PybulletBackend(Backend):
     robot's ``[imu] model`` ("phidget_spatial_precision" | "mpu6050" | "ideal");
     ``p_gain`` / ``d_gain`` the Dynamixel position-loop registers (default 32 / 0, the
     factory values); ``quantise`` encoder quantisation of the reading (default on);
-    ``truth`` compute SimTruth in every read (default on).
+    ``truth`` compute SimTruth in every read (default on); ``settle`` seconds of
+    physics before t = 0 holding the pose the walking engine starts from
+    (gait.standing_targets; default 0.5 s: the robot is placed with its soles on the
+    ground and would otherwise start by landing in its stance).
     """
 
     name: ClassVar[str] = "pybullet"
@@ -150,7 +153,7 @@ class PybulletBackend(Backend):
                  solver_iterations: int = 50, imu_rate: float | None = None,
                  imu_model: str | None = None, p_gain: float = P_GAIN_DEFAULT,
                  d_gain: float = 0.0,
-                 quantise: bool = True, truth: bool = True) -> None:
+                 quantise: bool = True, truth: bool = True, settle: float = 0.5) -> None:
         if physics_hz <= 0 or not math.isfinite(physics_hz):
             raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
         if p_gain <= 0 or d_gain < 0:
@@ -160,6 +163,9 @@ class PybulletBackend(Backend):
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
         self.p_gain, self.d_gain = float(p_gain), float(d_gain)
         self.quantise, self.want_truth = quantise, truth
+        if settle < 0 or not math.isfinite(settle):
+            raise ParameterError(f"settle = {settle} s; it must be >= 0")
+        self.settle = float(settle)
         self.p = _import_pybullet()
         self.cid: int | None = None
         self.robot: RobotSpec | None = None
@@ -288,15 +294,27 @@ class PybulletBackend(Backend):
             self._gyro_sigma = np.array(self.noise.gyro_noise)
             self._acc_bias = np.array(self.noise.acc_bias)
             self._gyro_bias = np.array(self.noise.gyro_bias)
+        self._imu_raw: list[tuple] = []
+        self.torque = np.zeros(n)
+        self._read_joints()
         ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
                             physicsClientId=cid)
         self._imu_v_prev = np.array(ls[6])
-        self._imu_raw: list[tuple] = []
+        # let the robot settle into its stance (contacts, servo sag) before t = 0, so
+        # that the first observations are not the landing of a robot dropped in place;
+        # it holds the pose the walking engine starts from (gait.standing_targets)
+        if self.settle > 0:
+            self.goal = robot.clamp(_standing(robot, self.p_gain))
+            for _ in range(round(self.settle / self.dt)):
+                self.step()
+        self.t, self.nstep = 0.0, 0
+        self._imu_raw = []
+        ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
+                            physicsClientId=cid)
+        self._imu_v_prev = np.array(ls[6])
         self._since_read = []
         self._sample_imu()  # the first reading: still, reads gravity
         self._flush_imu()
-        self.torque = np.zeros(n)
-        self._read_joints()
         return self.read()
 
     def _add_armature(self, robot: RobotSpec, names: dict[str, int]) -> None:
@@ -561,6 +579,19 @@ class PybulletBackend(Backend):
             with contextlib.suppress(Exception):  # already gone
                 self.p.disconnect(physicsClientId=self.cid)
             self.cid = None
+
+
+_STANDING: dict[tuple[int, float], np.ndarray] = {}
+
+
+def _standing(robot: RobotSpec, p_gain: float) -> np.ndarray:
+    """gait.standing_targets for this robot and P gain, computed once per process."""
+    key = (id(robot), p_gain)
+    if key not in _STANDING:
+        from polaris_cli.gait import standing_targets
+
+        _STANDING[key] = standing_targets(robot, p_gain) if robot.ik else robot.home_q.copy()
+    return _STANDING[key]
 
 
 def _noise_model(name: str, rng: np.random.Generator):  # noqa: ANN202
