@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, ClassVar
 
-from polaris_cli.types import Observation, PushEvent, StepPlan
+from polaris_cli.types import ImuSample, Observation, PushEvent, StepPlan
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -21,6 +22,10 @@ class Strategy(ABC):
 
     def reset(self, robot: RobotSpec, seed: int = 0) -> None:  # noqa: B027 - optional hook
         """Called before each trial with the robot and a seed for any randomness."""
+
+    def observe(self, obs: Observation, samples: Sequence[ImuSample]) -> None:  # noqa: B027
+        """Called every control tick with the observation (no truth) and the tick's IMU
+        samples, for strategies that keep their own estimates (e.g. CoM velocity)."""
 
     @abstractmethod
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:

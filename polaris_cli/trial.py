@@ -85,10 +85,21 @@ class _Reactor:
     first: PushEvent | None = None
     plan: StepPlan | None = None
     plan_t: float | None = None
+    #: training hook (``run_trial(forced_plan=...)``): this plan at ``forced_at``, no detector
+    forced: StepPlan | None = None
+    forced_at: float = 0.0
 
     def __call__(self, obs: Observation, samples: Sequence[ImuSample]) -> StepPlan | None:
+        if self.forced is not None:
+            if self.plan is None and obs.t >= self.forced_at:
+                self.plan, self.plan_t = self.forced, obs.t
+                self.timeline.append((obs.t, f"forced plan: {self.forced.note or 'steps'}, "
+                                             f"first foot {self.forced.first_foot}"))
+                return self.forced
+            return None
         if not self.strategy.uses_imu:
             return None
+        self.strategy.observe(obs, samples)
         for s in samples:
             ev = self.detector.update(s)
             if ev is None or self.first is not None:
@@ -106,8 +117,17 @@ class _Reactor:
 
 
 def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
-              window: float = WINDOW) -> TrialResult:
-    """Run one push trial and judge it from sim truth."""
+              window: float = WINDOW, forced_plan: StepPlan | None = None,
+              forced_delay: float = 0.05) -> TrialResult:
+    """Run one push trial and judge it from sim truth.
+
+    ``forced_plan`` (optional, for training only; default None changes nothing): the
+    detector and ``strategy.react`` are bypassed and this plan is handed to the gait
+    ``forced_delay`` s after the push starts (0.05 s is the accel detector's latency on
+    the fake backend); it starts at the next step boundary as a reacted plan would.
+    ``polaris train`` uses it so that what is learned does not depend on a detector
+    being calibrated; evaluation never passes it.
+    """
     from polaris_cli.control import ControlLoop, WalkJudge
     from polaris_cli.gait import P_GAIN_FOR_SAG, SingleStepEngine
     from polaris_cli.imu import ImuCalibration, make_detector
@@ -138,7 +158,8 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         t_push = cycle * (1.0 + phase)
         push = make_push(spec, t_push)
         be.apply_push(push)
-        reactor = _Reactor(detector, strategy, t_push)
+        reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
+                           forced_at=t_push + forced_delay)
         judge = WalkJudge(robot.fall_tilt)
         loop = ControlLoop(be, robot, gait, hooks=[reactor], judges=[judge],
                            on_tick=(lambda _o: rec.capture(be)) if rec else None)
@@ -158,7 +179,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     # acted: a plan came and the engine started at least one of its steps
     acted = reactor.plan is not None and steps_at_plan is not None and (
         gait.steps_taken > steps_at_plan or gait.step is not None)
-    success = survived and (acted or not strategy.uses_imu)
+    success = survived and (acted or (not strategy.uses_imu and forced_plan is None))
     timeline = [(t_push, f"push {push.force:.1f} N for {push.duration:.2f} s on the "
                          f"{spec.direction} ({push.angle_deg:.0f}°)")]
     timeline += reactor.timeline
