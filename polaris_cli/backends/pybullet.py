@@ -81,6 +81,9 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import sys
+import time
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -180,6 +183,11 @@ class PybulletBackend(Backend):
         if self.cid is not None:
             p.resetSimulation(physicsClientId=self.cid)
             return
+        if self.gui and sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            # pybullet's GUI would end the whole process without an X server
+            raise DeviceError("--gui needs a display (DISPLAY is not set); run without "
+                              "--gui, or write a video with --video out.gif")
         self.cid = p.connect(p.GUI if self.gui else p.DIRECT)
         if self.cid < 0:
             raise DeviceError("pybullet could not connect (no display for --gui?)")
@@ -303,11 +311,13 @@ class PybulletBackend(Backend):
         # let the robot settle into its stance (contacts, servo sag) before t = 0, so
         # that the first observations are not the landing of a robot dropped in place;
         # it holds the pose the walking engine starts from (gait.standing_targets)
+        self._wall0 = time.perf_counter()
         if self.settle > 0:
             self.goal = robot.clamp(_standing(robot, self.p_gain))
             for _ in range(round(self.settle / self.dt)):
                 self.step()
         self.t, self.nstep = 0.0, 0
+        self._wall0 = time.perf_counter()
         self._imu_raw = []
         ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
                             physicsClientId=cid)
@@ -431,6 +441,10 @@ class PybulletBackend(Backend):
         self.t = self.nstep * self.h
         self.q, self.dq, self.torque = q, dq, tau
         self._flush_imu()
+        if self.gui:  # watching: no faster than real time
+            ahead = self.t - (time.perf_counter() - self._wall0)
+            if ahead > 0:
+                time.sleep(ahead)
 
     # ------------------------------------------------------------------ IMU
     def _sample_imu(self) -> None:
@@ -581,12 +595,12 @@ class PybulletBackend(Backend):
             self.cid = None
 
 
-_STANDING: dict[tuple[int, float], np.ndarray] = {}
+_STANDING: dict[tuple[str, str, float], np.ndarray] = {}
 
 
 def _standing(robot: RobotSpec, p_gain: float) -> np.ndarray:
     """gait.standing_targets for this robot and P gain, computed once per process."""
-    key = (id(robot), p_gain)
+    key = (robot.name, str(robot.urdf_path), float(p_gain))
     if key not in _STANDING:
         from polaris_cli.gait import standing_targets
 

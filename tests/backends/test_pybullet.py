@@ -266,3 +266,14 @@ def test_control_loop_seam_hides_truth_and_passes_plans(polaris_spec):
     assert gait.steps_taken >= 2
     assert loop.timing.ticks == 100 and 0 < loop.timing.control_share < 1
     be.close()
+
+
+def test_gui_without_a_display_is_a_clear_error(polaris_spec, monkeypatch):
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the DISPLAY check is for X11/Wayland")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(DeviceError, match="display"):
+        PybulletBackend(gui=True).reset(polaris_spec, load_surface("concrete"), 0)
