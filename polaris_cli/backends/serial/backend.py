@@ -445,19 +445,28 @@ class SerialBackend(Backend):
         self.stats.lateness.append(time.perf_counter() - self._next_tick)
         self._next_tick += self.dt
 
-    def move_to(self, q_goal: np.ndarray, speed: float) -> None:
-        """Ramp from the present goal to ``q_goal`` at ``speed`` rad/s (homing)."""
-        assert self._cmd_q is not None
-        goal = np.clip(np.asarray(q_goal, dtype=float), self.robot.lower, self.robot.upper)  # type: ignore[union-attr]
+    def move_to(
+        self, q_goal: np.ndarray, speed: float, settle_tol: float = 0.01, settle_s: float = 1.0
+    ) -> Observation:
+        """Ramp the goal to ``q_goal`` at ``speed`` rad/s (homing), then wait up to
+        ``settle_s`` for the servos to arrive within ``settle_tol`` rad; the last reading."""
+        assert self._cmd_q is not None and self.robot is not None
+        goal = np.clip(np.asarray(q_goal, dtype=float), self.robot.lower, self.robot.upper)
         while True:
             step = speed * self.dt
             q = self._cmd_q + np.clip(goal - self._cmd_q, -step, step)
-            self.read()
+            obs = self.read()
             self._send_goals(q)
             self._cmd_q = q
             self.step()
             if np.allclose(q, goal):
-                return
+                break
+        deadline = time.monotonic() + settle_s
+        while True:
+            obs = self.read()
+            if np.max(np.abs(obs.q - goal)) <= settle_tol or time.monotonic() > deadline:
+                return obs
+            self.step()
 
     # ------------------------------------------------------------------ safety
     def _check_running(self) -> None:
