@@ -67,6 +67,7 @@ class TrialResult:
     model_label: str = ""
     plan: tuple[dict[str, float], ...] = ()
     timeline: tuple[tuple[float, str], ...] = ()
+    world: tuple[tuple[str, float], ...] = ()  # the randomised world actually used
 
     def row(self) -> dict[str, Any]:
         """A flat CSV row."""
@@ -78,7 +79,8 @@ class TrialResult:
             "angle_deg": self.angle_deg, "seed": self.spec.seed, "success": int(self.success),
             "survived": int(self.survived), "acted": int(self.acted),
             "fell_at_s": self.fell_at, "detected": self.detected,
-            "detect_latency_s": self.detect_latency,
+            "detect_latency_s": self.detect_latency, "push_phase": self.spec.push_phase,
+            **{f"world_{k}": v for k, v in self.world},
         }
 
 
@@ -97,21 +99,34 @@ def thesis_protocol(strategies: Sequence[str], surfaces: Sequence[str], n: int, 
                     directions: Sequence[str] = THESIS_DIRECTIONS,
                     distances: Sequence[float] = THESIS_DISTANCES,
                     policy: dict[str, str] | None = None,
-                    options: tuple[tuple[str, Any], ...] = ()) -> list[TrialSpec]:
-    """The thesis grid, shuffled per surface with ``seed``; the same pushes per strategy."""
+                    options: tuple[tuple[str, Any], ...] = (),
+                    any_angle: bool = False, random_phase: bool = False) -> list[TrialSpec]:
+    """The thesis grid, shuffled per surface with ``seed``; the same pushes per strategy.
+
+    Harder variants (each recorded in the spec): ``any_angle`` draws each push's side
+    uniformly on the circle (the cell is the nearest named side), ``random_phase``
+    pushes at a uniformly random phase of the gait cycle instead of right after two
+    steps.
+    """
     if n < 1:
         raise ParameterError(f"--pushes {n} must be >= 1")
     specs: list[TrialSpec] = []
     for surface in surfaces:
         cells = [(d, x) for d in directions for x in distances for _ in range(n)]
-        order = np.random.default_rng(trial_seed(seed, surface, -1)).permutation(len(cells))
+        rng = np.random.default_rng(trial_seed(seed, surface, -1))
+        order = rng.permutation(len(cells))
         for idx, k in enumerate(order):
             d, x = cells[k]
+            angle = rng.uniform(0.0, 360.0)
+            phase = rng.uniform(0.0, 1.0)
+            if any_angle:
+                d = f"{angle:.1f}"
             for s in strategies:
                 specs.append(TrialSpec(
                     strategy=s, surface=surface, robot=robot, backend=backend, direction=d,
                     distance_m=x, seed=trial_seed(seed, surface, idx),
-                    policy=(policy or {}).get(s), options=options))
+                    policy=(policy or {}).get(s), push_phase=phase if random_phase else None,
+                    options=options))
     return specs
 
 
@@ -169,6 +184,16 @@ class CellTable:
         }
 
 
+def side_label(direction: str) -> str:
+    """The named side of a direction ('front', or degrees as text -> nearest side)."""
+    if direction in THESIS_DIRECTIONS:
+        return direction
+    from polaris_cli.push import parse_direction
+    from polaris_cli.types import Direction
+
+    return Direction.nearest(parse_direction(direction)).label
+
+
 def dist_label(distance_m: float | None) -> str:
     return "-" if distance_m is None else f"{round(distance_m * 100):d}cm"
 
@@ -181,16 +206,16 @@ def tabulate(results: Iterable[TrialResult]) -> list[CellTable]:
     tables = []
     for (strategy, surface), rs in groups.items():
         t = CellTable(strategy, surface)
-        directions = sorted({r.spec.direction for r in rs}, key=_direction_order)
+        directions = sorted({side_label(r.spec.direction) for r in rs}, key=_direction_order)
         dists = sorted({dist_label(r.spec.distance_m) for r in rs})
         for d in directions:
             t.cells[d] = {}
             for x in dists:
-                sel = [r for r in rs
-                       if r.spec.direction == d and dist_label(r.spec.distance_m) == x]
+                sel = [r for r in rs if side_label(r.spec.direction) == d
+                       and dist_label(r.spec.distance_m) == x]
                 if sel:
                     t.cells[d][x] = Rate(sum(r.success for r in sel), len(sel))
-            sel = [r for r in rs if r.spec.direction == d]
+            sel = [r for r in rs if side_label(r.spec.direction) == d]
             t.by_direction[d] = Rate(sum(r.success for r in sel), len(sel))
         t.overall = Rate(sum(r.success for r in rs), len(rs))
         tables.append(t)

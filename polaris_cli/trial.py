@@ -18,14 +18,17 @@ and ``acted`` are recorded, so either definition can be tabulated.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from polaris_cli.experiment import TrialResult, TrialSpec
 from polaris_cli.strategy import Strategy
-from polaris_cli.types import ImuSample, Observation, Push, PushEvent, StepPlan
+from polaris_cli.types import ImuSample, Observation, Push, PushEvent, StepPlan, Surface
 
 #: seconds after the push in which a fall counts against the strategy
 WINDOW = 3.0
@@ -59,19 +62,59 @@ def make_strategy(name: str, policy: str | None = None) -> Strategy:
     return cls()
 
 
-def make_backend(name: str, options: dict[str, Any], gui: bool = False) -> Any:
-    """A backend instance from the registry with the options it understands."""
+def backend_class(name: str) -> Any:
     from polaris_cli.plugins import get_registry
 
-    cls = get_registry().get("backend", name)
+    return get_registry().get("backend", name)
+
+
+def make_backend(name: str, options: dict[str, Any], gui: bool = False,
+                 **extra: Any) -> Any:
+    """A backend instance from the registry with the options it understands."""
     kw: dict[str, Any] = {k: v for k, v in options.items() if k in BACKEND_OPTIONS}
     if gui:
         kw["gui"] = True
-    return cls(**kw)
+    return backend_class(name)(**kw, **extra)
 
 
 #: TrialSpec options passed to the backend constructor
 BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz")
+
+#: ranges of the randomised world (issue "harder, fairer pushes"): each trial draws
+#: its own from its seed, and the values drawn are stored with the result
+WORLD_FRICTION = (0.5, 1.25)
+WORLD_STIFFNESS = (0.5, 2.0)  # x the surface's contact stiffness (rigid: 5e4-2e5 N/m)
+WORLD_MASS = 0.10  # +- fraction, per link
+WORLD_TORQUE = 0.20  # +- fraction, per servo
+
+
+def draw_world(surface: Surface, seed: int, backend_cls: Any) -> tuple[Surface, dict[str, Any],
+                                                                        dict[str, float]]:
+    """A randomised copy of ``surface``, backend options, and what was drawn."""
+    import inspect
+
+    rng = np.random.default_rng([seed, 0x5EED])
+    friction = float(rng.uniform(*WORLD_FRICTION))
+    if surface.contact_stiffness > 0:
+        scale = float(np.exp(rng.uniform(*np.log(WORLD_STIFFNESS))))
+        k, c = surface.contact_stiffness * scale, surface.contact_damping * math.sqrt(scale)
+    else:  # a rigid floor made soft: stiffer than turf, softer than the engine's default
+        k = float(np.exp(rng.uniform(np.log(5e4), np.log(2e5))))
+        c = 400.0 * math.sqrt(k / 8e3)
+    world = {"friction": friction, "contact_stiffness": k, "contact_damping": c}
+    kw: dict[str, Any] = {}
+    params = inspect.signature(backend_cls).parameters
+    mass = rng.uniform(1 - WORLD_MASS, 1 + WORLD_MASS, 64)
+    torque = rng.uniform(1 - WORLD_TORQUE, 1 + WORLD_TORQUE, 64)
+    if "mass_scale" in params:
+        kw["mass_scale"] = mass
+        world["mass_scale_min"], world["mass_scale_max"] = float(mass.min()), float(mass.max())
+    if "torque_scale" in params:
+        kw["torque_scale"] = torque
+        world["torque_scale_min"] = float(torque.min())
+        world["torque_scale_max"] = float(torque.max())
+    surf = replace(surface, lateral_friction=friction, contact_stiffness=k, contact_damping=c)
+    return surf, kw, world
 
 
 @dataclass
@@ -81,7 +124,9 @@ class _Reactor:
     detector: Any
     strategy: Strategy
     t_push: float
+    latency: float = 0.0  # s: sensor latency; samples reach the detector this late
     timeline: list[tuple[float, str]] = field(default_factory=list)
+    _queue: deque[ImuSample] = field(default_factory=deque)
     first: PushEvent | None = None
     plan: StepPlan | None = None
     plan_t: float | None = None
@@ -99,6 +144,12 @@ class _Reactor:
             return None
         if not self.strategy.uses_imu:
             return None
+        if self.latency > 0:
+            self._queue.extend(samples)
+            ready = []
+            while self._queue and self._queue[0].t <= obs.t - self.latency + 1e-9:
+                ready.append(self._queue.popleft())
+            samples = ready
         self.strategy.observe(obs, samples)
         for s in samples:
             ev = self.detector.update(s)
@@ -142,7 +193,11 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     cal_path = options.get("calibration")
     cal = ImuCalibration.load(cal_path) if cal_path else None
     detector = make_detector(options.get("detector", "accel"), cal)
-    be = make_backend(spec.backend, options, gui)
+    world: dict[str, float] = {}
+    extra: dict[str, Any] = {}
+    if options.get("world") == "random":
+        surface, extra, world = draw_world(surface, spec.seed, backend_class(spec.backend))
+    be = make_backend(spec.backend, options, gui, **extra)
     rec = None
     if video is not None:
         from polaris_cli.video import VideoRecorder
@@ -197,6 +252,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         model_label=getattr(be, "model_label", spec.backend),
         plan=tuple({k: getattr(p, k) for k in p.names()} for p in plan.steps) if plan else (),
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
+        world=tuple(sorted(world.items())),
     )
 
 

@@ -81,3 +81,20 @@ def test_eval_sweep_on_fake(tmp_path: Path) -> None:
     assert {c["direction"] for c in sweep["curves"]} == {"front", "back", "left", "right"}
     assert "J1" in doc["bounds"]["front"]
     assert (tmp_path / "sweep_concrete_front.png").exists()
+
+
+def test_harder_protocol_flags_are_recorded(tmp_path: Path) -> None:
+    out = _polaris("eval", "--backend", "fake", "--strategy", "open_loop", "--surface",
+                   "concrete", "--pushes", "1", "--any-angle", "--random-phase",
+                   "--latency-ms", "15", "--randomize-world", "--workers", "1", "--out",
+                   str(tmp_path), "--json")
+    assert out.returncode == 0, out.stderr
+    prov = json.loads(out.stdout)["provenance"]
+    assert prov["any_angle"] and prov["random_phase"]
+    assert prov["options"] == {"detector": "accel", "latency_ms": 15.0, "world": "random"}
+    rows = (tmp_path / "eval.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    friction = [float(r.split(",")[header.index("world_friction")]) for r in rows[1:]]
+    assert all(0.5 <= f <= 1.25 for f in friction) and len(set(friction)) > 1
+    angles = [float(r.split(",")[header.index("angle_deg")]) for r in rows[1:]]
+    assert len(set(angles)) == len(angles)  # drawn on the circle, not the four sides

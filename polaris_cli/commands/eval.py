@@ -52,6 +52,7 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
              out: Path, backend: str = "pybullet", robot: str = "polaris",
              policies: dict[str, str] | None = None, sweep: bool = False,
              impulses: list[float] | None = None, options: dict[str, Any] | None = None,
+             any_angle: bool = False, random_phase: bool = False,
              quiet: bool = False) -> dict[str, Any]:
     """Run the protocol, write JSON, CSV and figures into ``out``; the summary dict."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -99,7 +100,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
             strategies, surf, levels, pushes, seed, robot, backend, policy=pol, options=opts)]
     else:
         specs = thesis_protocol(strategies, surfaces, pushes, seed, robot, backend,
-                                policy=pol, options=opts)
+                                policy=pol, options=opts, any_angle=any_angle,
+                                random_phase=random_phase)
     executor = make_executor(workers)
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -120,7 +122,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     labels = sorted({r.model_label for r in results})
     prov = provenance(robot=spec.name, backend=backend, model=labels, surfaces=surf_names,
                       seed=seed, pushes_per_cell=pushes, strategies=strategies,
-                      policies=pol, options=dict(opts), workers=workers,
+                      policies=pol, options=dict(opts), any_angle=any_angle,
+                      random_phase=random_phase, workers=workers,
                       wall_s=round(wall, 2), n_trials=len(results))
     caption_base = (f"seed {seed}, backend {backend}, robot {spec.name}, polaris {__version__}")
     out.mkdir(parents=True, exist_ok=True)
@@ -189,14 +192,36 @@ def register(app: typer.Typer) -> None:
                                         "grid: success against push impulse, J50/J90."),
         impulses: str = typer.Option("0.5:6.0:12", "--impulses",
                                      help="Sweep impulse levels, N·s: LO:HI:N or a list."),
+        any_angle: bool = typer.Option(False, "--any-angle",
+                                       help="Push from a uniformly random side (the table "
+                                            "cell is the nearest named side)."),
+        random_phase: bool = typer.Option(False, "--random-phase",
+                                          help="Push at a random phase of the gait cycle."),
+        latency_ms: float = typer.Option(0.0, "--latency-ms",
+                                         help="Sensor latency added before the detector, ms."),
+        randomize_world: bool = typer.Option(
+            False, "--randomize-world",
+            help="Per push: friction 0.5-1.25, soft contact, +-10% link masses, +-20% servo "
+                 "torque (where the backend models them); values drawn are recorded."),
+        detector: str = typer.Option("accel", "--detector", help="accel | velocity"),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Evaluate strategies on the thesis protocol (4 directions x 3 distances x N).
 
         Tables per strategy and surface, Wilson 95% intervals, bar charts, JSON and CSV.
         """
+        from polaris_cli.errors import ParameterError
+
+        if latency_ms < 0 or not math.isfinite(latency_ms):
+            raise ParameterError(f"--latency-ms {latency_ms}: must be >= 0")
+        options: dict[str, Any] = {"detector": detector}
+        if latency_ms:
+            options["latency_ms"] = latency_ms
+        if randomize_world:
+            options["world"] = "random"
         doc = run_eval(_split(strategy), _split(surface), pushes, seed, workers, out,
                        backend, robot, parse_policies(policy), sweep,
-                       parse_impulses(impulses) if sweep else None, quiet=json_out)
+                       parse_impulses(impulses) if sweep else None, options=options,
+                       any_angle=any_angle, random_phase=random_phase, quiet=json_out)
         if json_out:
             print_json(doc)
