@@ -1,12 +1,13 @@
 """Simulation speed: simulated seconds per wall second for walking, on one core.
 
-    python benchmarks/sim_speed.py [--seconds 20] [--physics-hz 500 1000] [--surface concrete]
+    python benchmarks/sim_speed.py [--seconds 20] [--physics-hz 500 1000] [--repeat 3]
 
 Walks open loop at step-x 3 cm (the single-step engine, DIRECT mode, no video) and
-prints, for each physics rate: the speed (simulated s / wall s), the share of wall time
-spent in our control code (gait, IK, sag feed-forward, clamp; the rest is the backend:
-physics, servo model, IMU, sim truth), and the same speed without sim truth.  Threads
-are pinned to one (OMP/OPENBLAS/MKL = 1) and the process to one CPU where the OS allows.
+prints, for each physics rate, the fastest of ``--repeat`` runs: the speed (simulated
+s / wall s), the share of wall time spent in our control code (gait, IK, sag
+feed-forward, clamp; the rest is the backend: physics, servo model, IMU, sim truth),
+and the same without sim truth.  Threads are pinned to one (OMP/OPENBLAS/MKL = 1) and
+the process to one CPU where the OS allows.
 """
 
 from __future__ import annotations
@@ -57,6 +58,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--physics-hz", type=float, nargs="+", default=[500.0, 1000.0])
     ap.add_argument("--surface", default="concrete")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs per row; the fastest is shown (the machine's other load "
+                         "only ever slows a run down)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
@@ -64,14 +68,17 @@ def main() -> None:
             os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     rows = []
     for hz in args.physics_hz:
-        rows.append(measure(hz, args.seconds, args.surface, truth=True))
-        rows.append(measure(hz, args.seconds, args.surface, truth=False))
+        for truth in (True, False):
+            runs = [measure(hz, args.seconds, args.surface, truth)
+                    for _ in range(max(1, args.repeat))]
+            rows.append(max(runs, key=lambda r: r["speed"]))
     if args.json:
         print(json.dumps({"cpu": platform.processor() or platform.machine(), "rows": rows},
                          indent=2))
         return
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"walking at step-x 3 cm on {args.surface}, {args.seconds:g} simulated s, one core "
-          f"({platform.machine()})")
+          f"({platform.machine()}, load average {load:.2f}), best of {args.repeat}")
     print(f"{'physics':>8} {'truth':>6} {'sim s / wall s':>15} {'control share':>14} "
           f"{'control ms/tick':>16} {'backend ms/tick':>16}")
     for r in rows:
