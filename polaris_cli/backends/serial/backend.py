@@ -182,7 +182,10 @@ class SerialBackend(Backend):
 
     # ------------------------------------------------------------------ life cycle
     def _open_bus(self, deadline: float | None = None) -> DynamixelBus:
-        """Find the port (a path, glob or callable), open it, and check one servo answers."""
+        """Find the port (a path, glob or callable), open it, and check a servo answers:
+        with ``/dev/ttyUSB*`` the IMU's Arduino may be a candidate too."""
+        assert self.robot is not None
+        probe = [j.servo_id for j in self.robot.joints[:3]]
         tried: list[str] = []
         while True:
             for path in resolve_port(self.port_spec):
@@ -192,9 +195,7 @@ class SerialBackend(Backend):
                     bus.open()
                 except PortLost:
                     continue
-                if not self._joints or any(
-                    bus.ping(j.spec.servo_id) is not None for j in self._joints[:3]
-                ):
+                if any(bus.ping(i) is not None for i in probe):
                     return bus
                 bus.close()
             if deadline is None or time.monotonic() > deadline:
@@ -325,11 +326,14 @@ class SerialBackend(Backend):
     # ------------------------------------------------------------------ the tick
     def read(self) -> Observation:
         self._check_running()
-        try:
-            replies = self._block(self._joints)
-        except PortLost as exc:
-            self._reconnect(str(exc))
-            replies = self._block(self._joints)
+        for attempt in range(3):  # the adapter may drop out again while coming back
+            try:
+                replies = self._block(self._joints)
+                break
+            except PortLost as exc:
+                if attempt == 2:
+                    self._trip(f"the bus port keeps failing ({exc})")
+                self._reconnect(str(exc))
         n = len(self._joints)
         q, dq = np.zeros(n), np.zeros(n)
         load, volt, temp, err = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)

@@ -271,3 +271,21 @@ def test_a_silent_imu_at_start_leaves_the_robot_limp(robot: RobotSpec) -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_the_glob_skips_a_port_that_is_not_the_bus(robot: RobotSpec, tmp_path) -> None:  # noqa: ANN001
+    """With /dev/ttyUSB* the IMU's Arduino is a candidate too: it must be passed over."""
+    import os
+    import pty
+
+    master, slave = pty.openpty()
+    (tmp_path / "ttyEMU-").symlink_to(os.ttyname(slave))  # sorts before the bus's ttyEMU0
+    try:
+        with robot_bus(robot, 1.0, link_dir=tmp_path) as bus:
+            be = _backend(bus, 1.0)
+            be.reset(robot)
+            assert be.bus is not None and be.bus.port_name == bus.path
+            be.close()
+    finally:
+        os.close(master)
+        os.close(slave)
