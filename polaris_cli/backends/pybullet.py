@@ -277,8 +277,7 @@ class PybulletBackend(Backend):
         p.resetBasePositionAndOrientation(self.body, [0, 0, 1.0], [0, 0, 0, 1],
                                           physicsClientId=cid)
         zmin = min(p.getAABB(self.body, fl, physicsClientId=cid)[0][2] for fl in self.foot_links)
-        sink = float(surface.extra.get("rest_sink_m", 0.0))
-        p.resetBasePositionAndOrientation(self.body, [0, 0, 1.0 - zmin - sink], [0, 0, 0, 1],
+        p.resetBasePositionAndOrientation(self.body, [0, 0, 1.0 - zmin], [0, 0, 0, 1],
                                           physicsClientId=cid)
         self.t = 0.0
         self.nstep = 0

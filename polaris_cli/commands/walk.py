@@ -74,7 +74,8 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
     finally:
         be.close()
     out: dict[str, Any] = {
-        "robot": spec.name, "backend": backend, "surface": surf.name, "seed": seed,
+        "robot": spec.name, "backend": backend,
+        "model": getattr(be, "model_label", backend), "surface": surf.name, "seed": seed,
         "seconds": n * be.dt, "version": __version__,
         "params": {k: getattr(params, k) for k in params.names()},
         "steps": gait.steps_taken, "clamped_steps": gait.clamped_steps,
