@@ -41,17 +41,20 @@ walking at step-x 3 cm on concrete, one core of the development machine)
 =========  =========================================================================
 physics    result
 =========  =========================================================================
- 500 Hz    default.  15-17× real time; 0.64 m in the first 10 s; deepest sole
-           penetration on concrete 0.25 mm; IMU at 500 Hz (5 samples per tick)
-1000 Hz    9.5-10×; 0.62 m in 10 s; penetration 0.03 mm; IMU at 1 kHz as on the real
+ 500 Hz    default.  13-17× real time (with sim truth; the spread is the machine's
+           other load), physics ≈ 64 µs per sub-step of the ≈ 0.6 ms per tick;
+           0.64 m in the first 10 s; deepest sole penetration on concrete 0.25 mm;
+           IMU at 500 Hz (5 samples per tick)
+1000 Hz    7-10×; 0.62 m in 10 s; penetration 0.03 mm; IMU at 1 kHz as on the real
            robot (§3.4.2): choose it where the push detector needs 1 kHz
 =========  =========================================================================
 
-Solver: pybullet's default 50 iterations (10 or 20 made no measurable difference in
-speed: the contact solve converges early); the ground is a 100 m box, not an
+Solver: pybullet's default 50 iterations (10 saves about 10 % of the physics time,
+not worth the contact accuracy); the ground is a 100 m box, not an
 infinite plane (a plane's AABB overlaps every link in the broadphase).  No self-
-collision (the two feet would touch at the default 5.5 cm y-offset; the walking
-engine keeps the soles from overlapping instead).
+collision: with the URDF's 11 cm-wide feet at the default 5.5 cm y-offset the soles
+touch edge to edge, and enabling collisions between the lower legs made the robot fall
+at once (measured); the walking engine keeps the soles from overlapping instead.
 
 The Observation carries joint states (quantised), the simulated IMU and, for judges
 only, :class:`SimTruth` (torso pose and velocity, whole-body CoM, foot contacts and
