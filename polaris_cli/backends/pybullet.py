@@ -69,8 +69,10 @@ average of the acceleration over the sample, like a sensor's integrating front e
 so level and still it reads +9.81 on z.  Rate ``ω`` is ``Rᵀ ω_world``.  Bias and white
 noise come from :mod:`polaris_cli.imu` (PhidgetSpatial Precision by default, MPU-6050
 selectable, or "ideal"), one unit's bias drawn from the backend seed, σ scaled to the
-sample rate (``ImuNoiseModel.at_rate``).  ``imu_rate`` (default: the model's 1000 Hz,
-at most one sample per physics step) gives several samples per control tick:
+sample rate (``ImuNoiseModel.at_rate``), saturated at the sensor's full scale
+(:data:`FULL_SCALE`; "ideal" neither adds noise nor saturates).  ``imu_rate``
+(default: the model's 1000 Hz, at most one sample per physics step) gives several
+samples per control tick:
 :meth:`imu_burst` returns those since the previous read, the Observation the newest.
 
 Pushes: :meth:`apply_push` queues a :class:`Push`; from ``t_start`` for ``duration``
@@ -108,6 +110,11 @@ ARMATURE = {"MX-106": 0.045 * (225 / 353) ** 2, "MX-64": 0.045 * (200 / 353) ** 
             "MX-28": 0.045 * (193 / 353) ** 2}
 TICKS_PER_RAD = 4096.0 / (2.0 * math.pi)
 PWM_MAX = 885.0  # MX(2.0) PWM limit (100 % duty)
+#: IMU full-scale ranges (m/s², rad/s) the readings saturate at: PhidgetSpatial
+#: Precision ±8 g, ±2000 °/s (SPEC.md, §3.2.1.5); MPU-6050 at its power-on default
+#: ±2 g, ±250 °/s (PS-MPU-6000A-00; the thesis does not say how it was configured).
+FULL_SCALE = {"phidget_spatial_precision": (8 * 9.80665, math.radians(2000)),
+              "mpu6050": (2 * 9.80665, math.radians(250))}
 GROUND_HALF = 50.0  # m, the ground is a 100 m x 100 m slab
 P_GAIN_DEFAULT = 850.0  # MX-106(2.0) factory Position P Gain (addr 84)
 
@@ -304,6 +311,7 @@ class PybulletBackend(Backend):
             self._gyro_sigma = np.array(self.noise.gyro_noise)
             self._acc_bias = np.array(self.noise.acc_bias)
             self._gyro_bias = np.array(self.noise.gyro_bias)
+        self._full_scale = FULL_SCALE.get(self.noise.name) if self.noise is not None else None
         self._imu_raw: list[tuple] = []
         self.torque = np.zeros(n)
         self._read_joints()
@@ -482,6 +490,9 @@ class PybulletBackend(Backend):
             noise = self.rng.standard_normal((2, n, 3))
             acc += self._acc_bias + noise[0] * self._acc_sigma
             gyro += self._gyro_bias + noise[1] * self._gyro_sigma
+            if self._full_scale is not None:  # the sensor saturates at its range
+                np.clip(acc, -self._full_scale[0], self._full_scale[0], out=acc)
+                np.clip(gyro, -self._full_scale[1], self._full_scale[1], out=gyro)
         t = [r[0] for r in raw]
         self._imu_batch = tuple(ImuSample(ti, acc[i], gyro[i]) for i, ti in enumerate(t))
         self._since_read.extend(self._imu_batch)

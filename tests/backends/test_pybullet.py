@@ -277,3 +277,19 @@ def test_gui_without_a_display_is_a_clear_error(polaris_spec, monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(DeviceError, match="display"):
         PybulletBackend(gui=True).reset(polaris_spec, load_surface("concrete"), 0)
+
+
+def test_imu_saturates_at_its_full_scale(polaris_spec):
+    from polaris_cli.backends.pybullet import FULL_SCALE
+
+    be, loop = _standing(polaris_spec, seconds=0.2, imu_model="mpu6050")
+    be.apply_push(Push(angle_deg=0.0, force=400.0, duration=0.05, t_start=be.t))
+    acc = []
+    for _ in range(10):
+        loop.tick()
+        acc += [s.acc for s in be.imu_burst()]
+    acc = np.array(acc)
+    limit = FULL_SCALE["mpu6050"][0]
+    assert np.max(np.abs(acc)) <= limit + 1e-9
+    assert np.isclose(np.max(np.abs(acc[:, 0])), limit)  # 58 m/s^2 push: clipped at 2 g
+    be.close()
