@@ -41,14 +41,15 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
         if backend != "pybullet":
             raise ParameterError(f"--video needs the pybullet backend (not '{backend}')")
     kw: dict[str, Any] = {}
+    if imu_model is not None:
+        kw["imu_model"] = imu_model
     if backend == "pybullet":
-        kw = {"gui": gui}
+        kw["gui"] = gui
         if physics_hz is not None:
             kw["physics_hz"] = physics_hz
-        if imu_model is not None:
-            kw["imu_model"] = imu_model
-    elif gui:
-        raise ParameterError(f"--gui needs the pybullet backend (not '{backend}')")
+    elif gui or physics_hz is not None:
+        raise ParameterError(f"--gui and --physics-hz need the pybullet backend "
+                             f"(not '{backend}')")
     be = cls(**kw)
     rec = VideoRecorder(video) if video is not None else None
     judge = WalkJudge(spec.fall_tilt)
@@ -122,7 +123,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Walk open loop (thesis §3.4.1) and report distance, fall, torso tilt and slip.
 
-        Walking parameters default to the robot's [walk] (robot.toml); lengths here are
+        Walking parameters default to the walk table of the robot's robot.toml; lengths are
         in cm, angles in degrees, the step pace in ms, as the thesis states them.
         """
         given = {"step_x": (step_x, CM), "step_y": (step_y, CM),
