@@ -105,7 +105,10 @@ G = 9.81
 #: Reflected rotor inertia (armature, kg·m²) per servo model: N² · I_rotor.  Robotis
 #: does not publish rotor inertias; these scale the 0.045 kg·m² that MuJoCo Menagerie's
 #: Robotis OP3 model uses for the XM430 (353:1) by the gear ratio squared: MX-106 225:1,
-#: MX-64 200:1, MX-28 193:1.  An estimate, and it dominates the leg joints' inertia.
+#: MX-64 200:1, MX-28 193:1.  An estimate (uncertain by a factor of 2-4), and it
+#: dominates the leg joints' inertia.  Sensitivity, measured: with a quarter of it the
+#: walk at step-x 3 cm covers 1.96 m in 20 s instead of 1.57 m, neither falls, and the
+#: in-place walk on turf holds as well; the servo law stays stable at 500 Hz.
 ARMATURE = {"MX-106": 0.045 * (225 / 353) ** 2, "MX-64": 0.045 * (200 / 353) ** 2,
             "MX-28": 0.045 * (193 / 353) ** 2}
 TICKS_PER_RAD = 4096.0 / (2.0 * math.pi)
