@@ -426,7 +426,8 @@ class PybulletBackend(Backend):
             # servo model (see servo_torque), in place
             np.subtract(goal, q, out=u)
             u *= dg
-            np.clip(u, -1.0, 1.0, out=u)
+            np.minimum(u, 1.0, out=u)  # (np.clip is 5x slower on 20 numbers)
+            np.maximum(u, -1.0, out=u)
             np.divide(dq, w0, out=tmp)
             np.subtract(u, tmp, out=tau)
             tau *= stall
