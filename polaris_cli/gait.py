@@ -267,8 +267,10 @@ class SingleStepEngine:
             st = self.step
         feet_z = {"left": 0.0, "right": 0.0}
         feet = {k: v.copy() for k, v in self.feet.items()}
-        if st is None:
+        if st is None:  # standing: the CoM reference is at rest
             post = self.posture
+            self.com_vel = np.zeros(2)
+            self._from_rest = True
         else:
             tau = self.t - st.t0
             a = min(1.0, tau / st.dur)

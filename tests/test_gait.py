@@ -180,3 +180,23 @@ def test_hermite_key_frames_and_lipm_velocities():
     a, b = _lipm_between_vel(x0, x1, w, Tss)
     np.testing.assert_allclose(a, (_lipm_between(x0, x1, w, Tss, e) - x0) / e, rtol=1e-4)
     np.testing.assert_allclose(b, (x1 - _lipm_between(x0, x1, w, Tss, Tss - e)) / e, rtol=1e-4)
+
+
+def test_stop_and_go(polaris_spec, engine):
+    engine.set_default(replace(polaris_spec.walk, step_x=0.02))
+    _run_steps(engine, 3)
+    engine.walking = False
+    for _ in range(40):  # the step in progress finishes, then it stands
+        q = engine.tick(DT)
+    assert engine.step is None and np.all(np.isfinite(q))
+    feet = {k: v.copy() for k, v in engine.feet.items()}
+    engine.tick(DT)
+    assert all(np.array_equal(feet[k], engine.feet[k]) for k in feet)
+    engine.walking = True
+    before = engine.steps_taken
+    refs = []
+    for _ in range(70):
+        engine.tick(DT)
+        refs.append(engine.com_ref.copy())
+    assert engine.steps_taken >= before + 1
+    assert np.max(np.abs(np.diff(np.array(refs), axis=0))) < 0.004  # no jump on restart
