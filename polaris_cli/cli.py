@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "bounds",
     "plugins",
     "walk",
+    "calibrate_imu",
 ]
 
 app = typer.Typer(

@@ -245,6 +245,10 @@ class DetectorThresholds:
     angular_bin_deg_s: float = 50.0  # °/s bin width (§3.4.2)
     source: str = "default"
     n_pushes: int = 0
+    lowpass_tau_s: float = 0.01  # s: first-order low-pass of the accel detector's feature
+    window_s: float = 0.04  # s: how long after onset the peak and direction are taken
+    template_shift_s: float = 0.0  # s: walk-template timing tolerance (footfall jitter)
+    template_adapt: float = 1.0  # per stride: how far the steady stride follows the walk
 
     @classmethod
     def for_robot_mass(cls, robot_mass: float, **kw: Any) -> DetectorThresholds:
@@ -280,6 +284,10 @@ class DetectorThresholds:
             "angular_bin_deg_s": self.angular_bin_deg_s,
             "source": self.source,
             "n_pushes": self.n_pushes,
+            "lowpass_tau_s": self.lowpass_tau_s,
+            "window_s": self.window_s,
+            "template_shift_s": self.template_shift_s,
+            "template_adapt": self.template_adapt,
         }
 
     @classmethod
@@ -318,7 +326,18 @@ class DetectorThresholds:
             ),
             source=str(d.get("source", base.source)),
             n_pushes=int(r.number(d, "n_pushes", 0)),
+            lowpass_tau_s=_nonneg(r, d, "lowpass_tau_s", base.lowpass_tau_s),
+            window_s=_nonneg(r, d, "window_s", base.window_s),
+            template_shift_s=_nonneg(r, d, "template_shift_s", base.template_shift_s),
+            template_adapt=_nonneg(r, d, "template_adapt", base.template_adapt),
         )
+
+
+def _nonneg(r: _Reader, d: Mapping[str, Any], key: str, default: float) -> float:
+    v = r.number(d, key, default)
+    if v < 0:
+        raise r.err(key, f"must be >= 0, got {v!r}")
+    return v
 
 
 # --------------------------------------------------------------------------- calibration
@@ -394,6 +413,95 @@ class _Reader:
 
 
 @dataclass(frozen=True, eq=False)
+class WalkTemplate:
+    """The horizontal specific force this robot's walk produces, learned in calibration.
+
+    Why: walking in place, the torso's own horizontal acceleration is as large as a
+    push's (on the pybullet Polaris the lateral weight shift swings ±2 m/s² and jumps by
+    3-4 m/s² at every touchdown, while a 30 cm pendulum push adds about 2 m/s² for
+    0.1 s), so no fixed threshold on ``sqrt(ax² + ay²)`` separates the two; the thesis's
+    Gazebo walk peaked at 0.72 m/s².  The detector therefore subtracts what the walk is
+    expected to read at this moment of the walk and thresholds the rest.
+
+    ``startup`` is the mean reading (bias removed, x and y, m/s²) from the first sample
+    of the walk on, at ``rate`` Hz, over a whole number of strides (the first strides
+    from standing differ from the steady gait); after it, ``steady`` (one stride of
+    ``period`` s) repeats.  Time is measured from the detector's walk start
+    (:meth:`PushDetector.start_walk`, by default its first sample), so the detector
+    must be reset when the walk starts, as trial.py does.  The template is learned on
+    one surface; the detector adapts its steady part online while no push is under way
+    (``adapt`` per stride), the startup part is used as learned.
+    """
+
+    rate: float  # Hz
+    period: float  # s, one stride (two steps)
+    startup: np.ndarray  # (n0, 2) m/s^2
+    steady: np.ndarray  # (n1, 2) m/s^2, n1 = period * rate
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise ParameterError(f"walk template rate = {self.rate} Hz; it must be > 0")
+        if not (math.isfinite(self.period) and self.period > 0):
+            raise ParameterError(f"walk template period = {self.period} s; it must be > 0")
+        for name in ("startup", "steady"):
+            a = np.asarray(getattr(self, name), dtype=float).reshape(-1, 2)
+            if not np.all(np.isfinite(a)):
+                raise ParameterError(f"walk template {name} holds non-finite values")
+            object.__setattr__(self, name, a)
+        if len(self.steady) == 0:
+            raise ParameterError("walk template has an empty steady stride")
+
+    def expected(self, tau: float) -> tuple[float, float]:
+        """Expected (ax, ay) ``tau`` s after the walk started."""
+        i = int(round(tau * self.rate))
+        if i < 0:
+            return 0.0, 0.0
+        n0 = len(self.startup)
+        row = self.startup[i] if i < n0 else self.steady[(i - n0) % len(self.steady)]
+        return float(row[0]), float(row[1])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "rate": float(self.rate),
+            "period": float(self.period),
+            "startup": np.round(self.startup, 5).tolist(),
+            "steady": np.round(self.steady, 5).tolist(),
+            "source": self.source,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, path: object = "<calibration>") -> WalkTemplate:
+        r = _Reader(path, "walk_template")
+        if not isinstance(d, dict):
+            raise r.err("", f"expected a JSON object, got {d!r}")
+        arrays = {}
+        for key in ("startup", "steady"):
+            v = d.get(key)
+            ok = isinstance(v, list) and all(
+                isinstance(row, list)
+                and len(row) == 2
+                and all(
+                    isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                    for x in row
+                )
+                for row in v
+            )
+            if not ok:
+                raise r.err(key, "expected a list of [ax, ay] pairs of finite numbers")
+            arrays[key] = np.array(v, dtype=float).reshape(-1, 2)
+        if len(arrays["steady"]) == 0:
+            raise r.err("steady", "is empty", _FIX)
+        return cls(
+            rate=r.number(d, "rate", positive=True),
+            period=r.number(d, "period", positive=True),
+            startup=arrays["startup"],
+            steady=arrays["steady"],
+            source=str(d.get("source", "")),
+        )
+
+
+@dataclass(frozen=True, eq=False)
 class ImuCalibration:
     """A stationary calibration (biases, noise, gravity) plus the push thresholds.
 
@@ -413,6 +521,8 @@ class ImuCalibration:
     sample_rate: float = 0.0  # Hz, median of the recording; 0 = unknown
     device: str = ""
     thresholds: DetectorThresholds = field(default_factory=DetectorThresholds)
+    walk_template: WalkTemplate | None = None
+    source: str = ""  # the command that wrote it, for provenance
 
     @classmethod
     def identity(cls, thresholds: DetectorThresholds | None = None) -> ImuCalibration:
@@ -422,6 +532,9 @@ class ImuCalibration:
 
     def with_thresholds(self, thresholds: DetectorThresholds) -> ImuCalibration:
         return replace(self, thresholds=thresholds)
+
+    def with_walk_template(self, template: WalkTemplate | None) -> ImuCalibration:
+        return replace(self, walk_template=template)
 
     def correct(self, sample: ImuSample) -> ImuSample:
         """The sample with biases removed."""
@@ -445,7 +558,9 @@ class ImuCalibration:
             "n_samples": int(self.n_samples),
             "n_poses": int(self.n_poses),
             "sample_rate": float(self.sample_rate),
+            "source": self.source,
             "thresholds": self.thresholds.to_dict(),
+            "walk_template": None if self.walk_template is None else self.walk_template.to_dict(),
         }
 
     @classmethod
@@ -485,6 +600,12 @@ class ImuCalibration:
             sample_rate=r.number(d, "sample_rate", 0.0),
             device=str(d.get("device", "")),
             thresholds=DetectorThresholds.from_dict(th, path),
+            walk_template=(
+                None
+                if d.get("walk_template") is None
+                else WalkTemplate.from_dict(d["walk_template"], path)
+            ),
+            source=str(d.get("source", "")),
         )
 
     def save(self, path: Path | str) -> Path:
@@ -744,15 +865,28 @@ class PushDetector(ABC):
         self,
         calibration: ImuCalibration | None = None,
         thresholds: DetectorThresholds | None = None,
-        window: float = 0.04,
+        window: float | None = None,
         refractory: float = 0.5,
         gravity_tau: float = 0.5,
         use_gyro: bool = True,
         max_freeze: float = 0.5,
         warmup: float = 0.05,
+        use_template: bool = True,
+        adapt: float | None = None,
     ) -> None:
         self.calibration = calibration or ImuCalibration.identity()
         self.thresholds = thresholds or self.calibration.thresholds
+        if window is None:
+            window = self.thresholds.window_s
+        if adapt is None:
+            adapt = self.thresholds.template_adapt
+        if not (math.isfinite(adapt) and 0.0 <= adapt <= 1.0):
+            raise ParameterError(f"detector adapt = {adapt}; it must lie in [0, 1]")
+        self.template = self.calibration.walk_template if use_template else None
+        self.adapt = float(adapt)
+        tm = self.template
+        shift_s = self.thresholds.template_shift_s
+        self.shift = 0 if tm is None else max(0, int(round(shift_s * tm.rate)))
         for nm, v in (
             ("window", window),
             ("refractory", refractory),
@@ -795,7 +929,20 @@ class PushDetector(ABC):
         self._t0 = 0.0
         self.tilt_deg = 0.0
         self.last_features: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._walk_t0: float | None = None
+        tm = self.template
+        if tm is not None:
+            self._tm_rate = tm.rate
+            self._tm_start = [(float(a), float(b)) for a, b in tm.startup]
+            self._tm_steady = [[float(a), float(b)] for a, b in tm.steady]
         self._reset_features()
+
+    def start_walk(self, t: float) -> None:
+        """The walk starts at ``t``: the walk template's clock runs from here.
+
+        Without a call the detector takes its first sample's time (trial.py resets the
+        detector together with the walk)."""
+        self._walk_t0 = float(t)
 
     @property
     def state(self) -> State:
@@ -815,6 +962,8 @@ class PushDetector(ABC):
         wx = float(sample.gyro[0]) - self._gb[0]
         wy = float(sample.gyro[1]) - self._gb[1]
         wz = float(sample.gyro[2]) - self._gb[2]
+        if self.template is not None:
+            ax, ay = self._subtract_walk(t, ax, ay)
         if self._t is None:
             self._t = self._t0 = t
             self._g = (ax, ay, az)
@@ -875,6 +1024,55 @@ class PushDetector(ABC):
         return out
 
     # -- internals ---------------------------------------------------------------
+    def _subtract_walk(self, t: float, ax: float, ay: float) -> tuple[float, float]:
+        """The reading minus what the walk is expected to read now; adapts the steady
+        stride toward what it reads while nothing is happening."""
+        if self._walk_t0 is None:
+            self._walk_t0 = t
+        i = int(round((t - self._walk_t0) * self._tm_rate))
+        if i < 0:
+            return ax, ay
+        n0 = len(self._tm_start)
+        if i < n0:
+            ex, ey = self._tm_start[i]
+            if self.shift > 0:
+                ex, ey = self._nearest(ax, ay, ex, ey, i)
+            return ax - ex, ay - ey
+        row = self._tm_steady[(i - n0) % len(self._tm_steady)]
+        ex, ey = row
+        if self.shift > 0:
+            ex, ey = self._nearest(ax, ay, ex, ey, i)
+            ex0, ey0 = row
+        else:
+            ex0, ey0 = ex, ey
+        idle = (
+            self.adapt > 0.0
+            and self._quiet
+            and not self._in_window
+            and not self._falling
+            and (self._t is None or self._t >= self._hold_until)
+        )
+        if idle:
+            k = self.adapt
+            row[0] = ex0 + k * (ax - ex0)
+            row[1] = ey0 + k * (ay - ey0)
+        return ax - ex, ay - ey
+
+    def _nearest(self, ax: float, ay: float, ex: float, ey: float, i: int) -> tuple[float, float]:
+        """The template value within ``shift`` samples of ``i`` closest to the reading:
+        a footfall a few ms early or late is not a push."""
+        best = (ax - ex) ** 2 + (ay - ey) ** 2
+        n0, st = len(self._tm_start), self._tm_steady
+        ns = len(st)
+        for j in range(max(0, i - self.shift), i + self.shift + 1):
+            if j == i:
+                continue
+            r = self._tm_start[j] if j < n0 else st[(j - n0) % ns]
+            d = (ax - r[0]) ** 2 + (ay - r[1]) ** 2
+            if d < best:
+                best, ex, ey = d, r[0], r[1]
+        return ex, ey
+
     def _track_gravity(
         self,
         ax: float,
@@ -887,7 +1085,9 @@ class PushDetector(ABC):
         t: float,
     ) -> None:
         gx, gy, gz = self._g
-        if self.use_gyro:
+        if self.use_gyro and self.template is None:
+            # (with a walk template the walk's own tilt is in the template: turning the
+            # estimate with the gyro too would count it twice)
             # the up vector is fixed in the world: in the IMU frame dg/dt = -w x g
             cx, cy, cz = wy * gz - wz * gy, wz * gx - wx * gz, wx * gy - wy * gx
             gx, gy, gz = gx - cx * dt, gy - cy * dt, gz - cz * dt
@@ -947,10 +1147,13 @@ class AccelDetector(PushDetector):
         self,
         calibration: ImuCalibration | None = None,
         thresholds: DetectorThresholds | None = None,
-        lowpass_tau: float = 0.01,
+        lowpass_tau: float | None = None,
         release: float = 0.7,
         **kw: Any,
     ) -> None:
+        if lowpass_tau is None:
+            th = thresholds or (calibration.thresholds if calibration else DetectorThresholds())
+            lowpass_tau = th.lowpass_tau_s
         if not (math.isfinite(lowpass_tau) and lowpass_tau >= 0):
             raise ParameterError(f"lowpass_tau = {lowpass_tau} s; it must be >= 0")
         self.lowpass_tau, self.release = float(lowpass_tau), float(release)

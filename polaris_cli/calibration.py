@@ -1,0 +1,744 @@
+"""IMU calibration procedures (thesis §3.2.1.5 and §3.4.3.1) as library code.
+
+``polaris calibrate-imu`` is a thin layer over this module; other commands read its
+result through :func:`load_default_calibration`.
+
+Three procedures, each on any backend that can provide what it needs:
+
+1. **Stationary** (§3.2.1.5: 2800+ readings, three holding angles, gravity must read
+   9.8 m/s²).  A :class:`HoldSource` holds the robot still in each of the
+   :data:`~polaris_cli.imu.HOLDING_POSES_DEG` (level, on its front, on its side) and
+   returns the IMU readings; :func:`~polaris_cli.imu.calibrate_stationary` fits the
+   per-axis bias, noise σ and |g|.  pybullet: the torso is made static (mass 0) at each
+   orientation, so the physics IMU reads exactly ``Rᵀ g`` plus the simulated unit's
+   bias and noise; fake: the backend's own drawn IMU unit read at those orientations;
+   hardware: :class:`PromptedHold` asks the user to hold the robot and waits.
+2. **Walk** (no pushes).  Walking in place, the torso reads its own horizontal
+   acceleration: ±2 m/s² of lateral weight shift and 3-4 m/s² jumps at touchdowns on
+   the pybullet Polaris, as large as a 30 cm push (about 2 m/s² for 0.1 s).  The
+   thesis's Gazebo walk peaked at 0.72 m/s², below its light pushes; ours does not, so
+   a fixed onset on ``sqrt(ax² + ay²)`` false-fires while the robot merely walks.  The
+   walk procedure therefore records the walk's mean reading from its start
+   (:class:`~polaris_cli.imu.WalkTemplate`: the first ``template_strides`` strides
+   as they come, then one steady stride), and the detector thresholds what is left.
+   A second set of walks (other seeds) gives the largest detector feature seen while
+   walking; the onset is that times ``onset_margin`` (the thesis's 0.72 m/s²
+   observation, turned into a rule).
+3. **Pushes** (§3.4.3.1: 150 pushes per state, 1800 in all).  Walking in place, the
+   robot is hit after two steps as in trial.py (``t = 2 · step_pace``), by the pendulum
+   of push.py, ``n`` times per side × release distance, seeds from
+   :func:`polaris_cli.experiment.trial_seed`.  Per push the detector's features are
+   kept: peak feature in its window after onset, detected angle, onset and detection
+   time.  Half of the pushes (even trial index) fit the strength cuts and direction
+   centres (:func:`~polaris_cli.imu.fit_thresholds`); the confusion table, the
+   accuracies and the latencies are measured on the other half only.
+4. **False positives**: a fresh walk (a seed used nowhere else) of ``fp_seconds``
+   (60 s) with the calibrated detector; every event is a false positive.
+
+Where calibrations live (:func:`default_calibration_path`): ``$POLARIS_HOME`` (else
+``~/.polaris``) ``/<robot>/imu_calibration.json``; robots may ship one in their folder
+(``robots/polaris/imu_calibration.json``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+
+from polaris_cli.errors import ParameterError
+from polaris_cli.imu import (
+    CONDITION_LABELS,
+    HOLDING_POSES_DEG,
+    DetectorThresholds,
+    ImuCalibration,
+    WalkTemplate,
+    calibrate_stationary,
+    confusion,
+    fit_thresholds,
+    gravity_direction,
+    holding_orientations,
+    make_detector,
+)
+from polaris_cli.types import ImuSample, State
+
+if TYPE_CHECKING:
+    from polaris_cli.robot import RobotSpec
+
+CALIBRATION_FILE = "imu_calibration.json"
+#: strides of the walk recorded as they come before the template repeats one stride;
+#: the pybullet walk from standing keeps changing stride to stride for many strides
+TEMPLATE_STRIDES = 10
+#: onset = this × the largest detector feature seen while walking without pushes
+ONSET_MARGIN = 1.5
+#: the accel detector's settings the procedure calibrates with (s)
+LOWPASS_TAU = 0.02
+WINDOW = 0.04
+TEMPLATE_SHIFT = 0.01
+#: seconds recorded after each push starts
+AFTER_PUSH = 0.35
+
+DIRECTIONS = ("back", "right", "front", "left")
+DISTANCES = (0.30, 0.40, 0.50)
+_STRENGTH_OF = {0.30: "light", 0.40: "medium", 0.50: "strong"}
+
+
+# --------------------------------------------------------------------------- where
+
+
+def polaris_home() -> Path:
+    """``$POLARIS_HOME`` if set, else ``~/.polaris``."""
+    env = os.environ.get("POLARIS_HOME")
+    return Path(env).expanduser() if env else Path.home() / ".polaris"
+
+
+def default_calibration_path(robot: str) -> Path:
+    """Where ``polaris calibrate-imu`` writes by default: ``<home>/<robot>/<file>``."""
+    return polaris_home() / robot / CALIBRATION_FILE
+
+
+def shipped_calibration_path(robot_spec: RobotSpec) -> Path:
+    """The calibration a robot folder ships (may not exist)."""
+    return Path(robot_spec.root) / CALIBRATION_FILE
+
+
+def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None) -> Path | None:
+    """The file :func:`load_default_calibration` would read, or None."""
+    if explicit is not None:
+        return Path(explicit)
+    for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
+        if p.is_file():
+            return p
+    return None
+
+
+def load_default_calibration(
+    robot_spec: RobotSpec, explicit: Path | str | None = None, warn: bool = True
+) -> ImuCalibration:
+    """The calibration other commands use, in this order:
+
+    1. ``explicit`` (a missing or broken file is a ConfigError, exit 2);
+    2. ``$POLARIS_HOME/<robot>/imu_calibration.json`` (else ``~/.polaris/...``) if it
+       exists (what ``polaris calibrate-imu`` wrote);
+    3. the robot folder's shipped ``imu_calibration.json``;
+    4. no correction and the default :class:`DetectorThresholds`, with a warning (the
+       defaults false-fire on a walking robot: calibrate).
+    """
+    path = find_calibration(robot_spec, explicit)
+    if path is not None:
+        return ImuCalibration.load(path)
+    if warn:
+        warnings.warn(
+            f"no IMU calibration for robot '{robot_spec.name}' (looked in "
+            f"{default_calibration_path(robot_spec.name)} and "
+            f"{shipped_calibration_path(robot_spec)}); using default detector thresholds, "
+            "which fire while the robot walks; run `polaris calibrate-imu`",
+            stacklevel=2,
+        )
+    return ImuCalibration.identity()
+
+
+# --------------------------------------------------------------------------- stationary
+
+
+class HoldSource(Protocol):
+    """Something that holds the IMU still at an orientation and reads it."""
+
+    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
+        """``n`` readings with the robot held still at (roll, pitch) rad."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class PybulletHold:
+    """Holds the pybullet robot still: the torso made static (mass 0) at each pose.
+
+    With a static torso the finite-difference IMU of the backend reads exactly the
+    rotated gravity plus the unit's bias and noise.  The backend is reset first (with
+    ``seed``, which draws the unit's bias) and must be reset again before walking.
+    """
+
+    def __init__(self, backend: Any, robot: RobotSpec, surface: Any, seed: int,
+                 settle_s: float = 0.05) -> None:
+        self.be, self.robot, self.surface, self.seed = backend, robot, surface, seed
+        self.settle_s = settle_s
+        self.be.reset(robot, surface, seed)
+        p, cid, body = self.be.p, self.be.cid, self.be.body
+        p.changeDynamics(body, -1, mass=0.0, physicsClientId=cid)
+
+    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
+        from polaris_cli.types import JointTargets
+
+        be = self.be
+        p, cid, body = be.p, be.cid, be.body
+        quat = p.getQuaternionFromEuler([roll, pitch, 0.0])
+        p.resetBasePositionAndOrientation(body, [0.0, 0.0, 1.5], quat, physicsClientId=cid)
+        p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+        be.read()
+        out: list[ImuSample] = []
+        settle = max(1, round(self.settle_s / be.dt))
+        ticks = 0
+        while len(out) < n:
+            be.write(JointTargets(self.robot.home_q.copy()))
+            be.step()
+            be.read()
+            ticks += 1
+            if ticks > settle:
+                out.extend(be.imu_burst())
+        return out[:n]
+
+    def true_bias(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.be.imu_bias
+
+    def close(self) -> None:
+        self.be.close()
+
+
+class FakeHold:
+    """The fake backend's IMU unit (its drawn bias and noise) read at each pose.
+
+    The fake backend has no rigid-body orientation to hold, so the readings are the
+    backend's own noise model (``backend.noise``, the unit drawn from the seed) applied
+    to gravity at the pose: the user holding the robot, in a model.
+    """
+
+    def __init__(self, backend: Any, robot: RobotSpec, surface: Any, seed: int,
+                 gravity: float = 9.81) -> None:
+        self.be = backend
+        self.be.reset(robot, surface, seed)
+        self.noise = backend.noise  # None = ideal
+        self.rate = float(getattr(backend, "imu_rate", 1.0 / backend.dt))
+        self.rng = np.random.default_rng([seed, 0x57A7])
+        self.gravity = gravity
+        self.t = 0.0
+
+    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
+        acc = np.tile(self.gravity * gravity_direction(roll, pitch), (n, 1))
+        gyro = np.zeros((n, 3))
+        dt = 1.0 / self.rate
+        if self.noise is None:
+            out = [ImuSample(self.t + i * dt, acc[i], gyro[i]) for i in range(n)]
+        else:
+            out = self.noise.samples(acc, gyro, self.rng, t0=self.t)
+        self.t += (n + 1) * dt
+        return out
+
+    def true_bias(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.noise is None:
+            return np.zeros(3), np.zeros(3)
+        return np.array(self.noise.acc_bias), np.array(self.noise.gyro_bias)
+
+    def close(self) -> None:
+        self.be.close()
+
+
+class PromptedHold:
+    """Hardware: print where to hold the robot, wait for Enter, then read ``n`` samples.
+
+    ``read(n)`` is the IMU's reader (the serial backend's, once it lands); ``ask`` and
+    ``say`` default to the console."""
+
+    def __init__(self, read: Callable[[int], list[ImuSample]],
+                 ask: Callable[[str], str] | None = None,
+                 say: Callable[[str], None] | None = None) -> None:
+        self.read = read
+        self.ask = ask or input
+        self.say = say or (lambda s: None)
+
+    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
+        how = {"level": "upright and level", "forward": "lying on its front (face down)",
+               "side": "lying on its left side"}.get(name, name)
+        self.ask(f"Hold the robot still, {how} (roll {math.degrees(roll):.0f} deg, pitch "
+                 f"{math.degrees(pitch):.0f} deg), then press Enter: ")
+        self.say(f"reading {n} samples ...")
+        return self.read(n)
+
+    def close(self) -> None:
+        pass
+
+
+def make_hold_source(backend_name: str, backend: Any, robot: RobotSpec, surface: Any,
+                     seed: int) -> HoldSource:
+    if backend_name == "pybullet":
+        return PybulletHold(backend, robot, surface, seed)
+    if backend_name == "fake" or hasattr(backend, "noise"):
+        return FakeHold(backend, robot, surface, seed)
+    raise ParameterError(
+        f"backend '{backend_name}' cannot hold the robot for the stationary calibration "
+        "yet; use --backend pybullet or fake (the serial backend will prompt you)")
+
+
+@dataclass
+class StationaryResult:
+    calibration: ImuCalibration
+    true_acc_bias: np.ndarray | None = None
+    true_gyro_bias: np.ndarray | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        c = self.calibration
+        d: dict[str, Any] = {
+            "acc_bias": c.acc_bias.tolist(), "acc_bias_stderr": c.acc_bias_stderr.tolist(),
+            "gyro_bias": c.gyro_bias.tolist(), "acc_noise": c.acc_noise.tolist(),
+            "gyro_noise": c.gyro_noise.tolist(), "gravity": c.gravity,
+            "gravity_stderr": c.gravity_stderr, "n_samples": c.n_samples,
+            "n_poses": c.n_poses, "sample_rate": c.sample_rate,
+            "poses_deg": {k: list(v) for k, v in HOLDING_POSES_DEG.items()},
+        }
+        if self.true_acc_bias is not None:
+            err = c.acc_bias - self.true_acc_bias
+            n_pose = max(1, c.n_samples // max(c.n_poses, 1))
+            tol = 3.0 * c.acc_noise / math.sqrt(n_pose)
+            d["simulated_acc_bias"] = self.true_acc_bias.tolist()
+            d["acc_bias_error"] = err.tolist()
+            d["acc_bias_tolerance_3sigma_rootN"] = tol.tolist()
+            d["acc_bias_within_tolerance"] = bool(np.all(np.abs(err) <= tol))
+        if self.true_gyro_bias is not None:
+            d["simulated_gyro_bias"] = self.true_gyro_bias.tolist()
+            d["gyro_bias_error"] = (c.gyro_bias - self.true_gyro_bias).tolist()
+        return d
+
+
+def run_stationary(source: HoldSource, samples: int, device: str = "",
+                   poses_deg: dict[str, tuple[float, float]] = HOLDING_POSES_DEG
+                   ) -> StationaryResult:
+    """``samples`` readings in all, split evenly over the holding poses; the fit."""
+    if samples < 3 * len(poses_deg):
+        raise ParameterError(f"--samples {samples}: need at least {3 * len(poses_deg)} "
+                             f"({len(poses_deg)} poses, a few readings each)")
+    per = math.ceil(samples / len(poses_deg))
+    orients = holding_orientations(poses_deg)
+    groups = [source.hold(name, r, p, per) for name, (r, p) in zip(poses_deg, orients,
+                                                                   strict=True)]
+    cal = calibrate_stationary(groups, orients, device=device)
+    tb = getattr(source, "true_bias", None)
+    acc_b, gyro_b = tb() if tb is not None else (None, None)
+    return StationaryResult(cal, acc_b, gyro_b)
+
+
+# --------------------------------------------------------------------------- walking runs
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """One walking run (optionally pushed); picklable for the executor."""
+
+    robot: str
+    backend: str
+    surface: str
+    seed: int
+    seconds: float
+    options: tuple[tuple[str, Any], ...] = ()
+    calibration: dict[str, Any] | None = None  # detector calibration (to_dict); None: none
+    direction: str | None = None  # a push: side hit
+    distance_m: float | None = None
+    t_push: float | None = None
+    keep_samples: bool = False
+    index: int = 0
+
+
+@dataclass
+class RunRecord:
+    """What one run gave: detector events, its feature trace summary, samples if kept."""
+
+    job: RunJob
+    events: list[tuple[float, str, float, float, float | None]]  # t, state, mag, angle, onset t
+    max_feature: float  # largest detector feature after the warm-up (m/s^2)
+    max_feature_t: float
+    step_times: list[float]  # when each step began (s)
+    samples: np.ndarray | None = None  # (n, 7): t, acc, gyro
+    model_label: str = ""
+
+
+def _make_backend(name: str, options: dict[str, Any]) -> Any:
+    from polaris_cli.plugins import get_registry
+
+    cls = get_registry().get("backend", name)
+    allowed = ("imu_rate", "imu_model", "physics_hz")
+    return cls(**{k: v for k, v in options.items() if k in allowed and v is not None})
+
+
+def run_walk(job: RunJob) -> RunRecord:
+    """Walk in place for ``job.seconds`` (pushed at ``t_push`` if the job has a push),
+    feeding every IMU sample to the detector; module-level so workers can run it."""
+    from polaris_cli.control import ControlLoop
+    from polaris_cli.gait import SingleStepEngine
+    from polaris_cli.push import make_push
+    from polaris_cli.robot import load_robot
+    from polaris_cli.surfaces import load_surface
+
+    robot = load_robot(job.robot)
+    surface = load_surface(job.surface)
+    cal = (ImuCalibration.from_dict(job.calibration) if job.calibration is not None
+           else ImuCalibration.identity(DetectorThresholds(onset=1e9)))
+    det = make_detector("accel", cal)
+    be = _make_backend(job.backend, dict(job.options))
+    events: list[tuple[float, str, float, float, float | None]] = []
+    kept: list[ImuSample] = []
+    peak = [0.0, 0.0]
+    warm = det.warmup + 0.05
+
+    def hook(obs: Any, burst: tuple[ImuSample, ...]) -> None:
+        for s in burst:
+            ev = det.update(s)
+            if job.keep_samples:
+                kept.append(s)
+            if s.t >= warm and det.last_features[0] > peak[0]:
+                peak[0], peak[1] = det.last_features[0], s.t
+            if ev is not None:
+                events.append((ev.t, ev.state.name, ev.magnitude, ev.angle_deg,
+                               det.last_onset_t if ev.state.kind == "push" else None))
+        return None
+
+    try:
+        be.reset(robot, surface, job.seed)
+        gait = SingleStepEngine(robot)
+        if job.direction is not None:
+            assert job.distance_m is not None and job.t_push is not None
+            be.apply_push(make_push(job.direction, job.distance_m, job.t_push))
+        loop = ControlLoop(be, robot, gait, hooks=[hook])
+        steps: list[float] = []
+        last = gait.steps_taken
+        for _ in range(max(1, round(job.seconds / be.dt))):
+            obs = loop.tick()
+            if gait.steps_taken != last:
+                last = gait.steps_taken
+                steps.append(obs.t)
+        label = getattr(be, "model_label", job.backend)
+    finally:
+        be.close()
+    arr = None
+    if job.keep_samples:
+        arr = np.array([[s.t, *s.acc, *s.gyro] for s in kept])
+    return RunRecord(job, events, peak[0], peak[1], steps, arr, label)
+
+
+def stride_period(step_times: Sequence[float], fallback: float) -> float:
+    """Two steps' duration from the step start times (the engine rounds to ticks)."""
+    d = np.diff(np.asarray(step_times, dtype=float))
+    if d.size < 2:
+        return fallback
+    return float(2.0 * np.median(d[1:] if d.size > 2 else d))
+
+
+def build_template(records: Sequence[RunRecord], acc_bias: np.ndarray, period: float,
+                   strides: int, source: str = "") -> WalkTemplate:
+    """Mean bias-removed (ax, ay) over the runs, sample by sample from the walk's start:
+    ``strides`` strides as they come, then the stride after them as the steady one."""
+    if not records or any(r.samples is None for r in records):
+        raise ParameterError("walk template needs recorded walking runs")
+    s0 = records[0].samples
+    assert s0 is not None
+    dts = np.diff(s0[:, 0])
+    rate = float(round(1.0 / float(np.median(dts[dts > 0]))))
+    n = int(round(period * rate))
+    n0 = strides * n
+    need = n0 + n
+    rows = []
+    for r in records:
+        s = r.samples
+        assert s is not None
+        if len(s) < need:
+            raise ParameterError(f"walking run of {len(s)} samples is shorter than the "
+                                 f"{need} the template needs")
+        rows.append(s[:need, 1:3] - np.asarray(acc_bias)[:2])
+    mean = np.mean(rows, axis=0)
+    return WalkTemplate(rate=rate, period=n / rate, startup=mean[:n0], steady=mean[n0:need],
+                        source=source)
+
+
+# --------------------------------------------------------------------------- pushes
+
+
+@dataclass
+class PushRecord:
+    """One calibration push and what the detector made of it."""
+
+    direction: str
+    distance_m: float
+    seed: int
+    index: int
+    t_push: float
+    fit: bool  # used for fitting (else held out for testing)
+    detected: bool
+    peak: float = math.nan  # m/s^2
+    angle_deg: float = math.nan
+    t_detect: float = math.nan
+    t_onset: float = math.nan
+    early_events: int = 0  # events before the push started: false positives
+
+    @property
+    def condition(self) -> str:
+        return f"{self.direction}-{_STRENGTH_OF[round(self.distance_m, 2)]}"
+
+    @property
+    def strength(self) -> str:
+        return _STRENGTH_OF[round(self.distance_m, 2)]
+
+    def predicted(self, th: DetectorThresholds) -> str:
+        if not self.detected:
+            return "stable"
+        d = th.classify_direction(self.angle_deg)
+        return State("push", d, th.classify_strength(d, self.peak)).name
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"condition": self.condition, "direction": self.direction,
+                "distance_m": self.distance_m, "seed": self.seed, "index": self.index,
+                "t_push": self.t_push, "fit": self.fit, "detected": self.detected,
+                "peak": self.peak, "angle_deg": self.angle_deg, "t_detect": self.t_detect,
+                "t_onset": self.t_onset, "early_events": self.early_events}
+
+
+def push_record(rec: RunRecord) -> PushRecord:
+    j = rec.job
+    assert j.direction is not None and j.distance_m is not None and j.t_push is not None
+    early = [e for e in rec.events if e[0] < j.t_push]
+    after = [e for e in rec.events if e[0] >= j.t_push and e[1] != "fall"]
+    pr = PushRecord(j.direction, j.distance_m, j.seed, j.index, j.t_push, j.index % 2 == 0,
+                    bool(after), early_events=len(early))
+    if after:
+        t, _, mag, ang, onset = after[0]
+        pr.peak, pr.angle_deg, pr.t_detect = mag, ang, t
+        pr.t_onset = onset if onset is not None else math.nan
+    return pr
+
+
+# --------------------------------------------------------------------------- the whole run
+
+
+@dataclass
+class CalibrationSettings:
+    robot: str = "polaris"
+    backend: str = "pybullet"
+    surface: str = "concrete"
+    samples: int = 2800
+    pushes: int = 0
+    seed: int = 0
+    workers: int = 1
+    template_strides: int = TEMPLATE_STRIDES
+    template_walks: int = 2
+    onset_walks: int = 2
+    onset_walk_s: float = 60.0
+    onset_margin: float = ONSET_MARGIN
+    fp_seconds: float = 60.0
+    push_jitter: float = 0.0  # s: push time uniform in [t, t + jitter) (0: as trial.py)
+    thresholds_from: ImuCalibration | None = None  # evaluate these instead of fitting
+    template_from: ImuCalibration | None = None  # use this walk template, record none
+    options: tuple[tuple[str, Any], ...] = ()
+    command: str = ""
+
+
+@dataclass
+class CalibrationReport:
+    calibration: ImuCalibration
+    result: dict[str, Any]
+    pushes: list[PushRecord] = field(default_factory=list)
+    thresholds_fit: bool = False
+
+
+def _progress(total: int, label: str, show: bool) -> Any:
+    from contextlib import nullcontext
+
+    if not show:
+        return nullcontext(None)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from polaris_cli.output import console
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), TimeRemainingColumn(), console=console,
+                    transient=True)
+
+
+def _run_all(jobs: Sequence[RunJob], workers: int, label: str, show: bool) -> list[RunRecord]:
+    from polaris_cli.executor import make_executor
+
+    out: list[RunRecord | None] = [None] * len(jobs)
+    with _progress(len(jobs), label, show) as bar:
+        task = bar.add_task(label, total=len(jobs)) if bar is not None else None
+        ex = make_executor(min(workers, max(1, len(jobs))))
+        for i, rec in ex.imap(run_walk, list(jobs)):
+            out[i] = rec
+            if bar is not None:
+                bar.advance(task)
+    return [r for r in out if r is not None]
+
+
+def _quantiles_ms(x: Sequence[float]) -> dict[str, float]:
+    a = np.asarray([v for v in x if math.isfinite(v)], dtype=float) * 1000.0
+    if a.size == 0:
+        return {"median": math.nan, "p95": math.nan, "n": 0}
+    return {"median": float(np.median(a)), "p95": float(np.percentile(a, 95)), "n": int(a.size)}
+
+
+def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationReport:
+    """Stationary, walk template and onset, pushes (fit half / test half), false
+    positives; everything the report and the calibration file need."""
+    from polaris_cli import __version__
+    from polaris_cli.experiment import trial_seed
+    from polaris_cli.robot import load_robot
+    from polaris_cli.stats import Rate
+    from polaris_cli.surfaces import load_surface
+
+    t_start = time.perf_counter()
+    robot = load_robot(cs.robot)
+    surface = load_surface(cs.surface)
+    opts = dict(cs.options)
+    if cs.pushes < 0:
+        raise ParameterError(f"--pushes {cs.pushes} must be >= 0")
+    result: dict[str, Any] = {
+        "robot": robot.name, "backend": cs.backend, "surface": surface.name, "seed": cs.seed,
+        "version": __version__, "samples": cs.samples, "pushes_per_condition": cs.pushes,
+        "options": opts, "command": cs.command,
+    }
+
+    # 1. stationary
+    be = _make_backend(cs.backend, opts)
+    hold_seed = trial_seed(cs.seed, surface.name, 4_000_000)
+    src = make_hold_source(cs.backend, be, robot, surface, hold_seed)
+    try:
+        st = run_stationary(src, cs.samples, device=f"{cs.backend}:{robot.imu_model}")
+    finally:
+        src.close()
+    result["model_label"] = getattr(be, "model_label", cs.backend)
+    result["stationary"] = st.to_dict()
+    cal = st.calibration
+    th_base = replace(DetectorThresholds(), lowpass_tau_s=LOWPASS_TAU, window_s=WINDOW,
+                      template_shift_s=TEMPLATE_SHIFT)
+    if cs.thresholds_from is not None:
+        th_base = cs.thresholds_from.thresholds
+
+    # 2. walk template (no pushes) and stride period
+    period_guess = 2.0 * robot.walk.step_pace
+    if cs.template_from is not None:
+        if cs.template_from.walk_template is None:
+            raise ParameterError("the file given for the walk template has none")
+        template = cs.template_from.walk_template
+        walk_info: dict[str, Any] = {"template": "from file", "period_s": template.period}
+    else:
+        secs = (cs.template_strides + 1.2) * period_guess * 1.05 + 0.2
+        jobs = [RunJob(cs.robot, cs.backend, surface.name,
+                       trial_seed(cs.seed, surface.name, 5_000_000 + i), secs, cs.options,
+                       None, keep_samples=True, index=i) for i in range(cs.template_walks)]
+        recs = _run_all(jobs, cs.workers, "walk template", progress)
+        period = stride_period(recs[0].step_times, period_guess)
+        template = build_template(recs, cal.acc_bias, period, cs.template_strides,
+                                  source=f"{cs.template_walks} walks on {surface.name}, "
+                                         f"{cs.backend}")
+        walk_info = {"template": "recorded", "period_s": template.period,
+                     "template_strides": cs.template_strides,
+                     "template_walks": cs.template_walks, "rate_hz": template.rate}
+
+    # 3. onset from walking without pushes (seeds used nowhere else)
+    if cs.thresholds_from is not None:
+        th = th_base
+        walk_info["onset"] = th.onset
+        walk_info["onset_source"] = "from file"
+    else:
+        cal_probe = cal.with_walk_template(template).with_thresholds(replace(th_base, onset=1e9))
+        jobs = [RunJob(cs.robot, cs.backend, surface.name,
+                       trial_seed(cs.seed, surface.name, 6_000_000 + i), cs.onset_walk_s,
+                       cs.options, cal_probe.to_dict(), index=i)
+                for i in range(cs.onset_walks)]
+        recs = _run_all(jobs, cs.workers, "walking, no pushes", progress)
+        walk_max = max(r.max_feature for r in recs)
+        onset = max(cs.onset_margin * walk_max, 0.05)
+        th = replace(th_base, onset=round(onset, 4))
+        walk_info.update({"max_walking_feature": walk_max,
+                          "max_walking_feature_t": [r.max_feature_t for r in recs],
+                          "onset_walks": cs.onset_walks, "onset_walk_s": cs.onset_walk_s,
+                          "onset_margin": cs.onset_margin, "onset": th.onset,
+                          "onset_source": "margin x max walking feature"})
+    result["walk"] = walk_info
+    cal = cal.with_walk_template(template).with_thresholds(th)
+
+    # 4. pushes
+    records: list[PushRecord] = []
+    fitted = False
+    if cs.pushes > 0:
+        cycle = 2.0 * robot.walk.step_pace
+        jobs = []
+        idx = 0
+        for d in DIRECTIONS:
+            for x in DISTANCES:
+                for _k in range(cs.pushes):
+                    seed = trial_seed(cs.seed, surface.name, idx)
+                    tp = cycle
+                    if cs.push_jitter > 0:
+                        tp += float(np.random.default_rng([seed, 7]).uniform(0, cs.push_jitter))
+                    jobs.append(RunJob(cs.robot, cs.backend, surface.name, seed,
+                                       tp + AFTER_PUSH, cs.options, cal.to_dict(), d, x, tp,
+                                       index=idx))
+                    idx += 1
+        recs = _run_all(jobs, cs.workers, f"pushes on {surface.name}", progress)
+        records = [push_record(r) for r in recs]
+        if cs.thresholds_from is None:
+            feats = [(p.direction, p.strength, p.peak, p.angle_deg)
+                     for p in records if p.fit and p.detected]
+            if len(feats) < 3:
+                raise ParameterError(f"only {len(feats)} of the fitting pushes were detected; "
+                                     "cannot fit thresholds (check the onset)")
+            th = fit_thresholds(feats, base=th)
+            th = replace(th, source=f"fit on {len(feats)} pushes on {surface.name} "
+                                    f"({cs.backend})")
+            fitted = True
+            test = [p for p in records if not p.fit]
+            split = ("fit on the even-indexed half of the pushes, measured on the "
+                     "odd-indexed half (never used for fitting)")
+        else:
+            test = records
+            split = "thresholds from the given file; every push is a test push"
+        cal = cal.with_thresholds(th)
+        conf = confusion([p.condition for p in test], [p.predicted(th) for p in test],
+                         labels=list(CONDITION_LABELS) + ["stable"])
+        ok_dir = sum(p.detected and th.classify_direction(p.angle_deg).label == p.direction
+                     for p in test)
+        ok_str = sum(p.detected and th.classify_strength(th.classify_direction(p.angle_deg),
+                                                         p.peak).label == p.strength
+                     for p in test)
+        ok_both = sum(p.predicted(th) == p.condition for p in test)
+        n = len(test)
+        det = [p for p in test if p.detected]
+        result["pushes"] = {
+            "n_total": len(records), "n_test": n, "n_fit": len(records) - n, "split": split,
+            "push_time_s": cycle, "push_jitter_s": cs.push_jitter,
+            "detected": Rate(len(det), n).to_dict(),
+            "direction_accuracy": Rate(ok_dir, n).to_dict(),
+            "strength_accuracy": Rate(ok_str, n).to_dict(),
+            "state_accuracy": Rate(ok_both, n).to_dict(),
+            "latency_ms": _quantiles_ms([p.t_detect - p.t_push for p in det]),
+            "onset_latency_ms": _quantiles_ms([p.t_onset - p.t_push for p in det]),
+            "false_positives_before_push": int(sum(p.early_events for p in records)),
+            "pushes_with_false_positive_before": int(sum(p.early_events > 0 for p in records)),
+            "confusion": conf.to_dict(),
+        }
+    # 5. false positives in a fresh walk
+    if cs.fp_seconds > 0:
+        job = RunJob(cs.robot, cs.backend, surface.name,
+                     trial_seed(cs.seed, surface.name, 7_000_000), cs.fp_seconds, cs.options,
+                     cal.to_dict())
+        rec = _run_all([job], 1, f"false positives: {cs.fp_seconds:g} s walking", progress)[0]
+        result["false_positives"] = {
+            "seconds": cs.fp_seconds, "seed": job.seed, "count": len(rec.events),
+            "events": [{"t": e[0], "state": e[1], "magnitude": e[2], "angle_deg": e[3]}
+                       for e in rec.events[:20]],
+            "max_feature": rec.max_feature, "onset": th.onset,
+        }
+    result["thresholds"] = th.to_dict()
+    result["wall_s"] = time.perf_counter() - t_start
+    cal = replace(cal, source=cs.command or "polaris calibrate-imu")
+    return CalibrationReport(cal, result, records, fitted)

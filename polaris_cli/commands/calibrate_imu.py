@@ -1,0 +1,258 @@
+"""``polaris calibrate-imu``: stationary IMU calibration, walk template, push thresholds.
+
+Thin: parses, calls :func:`polaris_cli.calibration.calibrate`, renders, writes the
+calibration file (JSON, atomically) that the other commands read
+(:func:`polaris_cli.calibration.load_default_calibration`), and the figures.
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from polaris_cli.output import console, print_json
+
+ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
+
+_COLOURS = {"back": "tab:blue", "right": "tab:orange", "front": "tab:green", "left": "tab:red"}
+
+
+def _rate(d: dict[str, Any]) -> str:
+    if not d.get("n"):
+        return "-"
+    return (f"{100 * d['rate']:.1f}% [{100 * d['ci95_low']:.1f}, {100 * d['ci95_high']:.1f}] "
+            f"({d['successes']}/{d['n']})")
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def write_figures(out_dir: Path, pushes: list[Any], result: dict[str, Any]) -> list[Path]:
+    """Figure 3.27 (polar: detected angle vs peak acceleration of every push, coloured by
+    the side hit, size by strength) and one figure per condition like 3.28-3.39
+    (detected angles on top, accelerations below)."""
+    from polaris_cli.report import _plt, _save
+
+    plt = _plt()
+    tag = (f"n={len(pushes)}, seed {result['seed']}, {result['backend']}, "
+           f"{result['surface']}, {result['robot']}, v{result['version']}")
+    written: list[Path] = []
+    det = [p for p in pushes if p.detected]
+    fig = plt.figure(figsize=(6.5, 6.8))
+    ax = fig.add_subplot(projection="polar")
+    ax.set_theta_zero_location("N")  # 0 deg = back at the top, as the thesis draws it
+    ax.set_theta_direction(-1)  # clockwise: 90 = right
+    sizes = {"light": 12, "medium": 30, "strong": 60}
+    for side, col in _COLOURS.items():
+        for strength, sz in sizes.items():
+            sel = [p for p in det if p.direction == side and p.strength == strength]
+            if sel:
+                ax.scatter([math.radians(p.angle_deg) for p in sel], [p.peak for p in sel],
+                           s=sz, c=col, alpha=0.5, edgecolors="none",
+                           label=f"{side}" if strength == "medium" else None)
+    ax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.12), fontsize=8, title="side hit")
+    ax.set_title(f"detected angle and peak acceleration (m/s²) of every push\n{tag}",
+                 fontsize=8)
+    written.append(_save(fig, out_dir / "pushes_polar.png"))
+    for side in ("back", "right", "front", "left"):
+        for strength, dist in (("light", 30), ("medium", 40), ("strong", 50)):
+            sel = [p for p in det if p.direction == side and p.strength == strength]
+            n_all = sum(p.direction == side and p.strength == strength for p in pushes)
+            fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 5))
+            if sel:
+                a1.hist([p.angle_deg if side != "back" or p.angle_deg < 180 else
+                         p.angle_deg - 360 for p in sel], bins=30, color=_COLOURS[side])
+                a2.hist([p.peak for p in sel], bins=30, color=_COLOURS[side])
+            a1.set_xlabel("detected angle (deg; 0 back, 90 right, 180 front, 270 left)")
+            a2.set_xlabel("peak horizontal acceleration (m/s²)")
+            for a in (a1, a2):
+                a.set_ylabel("pushes")
+            a1.set_title(f"{n_all} pushes on the {side} from {dist} cm ({len(sel)} detected)"
+                         f"\n{tag}", fontsize=8)
+            fig.tight_layout()
+            written.append(_save(fig, out_dir / f"pushes_{side}_{dist}cm.png"))
+    return written
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _short(label: str) -> str:
+    if "-" not in label:
+        return label[:2]
+    side, strength = label.split("-")
+    return side[0].upper() + strength[0]
+
+
+def render(result: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    st = result["stationary"]
+    t = Table(title=f"stationary: {st['n_samples']} readings at {st['n_poses']} holding "
+                    f"poses ({result['backend']}, seed {result['seed']})")
+    t.add_column("")
+    for ax in ("x", "y", "z"):
+        t.add_column(ax, justify="right")
+    t.add_row("acc bias (m/s²)", *[f"{v:+.5f}" for v in st["acc_bias"]])
+    t.add_row("  ± std error", *[f"{v:.5f}" for v in st["acc_bias_stderr"]])
+    if "simulated_acc_bias" in st:
+        t.add_row("simulated unit's bias", *[f"{v:+.5f}" for v in st["simulated_acc_bias"]])
+        t.add_row("error / 3σ/√N", *[f"{e:+.5f} / {tol:.5f}" for e, tol in
+                                       zip(st["acc_bias_error"],
+                                           st["acc_bias_tolerance_3sigma_rootN"], strict=True)])
+    t.add_row("acc noise σ (m/s²)", *[f"{v:.5f}" for v in st["acc_noise"]])
+    t.add_row("gyro bias (°/s)", *[f"{math.degrees(v):+.4f}" for v in st["gyro_bias"]])
+    t.add_row("gyro noise σ (°/s)", *[f"{math.degrees(v):.4f}" for v in st["gyro_noise"]])
+    console.print(t)
+    console.print(f"gravity reads {st['gravity']:.4f} ± {st['gravity_stderr']:.4f} m/s²")
+    w = result.get("walk", {})
+    if "onset" in w:
+        extra = ""
+        if "max_walking_feature" in w:
+            extra = (f" = {w['onset_margin']:g} × {w['max_walking_feature']:.3f} m/s², the "
+                     f"largest feature in {w['onset_walks']} × {w['onset_walk_s']:g} s of "
+                     "walking without pushes")
+        console.print(f"walk: stride {w['period_s']:.3f} s, template {w['template']}; "
+                      f"onset {w['onset']:.3f} m/s²{extra}")
+    p = result.get("pushes")
+    if p:
+        conf = p["confusion"]
+        labels = conf["labels"]
+        tab = Table(title=f"confusion on {p['n_test']} test pushes (rows: true condition, "
+                          f"columns: detected state); {p['split']}")
+        tab.add_column("true")
+        short = [_short(lab) for lab in labels]
+        for s in short:
+            tab.add_column(s, justify="right")
+        for lab, row in zip(labels, conf["matrix"], strict=True):
+            if sum(row) == 0 and lab == "stable":
+                continue
+            tab.add_row(_short(lab), *[str(v) if v else "." for v in row])
+        console.print(tab)
+        console.print("B/R/F/L = hit on the back/right/front/left, l/m/s = light/medium/"
+                      "strong (30/40/50 cm), st = stable (missed)")
+        console.print(f"detected:  {_rate(p['detected'])}")
+        console.print(f"direction: {_rate(p['direction_accuracy'])}")
+        console.print(f"strength:  {_rate(p['strength_accuracy'])}")
+        console.print(f"state:     {_rate(p['state_accuracy'])}")
+        lat, on = p["latency_ms"], p["onset_latency_ms"]
+        console.print(f"latency from push start: detection median {lat['median']:.0f} ms, "
+                      f"p95 {lat['p95']:.0f} ms (onset median {on['median']:.0f} ms, p95 "
+                      f"{on['p95']:.0f} ms)")
+        console.print(f"false positives before the push: {p['false_positives_before_push']}"
+                      f" (in {p['pushes_with_false_positive_before']} of {p['n_total']} runs)")
+    fp = result.get("false_positives")
+    if fp:
+        console.print(f"false positives in {fp['seconds']:g} s of walking without pushes: "
+                      f"[bold]{fp['count']}[/bold] (largest feature {fp['max_feature']:.3f} "
+                      f"m/s², onset {fp['onset']:.3f})")
+    if result.get("out"):
+        console.print(f"calibration written to {result['out']}")
+    for f in result.get("figures", []):
+        console.print(f"figure {f}")
+    console.print(f"wall time {result['wall_s']:.1f} s")
+
+
+# --------------------------------------------------------------------------- command
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("calibrate-imu")
+    def calibrate_imu(
+        backend: str = typer.Option("pybullet", "--backend", help="pybullet | fake | ..."),
+        robot: str = typer.Option("polaris", "--robot", help=ROBOT_HELP),
+        samples: int = typer.Option(2800, "--samples",
+                                    help="Stationary readings in all, split over the three "
+                                         "holding poses (thesis: 2800+)."),
+        pushes: int = typer.Option(0, "--pushes",
+                                   help="Pushes per side × release distance while walking "
+                                        "(150 gives the thesis's 1800); 0: none."),
+        surface: str = typer.Option("concrete", "--surface",
+                                    help="concrete | carpet | turf | a surface .toml"),
+        out: str | None = typer.Option(None, "--out",
+                                       help="Calibration file to write (default "
+                                            "$POLARIS_HOME/<robot>/imu_calibration.json, "
+                                            "POLARIS_HOME defaulting to ~/.polaris)."),
+        plot: str | None = typer.Option(None, "--plot", help="Write figures to this folder."),
+        seed: int = typer.Option(0, "--seed", help="Seed of every run (trial seeds derive "
+                                                   "from it)."),
+        workers: int = typer.Option(1, "--workers", help="Parallel worker processes."),
+        thresholds: str | None = typer.Option(
+            None, "--thresholds",
+            help="Use the push thresholds (onset, cuts, sectors, filter) of this calibration "
+                 "file instead of fitting; every push is then a test push (e.g. turf with "
+                 "concrete thresholds)."),
+        template_from: str | None = typer.Option(
+            None, "--template-from",
+            help="Use the walk template of this calibration file instead of recording one "
+                 "on --surface."),
+        fp_seconds: float = typer.Option(60.0, "--fp-seconds",
+                                         help="Seconds of walking without pushes in which "
+                                              "every detection is a false positive."),
+        onset_margin: float = typer.Option(1.5, "--onset-margin",
+                                           help="Onset = margin × the largest feature seen "
+                                                "while walking without pushes."),
+        push_jitter: float = typer.Option(0.0, "--push-jitter",
+                                          help="Push time uniform in [2 steps, 2 steps + "
+                                               "this] s (0: after two steps, as trials)."),
+        imu: str | None = typer.Option(None, "--imu",
+                                       help="IMU noise model: phidget_spatial_precision | "
+                                            "mpu6050 | ideal (default: the robot's)."),
+        physics_hz: float | None = typer.Option(None, "--physics-hz",
+                                                help="pybullet physics rate (Hz)."),
+        imu_rate: float | None = typer.Option(None, "--imu-rate", help="IMU samples/s."),
+        json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+    ) -> None:
+        """Calibrate the IMU and the push detector (thesis §3.2.1.5, §3.4.3.1).
+
+        Stationary: bias, noise and gravity from --samples readings at three holding
+        poses.  Walking without pushes: the walk's own reading (template) and the onset.
+        With --pushes N: N pushes per side × 30/40/50 cm after two steps, strength cuts
+        and direction sectors fitted on half, confusion and accuracy on the other half.
+        Then --fp-seconds of walking in which every detection is a false positive.
+        """
+        from polaris_cli.calibration import CalibrationSettings, calibrate, default_calibration_path
+        from polaris_cli.errors import ParameterError
+        from polaris_cli.imu import ImuCalibration
+        from polaris_cli.robot import load_robot
+
+        if workers < 1:
+            raise ParameterError(f"--workers {workers} must be >= 1")
+        if not (math.isfinite(fp_seconds) and fp_seconds >= 0):
+            raise ParameterError(f"--fp-seconds {fp_seconds} must be >= 0")
+        if not (math.isfinite(onset_margin) and onset_margin >= 1.0):
+            raise ParameterError(f"--onset-margin {onset_margin} must be >= 1")
+        if not (math.isfinite(push_jitter) and push_jitter >= 0):
+            raise ParameterError(f"--push-jitter {push_jitter} s must be >= 0")
+        spec = load_robot(robot)
+        th_from = ImuCalibration.load(thresholds) if thresholds else None
+        tm_from = ImuCalibration.load(template_from) if template_from else None
+        options = tuple((k, v) for k, v in (("imu_model", imu), ("physics_hz", physics_hz),
+                                             ("imu_rate", imu_rate)) if v is not None)
+        command = "polaris " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
+            if sys.argv and sys.argv[0].endswith("polaris") else \
+            f"polaris calibrate-imu --backend {backend} --robot {robot} --surface {surface} " \
+            f"--samples {samples} --pushes {pushes} --seed {seed}"
+        cs = CalibrationSettings(
+            robot=robot, backend=backend, surface=surface, samples=samples, pushes=pushes,
+            seed=seed, workers=workers, onset_margin=onset_margin, fp_seconds=fp_seconds,
+            push_jitter=push_jitter, thresholds_from=th_from, template_from=tm_from,
+            options=options, command=command)
+        rep = calibrate(cs, progress=not json_out)
+        path = Path(out).expanduser() if out else default_calibration_path(spec.name)
+        rep.calibration.save(path)
+        result = dict(rep.result)
+        result["out"] = str(path)
+        if plot:
+            figs = write_figures(Path(plot), rep.pushes, result) if rep.pushes else []
+            result["figures"] = [str(f) for f in figs]
+        if json_out:
+            result["push_records"] = [p.to_dict() for p in rep.pushes]
+            print_json(result)
+            return
+        render(result)
