@@ -70,6 +70,7 @@ class EmulatedImu:
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
+        noise: list[list[float]] = []
         t0 = time.monotonic()
         nxt = t0
         while not self._stop.is_set():
@@ -82,9 +83,13 @@ class EmulatedImu:
                 nxt = now  # do not burst after a stall
             if now < self._silent_until:
                 continue
-            acc = self.acc_g * 16384.0 + self.rng.normal(0.0, self.noise, 3)
-            gyro = self.gyro_dps * 131.0 + self.rng.normal(0.0, self.noise / 4, 3)
-            raw = tuple(int(np.clip(v, -32768, 32767)) for v in (*acc, *gyro))
+            if not noise:  # noise in blocks: one numpy call per 256 lines, not per line
+                scale = np.array([1.0, 1.0, 1.0, 0.25, 0.25, 0.25]) * self.noise
+                block = self.rng.normal(0.0, 1.0, (256, 6)) * scale
+                noise = block.tolist()
+            n = noise.pop()
+            ideal = (*(self.acc_g * 16384.0), *(self.gyro_dps * 131.0))
+            raw = tuple(max(-32768, min(32767, int(v + e))) for v, e in zip(ideal, n, strict=True))
             line = mpu_line(int((now - t0) * 1e6) & 0xFFFF_FFFF, raw)  # type: ignore[arg-type]
             if self._corrupt > 0:
                 self._corrupt -= 1

@@ -19,8 +19,11 @@ positions outside robot.toml's limits (``out_of_limit_goals``) means something.
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -44,6 +47,20 @@ KINDS = (
 )
 
 
+@contextlib.contextmanager
+def fair_threads(interval_s: float = 0.0005) -> Iterator[None]:
+    """A shorter GIL switch interval for the run: the emulators, the IMU reader and the
+    loop share one interpreter here (real devices do not), and the default 5 ms lets one
+    thread keep the others waiting past the 20 ms IMU watchdog on a busy CPU.  A real
+    control process with an IMU thread benefits from the same setting."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
 def sweep_targets(robot: Any, k: int, overshoot: float = 1.3) -> np.ndarray:
     """A slow sine through each joint's range that overshoots both limits by 30 %."""
     lo, hi = robot.lower, robot.upper
@@ -56,7 +73,11 @@ def control_loop(
     robot: Any, protocol: float = 1.0, seconds: float = 10.0, seed: int = 0
 ) -> dict[str, Any]:
     """Run the loop at the robot's rate against the emulated bus and IMU; timing figures."""
-    with robot_bus(robot, protocol) as bus, EmulatedImu(rate_hz=1000.0, seed=seed) as emu:
+    with (
+        fair_threads(),
+        robot_bus(robot, protocol) as bus,
+        EmulatedImu(rate_hz=1000.0, seed=seed) as emu,
+    ):
         be = SerialBackend(
             bus.pattern, protocol=protocol, imu=Mpu6050SerialReader(emu.path), home_on_reset=False
         )
@@ -114,6 +135,7 @@ def fault_soak(
     for kind in kinds:
         res = KindResult()
         with (
+            fair_threads(),
             robot_bus(robot, protocol, late_delay_s=0.015) as bus,
             EmulatedImu(rate_hz=1000.0, seed=seed) as emu,
         ):

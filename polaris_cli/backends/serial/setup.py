@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 from polaris_cli.backends.serial.bus import DynamixelBus, Found, PortLost
 from polaris_cli.backends.serial.control_table import ControlTable, load_table
-from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.errors import DeviceError
 
 if TYPE_CHECKING:
     from polaris_cli.robot import JointSpec, RobotSpec
@@ -237,13 +237,6 @@ def apply_setup(
                         )
                 done.append(c)
     return done
-
-
-def check_joint_choice(robot: RobotSpec, joint: str | None) -> None:
-    if joint is not None and joint not in robot.joint_names:
-        raise ParameterError(
-            f"unknown joint '{joint}' (choose one of: {', '.join(robot.joint_names)})"
-        )
 
 
 def capture_offsets(robot: RobotSpec, q_servo: dict[str, float]) -> dict[str, float]:
