@@ -184,6 +184,7 @@ class PybulletBackend(Backend):
         self.settle = float(settle)
         self.p = _import_pybullet()
         self.cid: int | None = None
+        self._saved: tuple | None = None  # (key, pybullet state id) of the settled world
         self.robot: RobotSpec | None = None
         self._pushes: list[Push] = []
         self._imu_batch: tuple[ImuSample, ...] = ()
@@ -208,12 +209,31 @@ class PybulletBackend(Backend):
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=self.cid)
 
     def reset(self, robot: RobotSpec, surface: Surface, seed: int) -> Observation:
+        """Robot in its settled home stance on ``surface`` at t = 0; the first reading.
+
+        The world is built and settled once per (robot, surface, options); later resets
+        with the same ones restore that saved state (bit-identical to building it again,
+        tested), so a reset costs about a millisecond instead of about 50.
+        """
+        key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz,
+               self.solver_iterations, self.settle, self.p_gain, self.d_gain)
+        if self.cid is not None and self._saved is not None and self._saved[0] == key:
+            self.p.restoreState(self._saved[1], physicsClientId=self.cid)
+        else:
+            self._build(robot, surface)
+            self._saved = (key, self.p.saveState(physicsClientId=self.cid))
+        self.robot, self.surface, self.seed = robot, surface, int(seed)
+        self._episode()
+        return self.read()
+
+    def _build(self, robot: RobotSpec, surface: Surface) -> None:
+        """Load the world, set the dynamics and let the robot settle (no IMU noise)."""
         from polaris_cli.surfaces import apply_surface
 
         p = self.p
         self._connect()
         cid = self.cid
-        self.robot, self.surface, self.seed = robot, surface, int(seed)
+        self.robot, self.surface = robot, surface
         self.dt = 1.0 / robot.control_hz
         self.substeps = max(1, round(self.physics_hz * self.dt))
         self.h = self.dt / self.substeps
@@ -298,6 +318,35 @@ class PybulletBackend(Backend):
         self._pile_drag = float(surface.extra.get("pile_drag_ns_per_m", 0.0))
         self._pile_depth = float(surface.extra.get("pile_depth_m", 0.0))
 
+        self.noise = None  # the settle draws no random numbers
+        self.imu_every, self.imu_dt = 1, self.h
+        self._full_scale = None
+        self._imu_raw: list[tuple] = []
+        self._since_read: list[ImuSample] = []
+        self.torque = np.zeros(n)
+        self._read_joints()
+        ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
+                            physicsClientId=cid)
+        self._imu_v_prev = np.array(ls[6])
+        # let the robot settle into its stance (contacts, servo sag) before t = 0, so
+        # that the first observations are not the landing of a robot dropped in place;
+        # it holds the pose the walking engine starts from (gait.standing_targets)
+        self._wall0 = time.perf_counter()
+        if self.settle > 0:
+            self.goal = robot.clamp(_standing(robot, self.p_gain))
+            for _ in range(round(self.settle / self.dt)):
+                self.step()
+
+    def _episode(self) -> None:
+        """Per-reset state: time, pushes, the seeded IMU unit, the first sample."""
+        p, cid, robot = self.p, self.cid, self.robot
+        assert robot is not None
+        self.t, self.nstep = 0.0, 0
+        self._pushes = []
+        self.goal = robot.clamp(_standing(robot, self.p_gain)) if self.settle > 0 else \
+            robot.clamp(robot.home_q.copy())
+        self._read_joints()
+        self.torque = np.zeros(len(self.jidx))
         # IMU: noise model, rate, one unit's bias from the seed
         self.rng = np.random.default_rng(self.seed)
         self.noise = _noise_model(self.imu_model_opt or robot.imu_model, self.rng)
@@ -315,21 +364,6 @@ class PybulletBackend(Backend):
             self._acc_bias = np.array(self.noise.acc_bias)
             self._gyro_bias = np.array(self.noise.gyro_bias)
         self._full_scale = FULL_SCALE.get(self.noise.name) if self.noise is not None else None
-        self._imu_raw: list[tuple] = []
-        self.torque = np.zeros(n)
-        self._read_joints()
-        ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
-                            physicsClientId=cid)
-        self._imu_v_prev = np.array(ls[6])
-        # let the robot settle into its stance (contacts, servo sag) before t = 0, so
-        # that the first observations are not the landing of a robot dropped in place;
-        # it holds the pose the walking engine starts from (gait.standing_targets)
-        self._wall0 = time.perf_counter()
-        if self.settle > 0:
-            self.goal = robot.clamp(_standing(robot, self.p_gain))
-            for _ in range(round(self.settle / self.dt)):
-                self.step()
-        self.t, self.nstep = 0.0, 0
         self._wall0 = time.perf_counter()
         self._imu_raw = []
         ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
@@ -338,7 +372,6 @@ class PybulletBackend(Backend):
         self._since_read = []
         self._sample_imu()  # the first reading: still, reads gravity
         self._flush_imu()
-        return self.read()
 
     def _add_armature(self, robot: RobotSpec, names: dict[str, int]) -> None:
         """Reflected rotor inertia of each servo, added to its child link about the axis."""
@@ -610,6 +643,7 @@ class PybulletBackend(Backend):
             with contextlib.suppress(Exception):  # already gone
                 self.p.disconnect(physicsClientId=self.cid)
             self.cid = None
+            self._saved = None
 
 
 _STANDING: dict[tuple[str, str, float], np.ndarray] = {}

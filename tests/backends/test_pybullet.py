@@ -293,3 +293,31 @@ def test_imu_saturates_at_its_full_scale(polaris_spec):
     assert np.max(np.abs(acc)) <= limit + 1e-9
     assert np.isclose(np.max(np.abs(acc[:, 0])), limit)  # 58 m/s^2 push: clipped at 2 g
     be.close()
+
+
+def test_reset_restores_the_settled_world_bit_for_bit(polaris_spec):
+    import time
+
+    def episode(be, seed):
+        be.reset(polaris_spec, load_surface("concrete"), seed)
+        gait = SingleStepEngine(polaris_spec, default=replace(polaris_spec.walk, step_x=0.03))
+        loop = ControlLoop(be, polaris_spec, gait)
+        loop.run(1.0)
+        return be.truth().base_pos.copy(), np.array([s.acc for s in be.imu_samples()])
+
+    fresh = PybulletBackend()
+    p1, a1 = episode(fresh, 4)
+    fresh.close()
+    reused = PybulletBackend()
+    episode(reused, 9)  # a different episode first
+    t0 = time.perf_counter()
+    reused.reset(polaris_spec, load_surface("concrete"), 4)
+    fast = time.perf_counter() - t0
+    p2, a2 = episode(reused, 4)
+    np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_array_equal(a1, a2)
+    assert fast < 0.02
+    # another surface rebuilds the world
+    reused.reset(polaris_spec, load_surface("turf"), 4)
+    assert reused.surface.name == "turf"
+    reused.close()
