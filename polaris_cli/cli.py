@@ -23,6 +23,7 @@ COMMAND_MODULES = [
     "bounds",
     "plugins",
     "walk",
+    "train",
     "calibrate_imu",
 ]
 

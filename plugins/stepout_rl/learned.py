@@ -1,0 +1,54 @@
+"""The ``rl`` strategy: look the detected push state up in a trained policy file.
+
+The policy (``polaris train --strategy rl``; format in polaris_cli/qlearning.py and
+README.md beside this file) holds a two-step plan for each of the 12 push states.
+``react`` answers any push event with its state's plan, whenever it arrives (an early
+or false detection gets the plan of the state the detector reported, never an
+error); stable and fall events get no plan.  Steps are clipped into the robot's
+ranges at ``reset``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from polaris_cli.errors import PolicyError
+from polaris_cli.qlearning import load_policy
+from polaris_cli.robot import RobotSpec
+from polaris_cli.strategy import Strategy
+from polaris_cli.types import Observation, PushEvent, StepPlan
+
+
+class LearnedStep(Strategy):
+    """A learned look-up table: push state -> two steps and the first foot."""
+
+    name: ClassVar[str] = "rl"
+    description: ClassVar[str] = "Q-learning (thesis 3.4.5.2): learned two-step table per push state"
+
+    def __init__(self, policy: str | None = None) -> None:
+        if policy is None:
+            raise PolicyError(f"{self.name} policy", None,
+                              "none given and none trained for this robot",
+                              f"run `polaris train --strategy {self.name}` or pass --policy FILE")
+        self.policy = load_policy(policy, self.name)
+        self.plans: dict[str, StepPlan] = dict(self.policy.plans)
+        self.robot: RobotSpec | None = None
+
+    def reset(self, robot: RobotSpec, seed: int = 0) -> None:
+        if self.policy.robot and self.policy.robot != robot.name:
+            raise PolicyError(self.policy.path, "robot",
+                              f"trained for robot {self.policy.robot!r}, not {robot.name!r}",
+                              f"run `polaris train --strategy {self.name} --robot {robot.name}`")
+        if self.robot is not robot:
+            self.plans = {k: StepPlan(tuple(robot.clip_params(p) for p in v.steps),
+                                      v.first_foot, v.note)
+                          for k, v in self.policy.plans.items()}
+        self.robot = robot
+
+    def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
+        if event.state.kind != "push":
+            return None
+        return self.plans.get(event.state.name)
+
+    def info(self) -> dict[str, Any]:
+        return {"policy": self.policy.path}

@@ -1,0 +1,187 @@
+"""``polaris train``: learn the rl / drl step-out policies (thesis §3.4.5) in simulation.
+
+Writes ``<out>/<strategy>.json`` (the policy), ``<out>/<strategy>.ckpt.json`` (the
+checkpoint, after every round) and ``<out>/<strategy>.curve.png``; ``--strategy drl``
+also writes the RL stage's policy as ``<out>/rl.json``.  The default ``--out`` is the
+robot's policy folder, where ``polaris push`` and ``polaris eval`` look first.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from polaris_cli.commands.robot import ROBOT_HELP
+from polaris_cli.output import console, print_json
+
+
+def build_config(strategy: str, preset: str, overrides: dict[str, Any]) -> Any:
+    """The preset with every flag the user gave (None = keep the preset's)."""
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.training import check_config, presets
+
+    ps = presets()
+    if preset not in ps:
+        raise ParameterError(f"--preset {preset!r}: choose one of {', '.join(ps)}")
+    cfg = replace(ps[preset], strategy=strategy)
+    q_keys = {"levels", "n_explore", "alpha", "gamma", "reward", "epsilon", "replay",
+              "start_box", "early_stop"}
+    q = {k: v for k, v in overrides.items() if k in q_keys and v is not None}
+    net = {k[4:]: v for k, v in overrides.items() if k.startswith("net_") and v is not None}
+    top = {k: v for k, v in overrides.items()
+           if k not in q_keys and not k.startswith("net_") and v is not None}
+    cfg = replace(cfg, q=replace(cfg.q, **q), **top)
+    if "levels" in q:
+        cfg = replace(cfg, drl_q=replace(cfg.drl_q, levels=q["levels"]))
+    if net:
+        cfg = replace(cfg, net=asdict(replace(_net_cfg(cfg.net), **net)))
+    return check_config(cfg)
+
+
+def _net_cfg(d: dict[str, Any]) -> Any:
+    from polaris_plugins.stepout_drl.net import NetConfig
+
+    return NetConfig(**d)
+
+
+def run_train(cfg: Any, out: Path, workers: int, resume: bool,
+              quiet: bool = False) -> dict[str, Any]:
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from polaris_cli.executor import make_executor
+    from polaris_cli.plugins import get_registry
+    from polaris_cli.surfaces import load_surface
+    from polaris_cli.training import Trainer
+
+    get_registry().get("backend", cfg.backend)
+    for s in cfg.surfaces:
+        load_surface(s)
+    trainer = Trainer.resume(cfg, out) if resume else Trainer(cfg, out)
+    executor = make_executor(workers)
+    t0 = time.perf_counter()
+    p0 = trainer.state["pushes"]
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), TextColumn("{task.fields[rate]}"),
+                  console=console, transient=True, disable=quiet) as bar:
+        task = bar.add_task(f"train {cfg.strategy}", total=cfg.budget,
+                            completed=trainer.state["pushes"], rate="")
+
+        def on_round(tr: Trainer, n: int, k: int) -> None:
+            el = time.perf_counter() - t0
+            done = tr.state["pushes"] - p0
+            cond = " ".join(f"{key.split('-')[0][:1]}{key.split('-')[1][:1]}:"
+                            f"{m.wins}/{m.pushes}" for key, m in tr.learners.items())
+            bar.update(task, completed=tr.state["pushes"],
+                       rate=f"{done / max(el, 1e-9):.1f} pushes/s | {cond}")
+
+        result = trainer.run(executor, on_round=on_round)
+    if not quiet:
+        from rich.table import Table
+
+        t = Table(title=f"polaris train --strategy {cfg.strategy}: {result['pushes']} pushes "
+                        f"in {result['wall_s']:.0f} s")
+        for c in ("condition", "training pushes", "recovered", "plan: step 1 (levels)"):
+            t.add_column(c)
+        plans = trainer.rl_plans()
+        for key, m in trainer.learners.items():
+            t.add_row(key, str(m.pushes), f"{m.wins}", " ".join(map(str, plans[key][0])))
+        console.print(t)
+        net = result.get("net")
+        if net:
+            console.print(f"reward net: held-out accuracy {100 * net['accuracy']:.1f}% on "
+                          f"{net['held_out_trials']} real trials (majority class "
+                          f"{100 * net['majority_class_accuracy']:.1f}%)")
+        for k, v in result["files"].items():
+            console.print(f"{k}: {v}")
+    return result
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("train")
+    def train_cmd(
+        strategy: str = typer.Option("drl", "--strategy", help="rl | drl"),
+        surface: str = typer.Option("concrete,turf", "--surface",
+                                    help="Comma-separated surfaces pushes are drawn from."),
+        robot: str = typer.Option("polaris", "--robot", help=ROBOT_HELP),
+        backend: str = typer.Option("pybullet", "--backend", help="pybullet | fake | ..."),
+        preset: str = typer.Option("fast", "--preset",
+                                   help="fast (our default) | thesis (§3.4.5 as written)."),
+        iterations: int | None = typer.Option(None, "--iterations",
+                                              help="Iterations per model, both steps "
+                                                   "(default: budget / models; thesis 10,000)."),
+        budget: int = typer.Option(3000, "--budget", help="Simulated pushes in all."),
+        seed: int = typer.Option(0, "--seed", help="Training seed."),
+        workers: int = typer.Option(os.cpu_count() or 1, "--workers",
+                                    help="Worker processes (speed only, not results)."),
+        out: Path | None = typer.Option(None, "--out",
+                                        help="Folder (default: the robot's policy folder)."),
+        resume: bool = typer.Option(False, "--resume", help="Continue from the checkpoint."),
+        json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+        batch: int | None = typer.Option(None, "--batch", help="Proposals per model per round."),
+        mirror: bool | None = typer.Option(None, "--mirror/--no-mirror",
+                                           help="Learn right pushes, mirror for left."),
+        window: float | None = typer.Option(None, "--window", help="s judged after a push."),
+        step1_share: float | None = typer.Option(None, "--step1-share",
+                                                 help="Share of iterations for step 1."),
+        levels: int | None = typer.Option(None, "--levels", help="Levels per parameter."),
+        explore: int | None = typer.Option(None, "--explore",
+                                           help="Random explorations per step (thesis 500)."),
+        alpha: float | None = typer.Option(None, "--alpha", help="Learning rate (thesis 0.05)."),
+        gamma: float | None = typer.Option(None, "--gamma", help="Discount in [0, 1]."),
+        reward: float | None = typer.Option(None, "--reward", help="+/- reward (thesis 100)."),
+        epsilon: float | None = typer.Option(None, "--epsilon", help="Random action rate."),
+        replay: float | None = typer.Option(None, "--replay", help="Re-try the incumbent."),
+        start_box: float | None = typer.Option(None, "--start-box",
+                                               help="Exploration box, fraction of ranges "
+                                                    "around the walk (thesis 1.0)."),
+        early_stop: int | None = typer.Option(None, "--early-stop",
+                                              help="Stop a step after N successes in a row "
+                                                   "of its best action (0 = off)."),
+        net_hidden: int | None = typer.Option(None, "--net-hidden", help="Hidden layers (20)."),
+        net_width: int | None = typer.Option(None, "--net-width", help="Units per layer (18)."),
+        net_activation: str | None = typer.Option(None, "--net-activation",
+                                                  help="relu | sigmoid | tanh."),
+        net_optimizer: str | None = typer.Option(None, "--net-optimizer", help="adam | sgd."),
+        net_lr: float | None = typer.Option(None, "--net-lr", help="Thesis 0.1."),
+        net_batch: int | None = typer.Option(None, "--net-batch", help="Thesis 20,000."),
+        net_epochs: int | None = typer.Option(None, "--net-epochs", help="Thesis 10,000."),
+        drl_iterations: int | None = typer.Option(None, "--drl-iterations",
+                                                  help="Net-rewarded Q-learning iterations."),
+        drl_threshold: float | None = typer.Option(None, "--drl-threshold",
+                                                   help="p >= this is +reward (thesis 0.9)."),
+        verify_share: float | None = typer.Option(None, "--verify-share",
+                                                  help="Budget share re-testing DRL plans "
+                                                       "(0 = thesis)."),
+        verify_candidates: int | None = typer.Option(None, "--verify-candidates",
+                                                     help="DRL plans re-tested per model."),
+    ) -> None:
+        """Train the rl or drl step-out policy by simulated pushes (thesis §3.4.5).
+
+        Ctrl-C keeps the checkpoint of the last complete round; --resume with the
+        same flags then ends with the same policy as an uninterrupted run.
+        """
+        from polaris_cli.paths import policy_path
+        from polaris_cli.robot import load_robot
+
+        surfaces = tuple(s.strip() for s in surface.split(",") if s.strip())
+        overrides = {"robot": robot, "backend": backend, "iterations": iterations,
+                     "budget": budget, "seed": seed, "surfaces": surfaces, "batch": batch,
+                     "mirror": mirror, "window": window, "step1_share": step1_share,
+                     "levels": levels, "n_explore": explore, "alpha": alpha, "gamma": gamma,
+                     "reward": reward, "epsilon": epsilon, "replay": replay,
+                     "start_box": start_box, "early_stop": early_stop,
+                     "net_hidden": net_hidden, "net_width": net_width,
+                     "net_activation": net_activation, "net_optimizer": net_optimizer,
+                     "net_lr": net_lr, "net_batch": net_batch, "net_epochs": net_epochs,
+                     "drl_iterations": drl_iterations, "drl_threshold": drl_threshold,
+                     "verify_share": verify_share, "verify_candidates": verify_candidates}
+        cfg = build_config(strategy, preset, overrides)
+        folder = out if out is not None else policy_path(load_robot(robot).name, strategy).parent
+        result = run_train(cfg, folder, workers, resume, quiet=json_out)
+        if json_out:
+            print_json(result)

@@ -1,0 +1,564 @@
+"""The training driver of ``polaris train``: rounds of pushes, checkpoints, resume.
+
+Stages (``state["stage"]``):
+
+``rl``      Q-learning of every model against simulated pushes (polaris_cli.qlearning).
+            Each *round*, every unfinished model proposes up to ``batch`` actions from
+            its current tables (fixed model order); the round's trials run in parallel
+            on the executor; the outcomes are applied in proposal order.  ``batch`` is
+            a setting, not the worker count, so ``--workers`` changes speed only.
+``net``     (drl) the reward network per (model, step) on that model's trials, 20%
+            held out (deterministic split) to measure accuracy on real outcomes.
+``verify``  (drl) Q-learning reset and retrained per model with the network as
+            reward (p >= threshold -> +100, else -100); with ``verify_share`` > 0 (our
+            default, not the thesis's) the best ``verify_candidates`` first steps it
+            ranks, and the RL plan, are each re-tested with real pushes and the plan
+            with the highest Wilson lower bound is kept.
+``done``
+
+Training trials bypass the push detector (``run_trial(forced_plan=...)``): the plan
+reaches the gait ``delay`` s (0.05) after the push starts, as a correctly detecting
+IMU would deliver it, so a miscalibrated detector cannot corrupt the labels.  The
+evaluated strategies use the ordinary ``react()`` path.
+
+Every push's seed and surface derive from (seed, model, step, iteration), and every
+decision's generator likewise (``qlearning.iteration_rng``); the checkpoint, written
+atomically after each round, is JSON of the tables and counters.  Resuming from it
+replays nothing and draws nothing differently, so an interrupted-and-resumed run ends
+with the same policy as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from polaris_cli.errors import ParameterError, PolarisError, PolicyError
+from polaris_cli.qlearning import (
+    Grid,
+    ModelLearner,
+    Proposal,
+    QConfig,
+    iteration_rng,
+    mirror_foot,
+    mirror_params,
+    model_keys,
+    plan_entry,
+    q_learn_offline,
+    split_key,
+    wilson_low,
+    write_policy,
+)
+from polaris_cli.types import Direction, State, Strength, WalkParams
+
+CHECKPOINT_FORMAT = "polaris-train-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that decides the result (``workers`` does not)."""
+
+    strategy: str = "rl"
+    robot: str = "polaris"
+    surfaces: tuple[str, ...] = ("concrete", "turf")
+    backend: str = "pybullet"
+    seed: int = 0
+    budget: int = 3000  # simulated pushes in all (drl: RL stage + verification)
+    iterations: int | None = None  # per model (both steps); None: budget / models
+    batch: int = 4  # proposals per model per round
+    mirror: bool = True  # learn right pushes, mirror them for left pushes
+    window: float = 3.0  # s after the push judged (as in evaluation)
+    delay: float = 0.05  # s after push start the plan reaches the gait
+    step1_share: float = 0.6  # of a model's iterations spent on step 1
+    q: QConfig = field(default_factory=QConfig)
+    # drl
+    net: dict[str, Any] = field(default_factory=dict)  # NetConfig fields
+    drl_q: QConfig = field(default_factory=QConfig)
+    drl_iterations: int = 10_500  # net-rewarded Q-learning iterations per model and step
+    drl_threshold: float = 0.9  # p >= threshold -> +reward (thesis 0.9)
+    verify_share: float = 0.2  # of the budget spent re-testing DRL candidates (0 = thesis)
+    verify_candidates: int = 3
+    holdout: float = 0.2  # of each model's trials held out to test the net
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["surfaces"] = list(self.surfaces)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> TrainConfig:
+        d = dict(d)
+        d["surfaces"] = tuple(d["surfaces"])
+        d["q"] = QConfig(**d["q"])
+        d["drl_q"] = QConfig(**d["drl_q"])
+        return cls(**d)
+
+
+def presets() -> dict[str, TrainConfig]:
+    """``thesis``: §3.4.5 as written.  ``fast``: our default (see the README)."""
+    from polaris_plugins.stepout_drl.net import DEFAULT_NET, THESIS_NET
+
+    thesis_q = QConfig(levels=11, n_explore=500, alpha=0.05, gamma=0.9, epsilon=0.05,
+                       replay=0.25, start_box=1.0, include_nominal=False, early_stop=0)
+    fast_q = QConfig(levels=11, n_explore=24, alpha=0.05, gamma=0.9, epsilon=0.05,
+                     replay=0.35, start_box=0.3, include_nominal=True, early_stop=12)
+    return {
+        "thesis": TrainConfig(q=thesis_q, drl_q=thesis_q, iterations=10_000, batch=1,
+                              mirror=False, net=asdict(THESIS_NET), verify_share=0.0,
+                              drl_iterations=10_500),
+        "fast": TrainConfig(q=fast_q, drl_q=replace(fast_q, n_explore=500, start_box=0.6),
+                            iterations=None, batch=4, mirror=True, net=asdict(DEFAULT_NET),
+                            verify_share=0.2, drl_iterations=3000),
+    }
+
+
+# --------------------------------------------------------------------------- trials
+
+
+def _train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool:
+    """Worker: one push with a forced plan; True if it recovered (top-level: picklable)."""
+    from polaris_cli.errors import PolarisError as _PE
+    from polaris_cli.trial import run_trial
+    from polaris_cli.types import StepPlan as _SP
+    from polaris_cli.types import WalkParams as _WP
+
+    spec, steps, foot, window, delay = item
+    plan = _SP(tuple(_WP.from_array(np.array(s)) for s in steps), foot, note="training")
+    try:
+        return bool(run_trial(spec, window=window, forced_plan=plan, forced_delay=delay).success)
+    except _PE:  # e.g. a step the legs cannot reach mid-fall: a failed action
+        return False
+
+
+class TrainingInterrupted(PolarisError):
+    """Ctrl-C: the checkpoint of the last complete round is on disk."""
+
+    exit_code = 130
+
+
+@dataclass
+class Trainer:
+    """One training run; ``state`` is what the checkpoint holds."""
+
+    cfg: TrainConfig
+    out_dir: Path
+    state: dict[str, Any] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+    # ---------------------------------------------------------------- setup
+    def __post_init__(self) -> None:
+        from polaris_cli.robot import load_robot
+
+        self.robot = load_robot(self.cfg.robot)
+        self.grid = Grid.for_robot(self.robot, self.cfg.q.levels, self.cfg.q.start_box)
+        self.keys = model_keys(self.cfg.mirror)
+        if not self.state:
+            self.state = self._fresh()
+        self.learners = {d["key"]: ModelLearner.from_json(d) for d in self.state["models"]}
+
+    @property
+    def policy_path(self) -> Path:
+        return self.out_dir / f"{self.cfg.strategy}.json"
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out_dir / f"{self.cfg.strategy}.ckpt.json"
+
+    @property
+    def curve_path(self) -> Path:
+        return self.out_dir / f"{self.cfg.strategy}.curve.png"
+
+    def _rl_budget(self) -> int:
+        if self.cfg.strategy == "drl":
+            return int(round(self.cfg.budget * (1.0 - self.cfg.verify_share)))
+        return self.cfg.budget
+
+    def _fresh(self) -> dict[str, Any]:
+        n = len(self.keys)
+        per = self.cfg.iterations if self.cfg.iterations else max(2, self._rl_budget() // n)
+        c1 = max(1, int(round(per * self.cfg.step1_share)))
+        caps = (c1, max(0, per - c1))
+        models = [ModelLearner(k, i, caps).to_json() for i, k in enumerate(self.keys)]
+        return {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
+                "config": self.cfg.to_json(), "stage": "rl", "round": 0, "pushes": 0,
+                "models": models, "curve": [], "log": {k: [] for k in self.keys},
+                "net": {}, "verify": {}, "wall_s": 0.0}
+
+    # ---------------------------------------------------------------- checkpoints
+    def save(self) -> Path:
+        from polaris_cli.output import write_atomic
+
+        self.state["models"] = [self.learners[k].to_json() for k in self.keys]
+        self.state["wall_s"] = round(self.wall_s, 3)
+        return write_atomic(self.checkpoint_path, json.dumps(self.state) + "\n")
+
+    @classmethod
+    def resume(cls, cfg: TrainConfig, out_dir: Path) -> Trainer:
+        path = out_dir / f"{cfg.strategy}.ckpt.json"
+        fix = "start afresh without --resume, or give the --out of the interrupted run"
+        try:
+            state = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise PolicyError(path, None, "no checkpoint to resume", fix) from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise PolicyError(path, None, f"corrupt or truncated checkpoint ({exc})",
+                              fix) from None
+        if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+            raise PolicyError(path, "format", f"not a {CHECKPOINT_FORMAT} file", fix)
+        if state.get("version") != CHECKPOINT_VERSION:
+            raise PolicyError(path, "version", f"{state.get('version')!r} unsupported", fix)
+        saved = state.get("config")
+        if saved != cfg.to_json():
+            diff = sorted(k for k in cfg.to_json() if (saved or {}).get(k) != cfg.to_json()[k])
+            raise PolicyError(path, "config", f"settings differ from the checkpoint's "
+                                              f"({', '.join(diff)})",
+                              "resume with the same flags (only --workers may change)")
+        try:
+            t = cls(cfg, out_dir, state)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PolicyError(path, "models", f"malformed checkpoint ({exc})", fix) from None
+        t.wall_s = float(state.get("wall_s", 0.0))
+        return t
+
+    # ---------------------------------------------------------------- plans
+    def _state_of(self, key: str) -> State:
+        d, s = key.split("-")
+        return State("push", Direction[d.upper()], Strength[s.upper()])
+
+    def _item(self, key: str, prop_row: int, iteration: int, first: tuple[int, ...],
+              second: tuple[int, ...], stream: int = 0) -> tuple[Any, ...]:
+        from polaris_cli.experiment import TrialSpec
+        from polaris_cli.stepout import first_foot
+
+        m = self.learners[key]
+        rng = iteration_rng(self.cfg.seed, m.index, prop_row, iteration, 100 + stream)
+        surface = self.cfg.surfaces[int(rng.integers(len(self.cfg.surfaces)))]
+        seed = int(rng.integers(2**31 - 1))
+        direction, dist = split_key(key)
+        spec = TrialSpec(strategy="random", surface=surface, robot=self.cfg.robot,
+                         backend=self.cfg.backend, direction=direction, distance_m=dist,
+                         seed=seed)
+        steps = [self.grid.values(first).tolist(), self.grid.values(second).tolist()]
+        return (spec, steps, first_foot(self._state_of(key)), self.cfg.window, self.cfg.delay)
+
+    def rl_plans(self) -> dict[str, tuple[tuple[int, ...], tuple[int, ...]]]:
+        return {k: self.learners[k].plan_actions(self.grid) for k in self.keys}
+
+    def policy_plans(self, actions: dict[str, tuple[tuple[int, ...], tuple[int, ...]]],
+                     source: str) -> dict[str, dict[str, Any]]:
+        """All 12 push states; left pushes mirrored from right ones when learned so."""
+        from polaris_cli.stepout import first_foot
+
+        plans: dict[str, dict[str, Any]] = {}
+        for key, (a1, a2) in actions.items():
+            steps = (self.grid.params(a1), self.grid.params(a2))
+            m = self.learners[key]
+            plans[key] = plan_entry(steps, first_foot(self._state_of(key)), source,
+                                    levels=[list(a1), list(a2)], trained_pushes=m.pushes,
+                                    trained_wins=m.wins)
+            if self.cfg.mirror and key.startswith("right-"):
+                left = key.replace("right-", "left-")
+                plans[left] = plan_entry(tuple(mirror_params(p) for p in steps),
+                                         mirror_foot(plans[key]["first_foot"]),
+                                         f"{source}, mirrored from {key}")
+        return plans
+
+    # ---------------------------------------------------------------- the loop
+    def run(self, executor: Any, on_round: Callable[[Trainer, int, int], None] | None = None,
+            stop_after_rounds: int | None = None) -> dict[str, Any]:
+        """Train to the end (or raise TrainingInterrupted with the checkpoint saved)."""
+        rounds_here = 0
+        t_start = time.perf_counter() - self.wall_s
+        try:
+            while self.state["stage"] == "rl":
+                if stop_after_rounds is not None and rounds_here >= stop_after_rounds:
+                    raise KeyboardInterrupt
+                props = self._rl_round_proposals()
+                if not props:
+                    self.state["stage"] = "net" if self.cfg.strategy == "drl" else "done"
+                    self.save()
+                    break
+                items = [self._item(p.model, p.row, p.iteration, p.first, p.second)
+                         for p in props]
+                outcomes = self._run_items(executor, items)
+                for p, ok in zip(props, outcomes, strict=True):
+                    self.learners[p.model].learn(p, ok, self.cfg.q, self.grid)
+                    self.state["log"][p.model].append(
+                        [p.row, list(p.first), list(p.second), int(ok)])
+                for m in self.learners.values():
+                    m.advance(self.grid, self.cfg.q)
+                self.state["pushes"] += len(props)
+                self.state["round"] += 1
+                self.state["curve"].append([self.state["pushes"], len(props), int(sum(outcomes))])
+                self.wall_s = time.perf_counter() - t_start
+                self.save()
+                rounds_here += 1
+                if on_round:
+                    on_round(self, len(props), int(sum(outcomes)))
+            if self.state["stage"] == "net":
+                self._train_nets()
+                self.state["stage"] = "verify"
+                self.save()
+            if self.state["stage"] == "verify":
+                self._verify(executor, on_round)
+                self.state["stage"] = "done"
+                self.wall_s = time.perf_counter() - t_start
+                self.save()
+        except KeyboardInterrupt:
+            raise TrainingInterrupted(
+                f"interrupted; checkpoint of round {self.state['round']} "
+                f"({self.state['pushes']} pushes) in {self.checkpoint_path}; continue with "
+                f"the same flags and --resume") from None
+        self.wall_s = time.perf_counter() - t_start
+        return self.finish()
+
+    def _rl_round_proposals(self) -> list[Proposal]:
+        budget = self._rl_budget() - self.state["pushes"]
+        props: list[Proposal] = []
+        for k in self.keys:
+            m = self.learners[k]
+            if budget - len(props) <= 0:
+                break
+            props += m.propose(min(self.cfg.batch, budget - len(props)), self.grid,
+                               self.cfg.q, self.cfg.seed)
+        return props
+
+    @staticmethod
+    def _run_items(executor: Any, items: list[Any]) -> list[bool]:
+        out: list[bool] = [False] * len(items)
+        for i, ok in executor.imap(_train_trial, items):
+            out[i] = bool(ok)
+        return out
+
+    # ---------------------------------------------------------------- drl
+    def _dataset(self, key: str, row: int) -> tuple[np.ndarray, np.ndarray]:
+        rows = [e for e in self.state["log"][key] if row == 0 or e[0] == 1]
+        x = np.array([self.grid.normalised(e[1] if row == 0 else e[2]) for e in rows])
+        y = np.array([e[3] for e in rows], dtype=float)
+        return x.reshape(-1, 9), y
+
+    def _train_nets(self) -> None:
+        from polaris_plugins.stepout_drl import net as netmod
+
+        cfg = netmod.NetConfig(**self.cfg.net)
+        nets: dict[str, Any] = {}
+        timing: dict[str, float] = {}  # not in the policy: wall time differs run to run
+        for k in self.keys:
+            m = self.learners[k]
+            for row in (0, 1):
+                x, y = self._dataset(k, row)
+                rng = iteration_rng(self.cfg.seed, m.index, row, 0, 7)
+                test = rng.random(len(y)) < self.cfg.holdout
+                xtr, ytr, xte, yte = x[~test], y[~test], x[test], y[test]
+                entry: dict[str, Any] = {"n_train": int(len(ytr)), "n_test": int(len(yte)),
+                                         "train_pos": int(ytr.sum())}
+                if len(ytr) == 0 or ytr.min() == ytr.max():
+                    # one class only: the net would learn a constant; store the prior
+                    entry["constant"] = float(ytr.mean()) if len(ytr) else 0.0
+                    p_te = np.full(len(yte), entry["constant"])
+                else:
+                    t0 = time.perf_counter()
+                    net, losses = netmod.train(xtr, ytr, cfg, self.cfg.seed * 1000 + m.index
+                                               * 10 + row)
+                    entry["weights"] = netmod.weights_to_json(net, cfg)
+                    entry["final_loss"] = losses[-1] if losses else None
+                    timing[f"{k}/{row}"] = round(time.perf_counter() - t0, 2)
+                    p_te = netmod.forward_np(entry["weights"], xte) if len(yte) else p_te_empty()
+                    p_tr = netmod.forward_np(entry["weights"], xtr)
+                    entry["train_accuracy"] = float(((p_tr >= 0.5) == (ytr > 0.5)).mean())
+                if len(yte):
+                    entry["test_accuracy"] = float(((p_te >= 0.5) == (yte > 0.5)).mean())
+                    prior = float(ytr.mean()) if len(ytr) else 0.0
+                    entry["test_majority_accuracy"] = float(((prior >= 0.5) == (yte > 0.5))
+                                                            .mean())
+                    entry["test_pos"] = int(yte.sum())
+                nets[f"{k}/{row}"] = entry
+        self.state["net"] = nets
+        self.state["net_train_s"] = timing
+
+    def net_summary(self) -> dict[str, Any]:
+        nets = self.state.get("net") or {}
+        n = sum(e.get("n_test", 0) for e in nets.values())
+        if not n:
+            return {}
+        acc = sum(e.get("test_accuracy", 0) * e.get("n_test", 0) for e in nets.values()) / n
+        maj = sum(e.get("test_majority_accuracy", 0) * e.get("n_test", 0)
+                  for e in nets.values()) / n
+        return {"held_out_trials": n, "accuracy": acc, "majority_class_accuracy": maj,
+                "per_model": {k: {kk: v for kk, v in e.items() if kk != "weights"}
+                              for k, e in nets.items()}}
+
+    def _p(self, key: str, row: int) -> Callable[[tuple[int, ...]], float]:
+        from polaris_plugins.stepout_drl.net import forward_np
+
+        e = self.state["net"][f"{key}/{row}"]
+        cache: dict[tuple[int, ...], float] = {}
+
+        def p(a: tuple[int, ...]) -> float:
+            if a not in cache:
+                cache[a] = (e["constant"] if "constant" in e else
+                            float(forward_np(e["weights"], self.grid.normalised(a)[None])[0]))
+            return cache[a]
+
+        return p
+
+    def drl_candidates(self) -> dict[str, list[tuple[tuple[int, ...], tuple[int, ...]]]]:
+        """Per model: net-rewarded Q-learning from scratch; ranked two-step plans."""
+        # the same levels as the RL grid (the nets read those), the DRL's own start box
+        drl_grid = Grid.for_robot(self.robot, self.cfg.q.levels, self.cfg.drl_q.start_box)
+        out = {}
+        for k in self.keys:
+            m = self.learners[k]
+            rows = []
+            for row in (0, 1):
+                p = self._p(k, row)
+                t = q_learn_offline(lambda a, p=p: p(a) >= self.cfg.drl_threshold, drl_grid,
+                                    self.cfg.drl_q, self.cfg.drl_iterations, self.cfg.seed,
+                                    m.index, row)
+                order = sorted((j for j in range(len(t.actions)) if t.visits[0][j]),
+                               key=lambda j: (-t.q[0][j], -t.visits[0][j], j))
+                rows.append([t.actions[j] for j in order])
+            seconds = rows[1][:1] or [tuple(int(v) for v in self.grid.nominal)]
+            firsts = rows[0][:max(1, self.cfg.verify_candidates)] or [seconds[0]]
+            out[k] = [(a, seconds[0]) for a in firsts]
+        return out
+
+    def _verify(self, executor: Any, on_round: Any) -> None:
+        cands = self.drl_candidates()
+        rl = self.rl_plans()
+        v = self.state["verify"]
+        if self.cfg.verify_share <= 0:
+            v["chosen"] = {k: [list(c[0][0]), list(c[0][1])] for k, c in cands.items()}
+            return
+        plans = {k: c + [rl[k]] for k, c in cands.items()}
+        n_plans = sum(len(c) for c in plans.values())
+        per = max(1, (self.cfg.budget - self.state["pushes"]) // max(1, n_plans))
+        items, where = [], []
+        for k in self.keys:
+            for ci, (a1, a2) in enumerate(plans[k]):
+                for i in range(per):
+                    items.append(self._item(k, 2 + ci, i, a1, a2, stream=1))
+                    where.append((k, ci))
+        outcomes = self._run_items(executor, items) if items else []
+        wins: dict[tuple[str, int], int] = {}
+        for w, ok in zip(where, outcomes, strict=True):
+            wins[w] = wins.get(w, 0) + int(ok)
+        self.state["pushes"] += len(items)
+        self.state["curve"].append([self.state["pushes"], len(items), int(sum(outcomes))])
+        chosen, table = {}, {}
+        for k in self.keys:
+            scored = [(wilson_low(wins.get((k, ci), 0), per), -ci, ci)
+                      for ci in range(len(plans[k]))]
+            best = max(scored)[2]
+            chosen[k] = [list(plans[k][best][0]), list(plans[k][best][1])]
+            table[k] = [{"plan": [list(a) for a in plans[k][ci]], "wins": wins.get((k, ci), 0),
+                         "n": per, "source": "rl" if ci == len(plans[k]) - 1 else f"net#{ci}"}
+                        for ci in range(len(plans[k]))]
+        v["chosen"], v["candidates"] = chosen, table
+        if on_round:
+            on_round(self, len(items), int(sum(outcomes)))
+
+    # ---------------------------------------------------------------- outputs
+    def training_info(self) -> dict[str, Any]:
+        from polaris_cli import __version__
+
+        return {"config": self.cfg.to_json(), "pushes": self.state["pushes"],
+                "rounds": self.state["round"], "wall_s": round(self.wall_s, 1),
+                "polaris": __version__,
+                "per_model": {k: {"pushes": m.pushes, "wins": m.wins}
+                              for k, m in self.learners.items()}}
+
+    def write_rl_policy(self, path: Path) -> Path:
+        tables = {k: self.learners[k].table.to_json() for k in self.keys}
+        info = self.training_info() | {"grid": {"levels": self.grid.k,
+                                                "lo": self.grid.lo.tolist(),
+                                                "hi": self.grid.hi.tolist()}}
+        return write_policy(path, "rl", self.robot.name,
+                            self.policy_plans(self.rl_plans(), "q-learning"), info, tables)
+
+    def write_drl_policy(self, path: Path) -> Path:
+        chosen = {k: (tuple(v[0]), tuple(v[1])) for k, v in self.state["verify"]["chosen"].items()}
+        info = self.training_info() | {"net_accuracy": {k: v for k, v in self.net_summary().items()
+                                                        if k != "per_model"},
+                                       "verify": self.state["verify"].get("candidates", {})}
+        net = {k: e for k, e in self.state["net"].items()}
+        return write_policy(path, "drl", self.robot.name,
+                            self.policy_plans(chosen, "drl"), info, net=net)
+
+    def finish(self) -> dict[str, Any]:
+        files = {"checkpoint": str(self.checkpoint_path)}
+        rl_path = self.out_dir / "rl.json"
+        files["rl"] = str(self.write_rl_policy(rl_path))
+        if self.cfg.strategy == "drl":
+            files["drl"] = str(self.write_drl_policy(self.policy_path))
+        try:
+            files["curve"] = str(self.learning_curve(self.curve_path))
+        except Exception as exc:  # noqa: BLE001 - a figure must not lose a trained policy
+            files["curve_error"] = str(exc)
+        return {"strategy": self.cfg.strategy, "files": files,
+                "pushes": self.state["pushes"], "wall_s": round(self.wall_s, 1),
+                "pushes_per_s": round(self.state["pushes"] / self.wall_s, 2)
+                if self.wall_s > 0 else None,
+                "curve": self.curve_points(), "per_model": self.training_info()["per_model"],
+                "net": self.net_summary() if self.cfg.strategy == "drl" else None,
+                "verify": self.state["verify"].get("candidates")
+                if self.cfg.strategy == "drl" else None}
+
+    def curve_points(self, window: int = 200) -> list[dict[str, float]]:
+        """Pushes so far -> success rate of the last ``window`` training pushes."""
+        pts, hist = [], []
+        for pushes, n, k in self.state["curve"]:
+            hist.append((n, k))
+            tot_n = tot_k = 0
+            for nn, kk in reversed(hist):
+                tot_n += nn
+                tot_k += kk
+                if tot_n >= window:
+                    break
+            pts.append({"pushes": pushes, "success_recent": tot_k / max(1, tot_n)})
+        return pts
+
+    def learning_curve(self, path: Path) -> Path:
+        from polaris_cli.report import _plt, _save
+
+        plt = _plt()
+        pts = self.curve_points()
+        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        ax.plot([p["pushes"] for p in pts], [100 * p["success_recent"] for p in pts], lw=1.5)
+        ax.set_xlabel("training pushes")
+        ax.set_ylabel("success of the last 200 training pushes (%)")
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        ax.set_title(f"polaris train --strategy {self.cfg.strategy}: seed {self.cfg.seed}, "
+                     f"{self.cfg.backend}, {','.join(self.cfg.surfaces)}", fontsize=9)
+        return _save(fig, path)
+
+
+def p_te_empty() -> np.ndarray:
+    return np.zeros(0)
+
+
+def check_config(cfg: TrainConfig) -> TrainConfig:
+    if cfg.strategy not in ("rl", "drl"):
+        raise ParameterError(f"--strategy {cfg.strategy!r}: choose rl or drl")
+    if cfg.budget < 1:
+        raise ParameterError(f"--budget {cfg.budget} must be >= 1")
+    if cfg.iterations is not None and cfg.iterations < 2:
+        raise ParameterError(f"--iterations {cfg.iterations} must be >= 2")
+    if cfg.batch < 1:
+        raise ParameterError(f"--batch {cfg.batch} must be >= 1")
+    if not 0 <= cfg.verify_share < 1:
+        raise ParameterError(f"--verify-share {cfg.verify_share} must be in [0, 1)")
+    if not 0 < cfg.step1_share <= 1:
+        raise ParameterError(f"--step1-share {cfg.step1_share} must be in (0, 1]")
+    cfg.q.validate()
+    cfg.drl_q.validate()
+    _ = WalkParams
+    return cfg
