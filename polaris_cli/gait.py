@@ -77,7 +77,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from polaris_cli.errors import ParameterError
+from polaris_cli.errors import KinematicsError, ParameterError
 from polaris_cli.lipm import G, lipm_coefficients, omega
 from polaris_cli.robot import RobotSpec
 from polaris_cli.types import StepPlan, WalkParams
@@ -150,6 +150,7 @@ class SingleStepEngine:
             spec, self.kin, sag_compensation)
         self.load = {"left": 0.5, "right": 0.5}
         self._ankle_pitch_idx = [spec.index(f"{s}_ankle_pitch") for s in SIDES]
+        self._leg_idx = {s: np.array(spec.leg_indices(s), dtype=np.intp) for s in SIDES}
         self.reset()
 
     # ------------------------------------------------------------------ inputs
@@ -159,6 +160,7 @@ class SingleStepEngine:
         self.t = 0.0
         self.steps_taken = 0
         self.clamped_steps = 0
+        self.ik_clamped = 0
         self.posture = p
         self.feet = {"left": np.array([0.0, p.y_offset]), "right": np.array([0.0, -p.y_offset])}
         self.centre = np.zeros(2)
@@ -252,6 +254,20 @@ class SingleStepEngine:
         self.next_swing = _other(st.swing)
         self.step = None
 
+    def _ik_clamped(self, q: np.ndarray, ankles: list[tuple[float, float, float]]) -> None:
+        """Leg IK for targets the leg cannot reach or that need angles beyond the joint
+        limits: the target is pulled onto the leg's reach and the angles are clamped to
+        the limits, as the servos' angle limits would stop them (``ik_clamped`` counts
+        the ticks; the foot then lands where the clamped leg puts it)."""
+        from polaris_cli.kinematics import leg_ik
+
+        dims = self.spec.ik
+        for side, a in zip(SIDES, ankles, strict=True):
+            idx = self._leg_idx[side]
+            sol = leg_ik(dims, side, _reachable(dims, side, a))
+            q[idx] = np.clip(sol, self.spec.lower[idx], self.spec.upper[idx])
+        self.ik_clamped += 1
+
     # ------------------------------------------------------------------ output
     def tick(self, dt: float) -> np.ndarray:
         """Advance ``dt`` seconds; joint targets (robot order) for the new time."""
@@ -315,11 +331,15 @@ class SingleStepEngine:
                 # ankle in the level frame at the torso origin, then into the tilted torso
                 dx, dy, dz = f[0] - torso[0], f[1] - torso[1], -h + feet_z[side]
                 ankles.append((cp * dx - sp * dz, dy, sp * dx + cp * dz))
-            self.kin.legs_ik_into(q, ankles[0], ankles[1])
+            try:
+                self.kin.legs_ik_into(q, ankles[0], ankles[1])
+            except KinematicsError:
+                self._ik_clamped(q, ankles)
             torso = target - self._com_xy(q, pitch)
         self.torso = torso
         for i in self._ankle_pitch_idx:
             q[i] += -pitch - post.ankle_pitch
+        q = self.spec.clamp(q)  # tilt and ankle pitch can push an ankle past its limit
         self.q_ik = q.copy()  # the pose the gait wants the joints at
         if self.sag is not None:
             q = q + self.sag.offsets(q, pitch, self.load)
@@ -380,6 +400,18 @@ class SagCompensation:
         out = np.zeros(len(q))
         out[self.leg] = tau[self.v_cols] * self.inv_k
         return out
+
+
+def _reachable(dims: object, side: str, ankle: tuple[float, float, float]
+               ) -> tuple[float, float, float]:
+    """``ankle`` pulled onto the leg's reach (99.9 % of thigh + shank) from the hip."""
+    hip = (0.0, _SIGN[side] * dims.thdy, -(dims.thdz + dims.hthfz))  # type: ignore[attr-defined]
+    d = [a - b for a, b in zip(ankle, hip, strict=True)]
+    n = math.sqrt(sum(x * x for x in d))
+    reach = 0.999 * (dims.thigh + dims.shank)  # type: ignore[attr-defined]
+    if n <= reach or n == 0.0:
+        return ankle
+    return tuple(h + x * reach / n for h, x in zip(hip, d, strict=True))  # type: ignore[return-value]
 
 
 def standing_targets(spec: RobotSpec, p_gain: float | None = P_GAIN_FOR_SAG,

@@ -200,3 +200,24 @@ def test_stop_and_go(polaris_spec, engine):
         refs.append(engine.com_ref.copy())
     assert engine.steps_taken >= before + 1
     assert np.max(np.abs(np.diff(np.array(refs), axis=0))) < 0.004  # no jump on restart
+
+
+def test_in_range_plans_never_raise_mid_walk(polaris_spec, engine):
+    """Table 3.4 allows combinations the leg cannot follow; the engine clamps them to the
+    joint limits (as the servos would) instead of raising in the middle of a walk."""
+    rng = np.random.default_rng(0)
+    names = WalkParams.names()
+    lo = np.array([polaris_spec.ranges[n][0] for n in names])
+    hi = np.array([polaris_spec.ranges[n][1] for n in names])
+    clamped = 0
+    for _ in range(60):
+        engine.reset()
+        plan = [WalkParams.from_array(rng.uniform(lo, hi)) for _ in range(3)]
+        engine.extend(plan)
+        for _ in range(int(sum(p.step_pace for p in plan) / DT) + 3):
+            q = engine.tick(DT)
+            assert np.all(np.isfinite(q))
+            assert np.all(engine.q_ik >= polaris_spec.lower - 1e-9)
+            assert np.all(engine.q_ik <= polaris_spec.upper + 1e-9)
+        clamped += engine.ik_clamped > 0
+    assert clamped > 0  # some of these plans do need it
