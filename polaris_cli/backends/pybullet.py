@@ -164,6 +164,8 @@ class PybulletBackend(Backend):
     name: ClassVar[str] = "pybullet"
     description: ClassVar[str] = "pybullet physics, torque/speed-limited servo model, sim IMU"
     model_label: ClassVar[str] = "pybullet rigid-body physics (MX servo model, armature)"
+    #: the servos are compliant: gaits should use their sag feed-forward at ``p_gain``
+    servo_sag: ClassVar[bool] = True
 
     def __init__(self, gui: bool = False, physics_hz: float = 500.0,
                  solver_iterations: int = 50, imu_rate: float | None = None,
