@@ -18,8 +18,9 @@ physics rate (every sub-step), not at the 100 Hz control rate:
   joint is back-driven (a real motor brakes harder than stall; this one does not).
   Datasheet figures at the robot's supply voltage (14.8 V: MX-106 10.0 N·m, 55 rpm).
 * Resulting gains, derived, not tuned: stiffness ``τ_stall · KPP · 4096/(2π) / 885`` =
-  48.9 N·m/rad for an MX-106 at P = 850 (MuJoCo Menagerie's Robotis OP3 uses
-  kp = 21.1 N·m/rad for the XM430, which the same formula gives to 5 %); damping the
+  48.9 N·m/rad for an MX-106 at P = 850 (a cross-check: MuJoCo Menagerie's Robotis
+  OP3 uses kp = 21.1 N·m/rad for its XM430-W350s; this formula with their 4.1 N·m
+  stall and a factory P of 800-850 gives 19-20 N·m/rad); damping the
   back-EMF ``τ_stall/ω₀`` = 1.74 N·m·s/rad, plus the URDF's 0.1 N·m·s/rad of gear
   friction.  ``p_gain`` / ``d_gain`` set other register values.
 * Reflected rotor inertia (armature, :data:`ARMATURE`) is added to each child link
@@ -43,9 +44,9 @@ physics    result
 =========  =========================================================================
  500 Hz    default.  13-17× real time (with sim truth; the spread is the machine's
            other load), physics ≈ 64 µs per sub-step of the ≈ 0.6 ms per tick;
-           0.64 m in the first 10 s; deepest sole penetration on concrete 0.25 mm;
+           0.74 m in the first 10 s; deepest sole penetration on concrete 0.25 mm;
            IMU at 500 Hz (5 samples per tick)
-1000 Hz    7-10×; 0.62 m in 10 s; penetration 0.03 mm; IMU at 1 kHz as on the real
+1000 Hz    7-10×; 0.72 m in 10 s; penetration 0.03 mm; IMU at 1 kHz as on the real
            robot (§3.4.2): choose it where the push detector needs 1 kHz
 =========  =========================================================================
 
@@ -72,8 +73,8 @@ selectable, or "ideal"), one unit's bias drawn from the backend seed, σ scaled 
 sample rate (``ImuNoiseModel.at_rate``), saturated at the sensor's full scale
 (:data:`FULL_SCALE`; "ideal" neither adds noise nor saturates).  ``imu_rate``
 (default: the model's 1000 Hz, at most one sample per physics step) gives several
-samples per control tick:
-:meth:`imu_burst` returns those since the previous read, the Observation the newest.
+samples per control tick: :meth:`imu_burst` returns those since the previous read,
+the Observation the newest.
 
 Pushes: :meth:`apply_push` queues a :class:`Push`; from ``t_start`` for ``duration``
 the force (torso frame, rotated by the torso's yaw into the world, kept horizontal)
@@ -125,7 +126,6 @@ P_GAIN_DEFAULT = 850.0  # MX-106(2.0) factory Position P Gain (addr 84)
 def _import_pybullet():  # noqa: ANN202 - the module
     try:
         import pybullet
-        import pybullet_data  # noqa: F401
     except ImportError as exc:  # pragma: no cover - pybullet is a dependency
         raise DeviceError(f"the pybullet backend needs pybullet ({exc}); "
                           "pip install pybullet") from exc
