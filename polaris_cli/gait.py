@@ -59,7 +59,7 @@ The engine plans in its own odometry frame (x forward, y left, on the ground):
   factory P gain (850): without it the knees sag 4.8° standing and the torso leans
   back 6.9° (concrete), and walking forward at step-x 3 cm falls backward after 1.5 s
   on concrete and on turf; with it the standing joint errors are < 0.01° and that walk
-  covers 1.46 m in 20 s on concrete without a fall.  For comparison, P = 1700 without
+  covers 1.57 m in 20 s on concrete without a fall.  For comparison, P = 1700 without
   the feed-forward walks 2.30 m in 20 s (concrete) and does not fall either.  We keep
   the factory gain and the model-based feed-forward (it needs no sensor, and the real
   servos have the same compliance; not tried on hardware).  ``sag_compensation`` is
