@@ -78,6 +78,9 @@ CALIBRATION_FILE = "imu_calibration.json"
 TEMPLATE_STRIDES = 10
 #: onset = this × the largest detector feature seen while walking without pushes
 ONSET_MARGIN = 1.5
+#: the lowest onset the walk may give (m/s^2): below it sensor noise and footfall
+#: jitter on other seeds would fire the detector (the 60 s pybullet walks give 0.23)
+ONSET_FLOOR = 0.2
 #: the accel detector's settings the procedure calibrates with (s)
 LOWPASS_TAU = 0.02
 WINDOW = 0.04
@@ -656,13 +659,15 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                 for i in range(cs.onset_walks)]
         recs = _run_all(jobs, cs.workers, "walking, no pushes", progress)
         walk_max = max(r.max_feature for r in recs)
-        onset = max(cs.onset_margin * walk_max, 0.05)
+        onset = max(cs.onset_margin * walk_max, ONSET_FLOOR)
         th = replace(th_base, onset=round(onset, 4))
         walk_info.update({"max_walking_feature": walk_max,
                           "max_walking_feature_t": [r.max_feature_t for r in recs],
                           "onset_walks": cs.onset_walks, "onset_walk_s": cs.onset_walk_s,
                           "onset_margin": cs.onset_margin, "onset": th.onset,
-                          "onset_source": "margin x max walking feature"})
+                          "onset_floor": ONSET_FLOOR,
+                          "onset_source": "margin x max walking feature (floor "
+                                          f"{ONSET_FLOOR} m/s^2)"})
     result["walk"] = walk_info
     cal = cal.with_walk_template(template).with_thresholds(th)
 

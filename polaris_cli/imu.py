@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import math
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -935,6 +936,7 @@ class PushDetector(ABC):
             self._tm_rate = tm.rate
             self._tm_start = [(float(a), float(b)) for a, b in tm.startup]
             self._tm_steady = [[float(a), float(b)] for a, b in tm.steady]
+            self._tm_pending: deque[tuple[list[float], float, float] | None] = deque()
         self._reset_features()
 
     def start_walk(self, t: float) -> None:
@@ -1042,9 +1044,6 @@ class PushDetector(ABC):
         ex, ey = row
         if self.shift > 0:
             ex, ey = self._nearest(ax, ay, ex, ey, i)
-            ex0, ey0 = row
-        else:
-            ex0, ey0 = ex, ey
         idle = (
             self.adapt > 0.0
             and self._quiet
@@ -1052,10 +1051,17 @@ class PushDetector(ABC):
             and not self._falling
             and (self._t is None or self._t >= self._hold_until)
         )
-        if idle:
-            k = self.adapt
-            row[0] = ex0 + k * (ax - ex0)
-            row[1] = ey0 + k * (ay - ey0)
+        # the update of a row waits until the rows the shift search reads (within
+        # ``shift`` samples) are past it, so this stride never sees its own readings
+        pend = self._tm_pending
+        pend.append((row, ax, ay) if idle else None)
+        while len(pend) > self.shift:
+            u = pend.popleft()
+            if u is not None:
+                r, x, y = u
+                k = self.adapt
+                r[0] += k * (x - r[0])
+                r[1] += k * (y - r[1])
         return ax - ex, ay - ey
 
     def _nearest(self, ax: float, ay: float, ex: float, ey: float, i: int) -> tuple[float, float]:

@@ -573,3 +573,53 @@ def test_confusion_tables() -> None:
         confusion(["back-light"], [])
     with pytest.raises(ParameterError, match="not one of the states"):
         confusion(["sideways"], ["stable"])
+
+
+# --------------------------------------------------------------------------- filter settings
+
+
+def test_filter_settings_come_from_the_calibration_file(tmp_path: Path) -> None:
+    th = DetectorThresholds(onset=0.4, lowpass_tau_s=0.02, window_s=0.06,
+                            template_shift_s=0.01, template_adapt=0.5)
+    cal = ImuCalibration.identity(th)
+    back = ImuCalibration.load(cal.save(tmp_path / "c.json"))
+    assert back.thresholds.to_dict() == th.to_dict()
+    det = AccelDetector(back)
+    assert det.lowpass_tau == 0.02 and det.window == 0.06 and det.adapt == 0.5
+    # explicit arguments still win
+    assert AccelDetector(back, lowpass_tau=0.0, window=0.01).window == 0.01
+    # old files without the keys read the defaults
+    d = json.loads((tmp_path / "c.json").read_text())
+    for k in ("lowpass_tau_s", "window_s", "template_shift_s", "template_adapt"):
+        del d["thresholds"][k]
+    del d["walk_template"]
+    (tmp_path / "old.json").write_text(json.dumps(d))
+    old = ImuCalibration.load(tmp_path / "old.json")
+    assert old.thresholds.window_s == DetectorThresholds().window_s
+    assert old.walk_template is None
+    d["thresholds"]["window_s"] = -1
+    (tmp_path / "bad.json").write_text(json.dumps(d))
+    with pytest.raises(ConfigError, match="window_s"):
+        ImuCalibration.load(tmp_path / "bad.json")
+    with pytest.raises(ParameterError, match="adapt"):
+        AccelDetector(adapt=2.0)
+
+
+def test_start_walk_sets_the_template_clock() -> None:
+    from polaris_cli.imu import WalkTemplate
+
+    rate = 100.0
+    steady = np.zeros((50, 2))
+    startup = np.zeros((50, 2))
+    startup[20:30, 1] = 3.0  # the walk reads 3 m/s^2 left at 0.2-0.3 s after its start
+    cal = ImuCalibration.identity(DetectorThresholds(onset=1.0)).with_walk_template(
+        WalkTemplate(rate, 0.5, startup, steady))
+    t = np.arange(100) / rate
+    acc = np.zeros((100, 3))
+    acc[:, 2] = G
+    acc[20:30, 1] = 3.0
+    samples = [ImuSample(float(t[i]), acc[i], np.zeros(3)) for i in range(100)]
+    assert AccelDetector(cal).run(samples) == []  # expected: no event
+    det = AccelDetector(cal)
+    det.start_walk(-0.1)  # the walk started earlier: the template is 0.1 s off
+    assert det.run(samples)

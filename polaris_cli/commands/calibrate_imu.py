@@ -194,6 +194,9 @@ def register(app: typer.Typer) -> None:
         fp_seconds: float = typer.Option(60.0, "--fp-seconds",
                                          help="Seconds of walking without pushes in which "
                                               "every detection is a false positive."),
+        walk_seconds: float = typer.Option(60.0, "--walk-seconds",
+                                           help="Length of each of the two walks without "
+                                                "pushes that the onset is fitted on."),
         onset_margin: float = typer.Option(1.5, "--onset-margin",
                                            help="Onset = margin × the largest feature seen "
                                                 "while walking without pushes."),
@@ -225,6 +228,8 @@ def register(app: typer.Typer) -> None:
             raise ParameterError(f"--workers {workers} must be >= 1")
         if not (math.isfinite(fp_seconds) and fp_seconds >= 0):
             raise ParameterError(f"--fp-seconds {fp_seconds} must be >= 0")
+        if not (math.isfinite(walk_seconds) and walk_seconds > 0):
+            raise ParameterError(f"--walk-seconds {walk_seconds} must be > 0")
         if not (math.isfinite(onset_margin) and onset_margin >= 1.0):
             raise ParameterError(f"--onset-margin {onset_margin} must be >= 1")
         if not (math.isfinite(push_jitter) and push_jitter >= 0):
@@ -241,6 +246,7 @@ def register(app: typer.Typer) -> None:
         cs = CalibrationSettings(
             robot=robot, backend=backend, surface=surface, samples=samples, pushes=pushes,
             seed=seed, workers=workers, onset_margin=onset_margin, fp_seconds=fp_seconds,
+            onset_walk_s=walk_seconds,
             push_jitter=push_jitter, thresholds_from=th_from, template_from=tm_from,
             options=options, command=command)
         rep = calibrate(cs, progress=not json_out)
