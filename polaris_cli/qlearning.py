@@ -68,7 +68,8 @@ class QConfig:
     epsilon: float = 0.05  # random action during exploitation
     replay: float = 0.25  # exploitation re-tries the incumbent unchanged
     start_box: float = 1.0  # exploration box: fraction of each range around the walk
-    include_nominal: bool = False  # try the nominal walk as the first exploration
+    include_nominal: bool = False  # try the nominal walk as an early exploration
+    include_cmp: bool = False  # try the hand-tuned CMP table's step first (warm start)
     early_stop: int = 0  # incumbent succeeded this many times in a row: step done
 
     def validate(self) -> QConfig:
@@ -268,8 +269,11 @@ class ModelLearner:
         first = self.first_fixed if self.row >= 1 and self.first_fixed else self.incumbent(0, grid)
         return first, self.incumbent(1, grid)
 
-    def propose(self, n: int, grid: Grid, cfg: QConfig, seed: int) -> list[Proposal]:
-        """Up to ``n`` proposals from the current tables (fewer at the step's cap)."""
+    def propose(self, n: int, grid: Grid, cfg: QConfig, seed: int,
+                starts: Sequence[Sequence[tuple[int, ...]]] = ((), ())) -> list[Proposal]:
+        """Up to ``n`` proposals from the current tables (fewer at the step's cap).
+
+        ``starts[row]``: actions tried first while that row explores (warm starts)."""
         if self.done:
             return []
         out = []
@@ -278,8 +282,11 @@ class ModelLearner:
         for k in range(min(n, self.caps[self.row] - self.it)):
             i = self.it + k
             rng = iteration_rng(seed, self.index, self.row, i)
-            if i < cfg.n_explore or best is None:
-                a = nominal if (cfg.include_nominal and i == 0) else grid.random(rng)
+            first_tries = list(starts[self.row]) if self.row < len(starts) else []
+            if i < len(first_tries):
+                a = tuple(int(v) for v in first_tries[i])
+            elif i < cfg.n_explore or best is None:
+                a = grid.random(rng)
             else:
                 u = rng.random()
                 inc = self.table.actions[best]
@@ -308,7 +315,7 @@ class ModelLearner:
         self.wins += int(success)
         self.it = max(self.it, prop.iteration + 1)
 
-    def advance(self, grid: Grid, cfg: QConfig) -> None:
+    def advance(self, grid: Grid, cfg: QConfig) -> None:  # noqa: C901
         """After a batch: end the step at its cap or on the early-stop rule."""
         if self.done:
             return

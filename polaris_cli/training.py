@@ -70,10 +70,10 @@ class TrainConfig:
     surfaces: tuple[str, ...] = ("concrete", "turf")
     backend: str = "pybullet"
     seed: int = 0
-    budget: int = 3000  # simulated pushes in all (drl: RL stage + verification)
+    budget: int = 1800  # simulated pushes in all (drl: RL stage + verification)
     iterations: int | None = None  # per model (both steps); None: budget / models
     batch: int = 4  # proposals per model per round
-    mirror: bool = True  # learn right pushes, mirror them for left pushes
+    mirror: bool = False  # learn right pushes, mirror them for left pushes
     window: float = 3.0  # s after the push judged (as in evaluation)
     delay: float = 0.05  # s after push start the plan reaches the gait
     step1_share: float = 0.6  # of a model's iterations spent on step 1
@@ -107,15 +107,16 @@ def presets() -> dict[str, TrainConfig]:
 
     thesis_q = QConfig(levels=11, n_explore=500, alpha=0.05, gamma=0.9, epsilon=0.05,
                        replay=0.25, start_box=1.0, include_nominal=False, early_stop=0)
-    fast_q = QConfig(levels=11, n_explore=24, alpha=0.05, gamma=0.9, epsilon=0.05,
-                     replay=0.35, start_box=0.3, include_nominal=True, early_stop=12)
+    fast_q = QConfig(levels=11, n_explore=16, alpha=0.05, gamma=0.9, epsilon=0.05,
+                     replay=0.35, start_box=0.3, include_nominal=True, include_cmp=True,
+                     early_stop=12)
     return {
         "thesis": TrainConfig(q=thesis_q, drl_q=thesis_q, iterations=10_000, batch=1,
                               mirror=False, net=asdict(THESIS_NET), verify_share=0.0,
                               drl_iterations=10_500),
         "fast": TrainConfig(q=fast_q, drl_q=replace(fast_q, n_explore=500, start_box=0.6),
-                            iterations=None, batch=4, mirror=True, net=asdict(DEFAULT_NET),
-                            verify_share=0.2, drl_iterations=3000),
+                            iterations=None, batch=4, mirror=False, net=asdict(DEFAULT_NET),
+                            verify_share=0.2, drl_iterations=3000, step1_share=0.7),
     }
 
 
@@ -135,6 +136,50 @@ def _train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool
         return bool(run_trial(spec, window=window, forced_plan=plan, forced_delay=delay).success)
     except _PE:  # e.g. a step the legs cannot reach mid-fall: a failed action
         return False
+
+
+class PersistentPool:
+    """An executor whose worker processes live for the whole training run.
+
+    ``executor.ProcessExecutor`` starts a pool per ``imap`` call; training calls
+    ``imap`` once per round, and a long-lived worker keeps the backend's per-process
+    caches (pybullet builds its world once per process).  Same ``imap`` contract:
+    ``(index, result)`` pairs, results independent of the worker count.
+    """
+
+    def __init__(self, workers: int) -> None:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        from polaris_cli.executor import _init_worker
+
+        self.workers = workers
+        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context(method),
+                                        initializer=_init_worker)
+
+    def imap(self, fn: Callable[[Any], Any], items: list[Any]) -> Any:
+        from concurrent.futures import as_completed
+
+        futs = {self.pool.submit(fn, it): i for i, it in enumerate(items)}
+        try:
+            for f in as_completed(futs):
+                yield futs[f], f.result()
+        except BaseException:
+            for f in futs:
+                f.cancel()
+            raise
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def make_pool(workers: int) -> Any:
+    """Serial in-process for 1 worker, else a :class:`PersistentPool`."""
+    from polaris_cli.executor import make_executor
+
+    ex = make_executor(workers)  # validates workers >= 1
+    return ex if workers == 1 else PersistentPool(workers)
 
 
 class TrainingInterrupted(PolarisError):
@@ -248,6 +293,30 @@ class Trainer:
         steps = [self.grid.values(first).tolist(), self.grid.values(second).tolist()]
         return (spec, steps, first_foot(self._state_of(key)), self.cfg.window, self.cfg.delay)
 
+    def starts(self, key: str) -> tuple[list[tuple[int, ...]], list[tuple[int, ...]]]:
+        """Warm starts per row: the CMP table's steps and/or the nominal walk, snapped."""
+        cache = self.__dict__.setdefault("_starts_cache", {})
+        if key not in cache:
+            cache[key] = self._starts(key)
+        return cache[key]
+
+    def _starts(self, key: str) -> tuple[list[tuple[int, ...]], list[tuple[int, ...]]]:
+        nominal = tuple(int(v) for v in self.grid.nominal)
+        rows: tuple[list[tuple[int, ...]], list[tuple[int, ...]]] = ([], [])
+        if self.cfg.q.include_cmp:
+            from polaris_plugins.cmp import apply_deltas, load_table
+
+            entry = load_table().get(key, ({}, {}))
+            for row in (0, 1):
+                d = entry[row] if row < len(entry) else {}
+                rows[row].append(tuple(int(v) for v in self.grid.nearest(
+                    apply_deltas(self.robot, d).to_array())))
+        if self.cfg.q.include_nominal:
+            for row in (0, 1):
+                if nominal not in rows[row]:
+                    rows[row].append(nominal)
+        return rows
+
     def rl_plans(self) -> dict[str, tuple[tuple[int, ...], tuple[int, ...]]]:
         return {k: self.learners[k].plan_actions(self.grid) for k in self.keys}
 
@@ -327,7 +396,7 @@ class Trainer:
             if budget - len(props) <= 0:
                 break
             props += m.propose(min(self.cfg.batch, budget - len(props)), self.grid,
-                               self.cfg.q, self.cfg.seed)
+                               self.cfg.q, self.cfg.seed, self.starts(k))
         return props
 
     @staticmethod

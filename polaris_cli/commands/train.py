@@ -53,16 +53,15 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
               quiet: bool = False) -> dict[str, Any]:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from polaris_cli.executor import make_executor
     from polaris_cli.plugins import get_registry
     from polaris_cli.surfaces import load_surface
-    from polaris_cli.training import Trainer
+    from polaris_cli.training import Trainer, make_pool
 
     get_registry().get("backend", cfg.backend)
     for s in cfg.surfaces:
         load_surface(s)
     trainer = Trainer.resume(cfg, out) if resume else Trainer(cfg, out)
-    executor = make_executor(workers)
+    executor = make_pool(workers)
     t0 = time.perf_counter()
     p0 = trainer.state["pushes"]
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -79,7 +78,12 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
             bar.update(task, completed=tr.state["pushes"],
                        rate=f"{done / max(el, 1e-9):.1f} pushes/s | {cond}")
 
-        result = trainer.run(executor, on_round=on_round)
+        try:
+            result = trainer.run(executor, on_round=on_round)
+        finally:
+            close = getattr(executor, "close", None)
+            if close is not None:
+                close()
     if not quiet:
         from rich.table import Table
 
