@@ -20,7 +20,8 @@ observation through ``judges``.
 
 :class:`ControlLoop` also times itself: ``timing.control`` is the wall time spent in our
 code (hooks, gait, IK, clamp), ``timing.backend`` the time in the backend's read,
-write and step (physics), so ``benchmarks/sim_speed.py`` can report the share.
+write and step (physics), so ``benchmarks/sim_speed.py`` can report the share; judges
+and ``on_tick`` (video) are in neither.
 """
 
 from __future__ import annotations
