@@ -339,7 +339,7 @@ class RunJob:
     seed: int
     seconds: float
     options: tuple[tuple[str, Any], ...] = ()
-    calibration: dict[str, Any] | None = None  # detector calibration (to_dict); None: none
+    calibration: str | None = None  # detector calibration as JSON text; None: none
     direction: str | None = None  # a push: side hit
     distance_m: float | None = None
     t_push: float | None = None
@@ -379,7 +379,7 @@ def run_walk(job: RunJob) -> RunRecord:
 
     robot = load_robot(job.robot)
     surface = load_surface(job.surface)
-    cal = (ImuCalibration.from_dict(job.calibration) if job.calibration is not None
+    cal = (_parse_calibration(job.calibration) if job.calibration is not None
            else ImuCalibration.identity(DetectorThresholds(onset=1e9)))
     det = make_detector("accel", cal)
     be = _make_backend(job.backend, dict(job.options))
@@ -420,7 +420,29 @@ def run_walk(job: RunJob) -> RunRecord:
     arr = None
     if job.keep_samples:
         arr = np.array([[s.t, *s.acc, *s.gyro] for s in kept])
-    return RunRecord(job, events, peak[0], peak[1], steps, arr, label)
+    # the calibration text stays behind: 1800 copies of it would only fill memory
+    return RunRecord(replace(job, calibration=None), events, peak[0], peak[1], steps, arr,
+                     label)
+
+
+_CAL_CACHE: dict[str, ImuCalibration] = {}
+
+
+def _parse_calibration(text: str) -> ImuCalibration:
+    """Parsed once per worker process: every push of a run shares one calibration."""
+    cal = _CAL_CACHE.get(text)
+    if cal is None:
+        import json
+
+        _CAL_CACHE.clear()
+        cal = _CAL_CACHE[text] = ImuCalibration.from_dict(json.loads(text))
+    return cal
+
+
+def _cal_text(cal: ImuCalibration) -> str:
+    import json
+
+    return json.dumps(cal.to_dict())
 
 
 def stride_period(step_times: Sequence[float], fallback: float) -> float:
@@ -655,7 +677,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         cal_probe = cal.with_walk_template(template).with_thresholds(replace(th_base, onset=1e9))
         jobs = [RunJob(cs.robot, cs.backend, surface.name,
                        trial_seed(cs.seed, surface.name, 6_000_000 + i), cs.onset_walk_s,
-                       cs.options, cal_probe.to_dict(), index=i)
+                       cs.options, _cal_text(cal_probe), index=i)
                 for i in range(cs.onset_walks)]
         recs = _run_all(jobs, cs.workers, "walking, no pushes", progress)
         walk_max = max(r.max_feature for r in recs)
@@ -678,6 +700,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         cycle = 2.0 * robot.walk.step_pace
         jobs = []
         idx = 0
+        cal_text = _cal_text(cal)
         for d in DIRECTIONS:
             for x in DISTANCES:
                 for _k in range(cs.pushes):
@@ -686,7 +709,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                     if cs.push_jitter > 0:
                         tp += float(np.random.default_rng([seed, 7]).uniform(0, cs.push_jitter))
                     jobs.append(RunJob(cs.robot, cs.backend, surface.name, seed,
-                                       tp + AFTER_PUSH, cs.options, cal.to_dict(), d, x, tp,
+                                       tp + AFTER_PUSH, cs.options, cal_text, d, x, tp,
                                        index=idx))
                     idx += 1
         recs = _run_all(jobs, cs.workers, f"pushes on {surface.name}", progress)
@@ -735,7 +758,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
     if cs.fp_seconds > 0:
         job = RunJob(cs.robot, cs.backend, surface.name,
                      trial_seed(cs.seed, surface.name, 7_000_000), cs.fp_seconds, cs.options,
-                     cal.to_dict())
+                     _cal_text(cal))
         rec = _run_all([job], 1, f"false positives: {cs.fp_seconds:g} s walking", progress)[0]
         result["false_positives"] = {
             "seconds": cs.fp_seconds, "seed": job.seed, "count": len(rec.events),

@@ -11,6 +11,17 @@ angles and checks that gravity reads 9.8 m/s².  It then detects pushes two ways
   ``sqrt(ax² + ay²)`` (eq. 3.25) and direction from ``atan2`` (eq. 3.26), with strength
   and direction classes calibrated from 150 pushes per state: :class:`AccelDetector`.
 
+What we changed, and why: walking in place, the pybullet Polaris's torso reads ±2 m/s²
+of lateral weight shift and 3-4 m/s² jumps at every touchdown, as much as a 30 cm push
+adds (about 2 m/s² for 0.1 s); the thesis's Gazebo walk peaked at 0.72 m/s².  With the
+default onset the detector fired about 0.56 s before every push, on the first steps.
+So a calibration may carry a :class:`WalkTemplate`, the walk's own mean reading from
+its start, and both detectors subtract it (within ``template_shift_s`` of timing, so a
+footfall a few ms early is not a push; the steady stride follows the walk, stride by
+stride) before filtering and thresholding.  The filter settings (low-pass, window,
+shift, adaptation) are stored with the thresholds in the calibration file
+(``polaris calibrate-imu`` writes it; calibration.py holds the procedures).
+
 Frames and conventions (types.py): IMU frame x forward, y left, z up; the accelerometer
 reads specific force, +9.81 on z when level and still.  A hit on side θ (0 = back,
 90 = right, 180 = front, 270 = left) pushes the torso along ``(cos θ, sin θ)``, so the
@@ -1144,7 +1155,10 @@ class AccelDetector(PushDetector):
     magnitude ``sqrt(ax² + ay²)`` (eq. 3.25) passes ``thresholds.onset``; the side is
     the nearest calibrated centre to ``atan2(ay, ax)`` of the mean vector over the
     window (eq. 3.26, in this project's frame), the strength is the window's peak
-    against that side's cut points.  Quiet again below ``release`` × onset.
+    against that side's cut points.  Quiet again below ``release`` × onset.  With a
+    walk template in the calibration the expected walking reading is removed first
+    (module docstring); ``lowpass_tau`` defaults to the thresholds' ``lowpass_tau_s``
+    and ``window`` to their ``window_s``.
     """
 
     name = "accel"
