@@ -20,6 +20,8 @@ Learning a model, step 1 then step 2 (thesis order):
   state is row 1, row 1 is terminal.  While step 2 is learned, step 1 is fixed to
   row 0's incumbent and every trial also updates that (row 0, action) pair.
   While step 1 is learned, the second step is the robot's nominal walk.
+* widen (ours; off for the thesis): while no action of a step has recovered yet
+  (incumbent Q <= 0) after its explorations, keep exploring, in the whole ranges;
 * early stop (ours; 0 = off): a step is done once its incumbent succeeded
   ``early_stop`` times in a row.
 
@@ -71,6 +73,7 @@ class QConfig:
     include_nominal: bool = False  # try the nominal walk as an early exploration
     include_cmp: bool = False  # try the hand-tuned CMP table's step first (warm start)
     early_stop: int = 0  # incumbent succeeded this many times in a row: step done
+    widen: bool = False  # no success yet after exploring the box: explore the whole ranges
 
     def validate(self) -> QConfig:
         from polaris_cli.errors import ParameterError
@@ -128,7 +131,10 @@ class Grid:
         return np.clip(np.rint((np.asarray(values) - self.lo) / span * (self.k - 1)),
                        0, self.k - 1).astype(int)
 
-    def random(self, rng: np.random.Generator) -> tuple[int, ...]:
+    def random(self, rng: np.random.Generator, full: bool = False) -> tuple[int, ...]:
+        """Uniform levels in the start box (``full``: in the whole ranges)."""
+        if full:
+            return tuple(int(v) for v in rng.integers(0, self.k, size=len(self.box_lo)))
         return tuple(int(v) for v in rng.integers(self.box_lo, self.box_hi + 1))
 
     def neighbour(self, a: Sequence[int], rng: np.random.Generator) -> tuple[int, ...]:
@@ -287,6 +293,9 @@ class ModelLearner:
                 a = tuple(int(v) for v in first_tries[i])
             elif i < cfg.n_explore or best is None:
                 a = grid.random(rng)
+            elif cfg.widen and self.table.q[self.row][best] <= 0:
+                # nothing in this row has recovered yet: keep exploring, whole ranges
+                a = grid.random(rng, full=True)
             else:
                 u = rng.random()
                 inc = self.table.actions[best]

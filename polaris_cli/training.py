@@ -109,7 +109,7 @@ def presets() -> dict[str, TrainConfig]:
                        replay=0.25, start_box=1.0, include_nominal=False, early_stop=0)
     fast_q = QConfig(levels=11, n_explore=16, alpha=0.05, gamma=0.9, epsilon=0.05,
                      replay=0.35, start_box=0.3, include_nominal=True, include_cmp=True,
-                     early_stop=12)
+                     early_stop=12, widen=True)
     return {
         "thesis": TrainConfig(q=thesis_q, drl_q=thesis_q, iterations=10_000, batch=1,
                               mirror=False, net=asdict(THESIS_NET), verify_share=0.0,

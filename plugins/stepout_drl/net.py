@@ -5,10 +5,15 @@ hidden layers of 18 units, one sigmoid output, binary cross-entropy; learning ra
 0.1, batch 20,000, 10,000 epochs (``THESIS_NET``).  The thesis does not name the
 hidden activation or the optimiser; ``THESIS_NET`` uses sigmoid hidden units and
 plain SGD, the reading closest to its text.  A 20-layer sigmoid stack trained by SGD
-barely moves off the class prior (vanishing gradients), which the training report
-shows as its held-out accuracy; our default (``DEFAULT_NET``) keeps the thesis's
-depth and width but uses ReLU hidden units, Adam (lr 1e-3), mini-batches of 64 and
-300 epochs.  Every setting is a flag of ``polaris train``.
+does not move off the class prior (vanishing gradients).  Measured on a separable toy
+reward (9 inputs, 300 samples, tests/plugins/test_stepout_drl.py's data): thesis
+settings (2,000 epochs) 54% held-out accuracy = the prior, loss stuck at 0.689; with
+PyTorch's default init even ReLU/tanh + Adam stay at 54%; with Kaiming (ReLU) /
+Xavier (tanh) init, tanh + Adam 98%, ReLU + Adam 80-87% (over-fits).  With 15% label
+noise: tanh 100 epochs 78% vs the clean labels, ReLU 74%.  So our default
+(``DEFAULT_NET``) keeps the thesis's depth and width and uses tanh hidden units,
+Xavier init, Adam (lr 1e-3, weight decay 1e-3), mini-batches of 64, 100 epochs.
+Every setting is a flag of ``polaris train``.
 
 Weights travel as plain JSON lists (``weights_to_json``), never torch.save/pickle;
 ``forward_np`` evaluates them with numpy, so the policy file needs no torch.
@@ -26,16 +31,17 @@ import numpy as np
 class NetConfig:
     hidden: int = 20
     width: int = 18
-    activation: str = "relu"  # hidden units: relu | sigmoid | tanh
+    activation: str = "tanh"  # hidden units: relu | sigmoid | tanh
     optimizer: str = "adam"  # adam | sgd
     lr: float = 1e-3
     batch: int = 64
-    epochs: int = 300
-    weight_decay: float = 1e-4
+    epochs: int = 100
+    weight_decay: float = 1e-3
+    init: str = "he"  # he (Kaiming for relu, Xavier otherwise) | torch (PyTorch default)
 
 
 THESIS_NET = NetConfig(activation="sigmoid", optimizer="sgd", lr=0.1, batch=20_000,
-                       epochs=10_000, weight_decay=0.0)
+                       epochs=10_000, weight_decay=0.0, init="torch")
 DEFAULT_NET = NetConfig()
 
 
@@ -60,7 +66,16 @@ def build(cfg: NetConfig, n_in: int = 9) -> Any:
         layers += [nn.Linear(d, cfg.width), _act(cfg.activation)]
         d = cfg.width
     layers.append(nn.Linear(d, 1))
-    return nn.Sequential(*layers)
+    seq = nn.Sequential(*layers)
+    if cfg.init == "he":
+        for m in seq:
+            if isinstance(m, nn.Linear):
+                gain = "relu" if cfg.activation == "relu" else "linear"
+                nn.init.kaiming_normal_(m.weight, nonlinearity=gain)
+                if cfg.activation != "relu":
+                    nn.init.xavier_normal_(m.weight)
+                nn.init.zeros_(m.bias)
+    return seq
 
 
 def train(x: np.ndarray, y: np.ndarray, cfg: NetConfig, seed: int) -> tuple[Any, list[float]]:
