@@ -168,7 +168,7 @@ class DynamixelBus:
         protocol: float,
         *,
         latency_ms: float | None = None,
-        margin_ms: float = 5.0,
+        margin_ms: float | None = None,
         flush_guard_s: float = 0.002,
     ) -> None:
         self.port_name = port
@@ -179,6 +179,8 @@ class DynamixelBus:
         if latency_ms is None:
             latency_ms = 1.0 if self.measured_latency is None else float(self.measured_latency)
         self.latency_ms = latency_ms
+        if margin_ms is None:  # slow adapters (or a loaded CPU hosting an emulator) need more
+            margin_ms = float(os.environ.get("POLARIS_DXL_MARGIN_MS", "5"))
         self.margin_ms = margin_ms
         self.flush_guard_s = flush_guard_s
         self._sdk = _sdk()
@@ -302,15 +304,18 @@ class DynamixelBus:
         return found
 
     def read(self, dxl_id: int, reg: Register) -> tuple[int | None, int]:
-        """(value, error byte); value None when the servo did not answer."""
-        fn = {1: self.ph.read1ByteTxRx, 2: self.ph.read2ByteTxRx, 4: self.ph.read4ByteTxRx}[
-            reg.size
-        ]
-        value, result, error = self._call(fn, dxl_id, reg.addr)
-        if result != COMM_SUCCESS:
+        """(value, error byte); value None when the servo did not answer.
+
+        The SDK matches a status packet to its request by id alone, so a late reply to
+        an earlier request (a write's empty status, a shorter read) can be taken as this
+        one's answer; its ``readNByteTxRx`` then fails with IndexError.  The length is
+        checked here instead and such a packet counts as a failed read.
+        """
+        data, result, error = self._call(self.ph.readTxRx, dxl_id, reg.addr, reg.size)
+        if result != COMM_SUCCESS or len(data) != reg.size:
             self._after_failure()
             return None, 0
-        return int(value), int(error)
+        return int.from_bytes(bytes(data), "little"), int(error)
 
     def write(
         self, dxl_id: int, reg: Register, value: int, *, torque_off_checked: bool = False

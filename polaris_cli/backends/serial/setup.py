@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from polaris_cli.backends.serial.bus import DynamixelBus, Found, PortLost
-from polaris_cli.backends.serial.control_table import ControlTable, load_table
+from polaris_cli.backends.serial.control_table import ControlTable, Register, load_table
 from polaris_cli.errors import DeviceError
 
 if TYPE_CHECKING:
@@ -159,9 +159,7 @@ def plan_setup(
             if sid != j.servo_id:
                 plan.changes.append(Change(sid, j.name, "id", sid, j.servo_id, True))
             for name, value in desired_registers(table, j, baud).items():
-                current, _ = bus.read(sid, table.reg(name))
-                if current is None:
-                    current, _ = bus.read(sid, table.reg(name))
+                current = _read_retry(bus, sid, table.reg(name))
                 if current is None:
                     raise DeviceError(f"servo {sid} ({j.name}) does not answer reads of {name}")
                 if current != value:
@@ -172,9 +170,17 @@ def plan_setup(
     return plan
 
 
+def _read_retry(bus: DynamixelBus, sid: int, reg: Register, tries: int = 3) -> int | None:
+    for _ in range(tries):
+        value, _ = bus.read(sid, reg)
+        if value is not None:
+            return value
+    return None
+
+
 def _torque_off(bus: DynamixelBus, table: ControlTable, sid: int) -> None:
     reg = table.reg("torque_enable")
-    for _ in range(3):
+    for _ in range(5):
         value, _ = bus.read(sid, reg)
         if value == 0:
             return
@@ -207,8 +213,16 @@ def apply_setup(
             ordered = sorted(changes, key=lambda c: (c.register == "baud_rate", c.register != "id"))
             for c in ordered:
                 ok, err = bus.write(sid, table.reg(c.register), c.new, torque_off_checked=True)
-                if not ok and c.register != "baud_rate":
-                    ok, err = bus.write(sid, table.reg(c.register), c.new, torque_off_checked=True)
+                if not ok and c.register not in ("baud_rate", "id"):
+                    # the acknowledgement was lost, not necessarily the write: look before
+                    # writing the EEPROM again
+                    back = _read_retry(bus, sid, table.reg(c.register))
+                    if back == c.new:
+                        ok, err = True, 0
+                    else:
+                        ok, err = bus.write(
+                            sid, table.reg(c.register), c.new, torque_off_checked=True
+                        )
                 if c.register == "id":  # firmware may answer from either id: ask the new one
                     sid = c.new
                     ok = bus.ping(sid) is not None or bus.ping(sid) is not None
@@ -230,7 +244,7 @@ def apply_setup(
                         f"servo {sid} ({name}) refused {c.register} = {c.new} (error 0x{err:02x})"
                     )
                 else:
-                    back, _ = bus.read(sid, table.reg(c.register))
+                    back = _read_retry(bus, sid, table.reg(c.register))
                     if back != c.new:
                         raise DeviceError(
                             f"servo {sid} ({name}): {c.register} reads {back} after writing {c.new}"

@@ -8,12 +8,22 @@ import pytest
 
 from polaris_cli.emulated.dynamixel import EmulatedBus, robot_bus
 from polaris_cli.emulated.imu import EmulatedImu
+from polaris_cli.emulated.soak import fair_threads
 from polaris_cli.robot import RobotSpec, load_robot
 
 
 def pytest_configure(config: pytest.Config) -> None:
     # also declared in pyproject; repeated so this folder runs on its own
     config.addinivalue_line("markers", "slow: long runs (soak tests, acceptance figures)")
+
+
+@pytest.fixture(autouse=True)
+def _fair_threads(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """Emulators and host share one interpreter here; see soak.fair_threads."""
+    # the emulator shares this CPU with whatever else runs: reply timeouts get room
+    monkeypatch.setenv("POLARIS_DXL_MARGIN_MS", "25")
+    with fair_threads():
+        yield
 
 
 @pytest.fixture(scope="session")
