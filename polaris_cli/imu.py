@@ -621,8 +621,12 @@ class ImuCalibration:
         )
 
     def save(self, path: Path | str) -> Path:
-        """Write JSON atomically (never half a file)."""
-        return write_atomic(path, json.dumps(self.to_dict(), indent=2) + "\n")
+        """Write JSON atomically (never half a file); the walk template on one line."""
+        d = self.to_dict()
+        wt = d.pop("walk_template")
+        text = json.dumps({**d, "walk_template": "@WALK_TEMPLATE@"}, indent=2)
+        text = text.replace('"@WALK_TEMPLATE@"', json.dumps(wt, separators=(",", ":")))
+        return write_atomic(path, text + "\n")
 
     @classmethod
     def load(cls, path: Path | str) -> ImuCalibration:
