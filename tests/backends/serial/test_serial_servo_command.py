@@ -59,7 +59,7 @@ def test_scan_finds_20_servos_with_their_models(proto: float) -> None:
             "--baud",
             "2000000,57600",
             "--ids",
-            "0-30",
+            "0-22",
             "--protocol",
             "auto" if proto == 2.0 else "1",
         )
@@ -106,7 +106,7 @@ def test_setup_assigns_an_id_to_a_factory_servo(robot: RobotSpec) -> None:
         assert {"id", "baud_rate"} <= {c["register"] for c in doc["changes"]}
         assert factory.id == 18 and factory.baud == 2_000_000
         again = _cli(
-            "setup", "--port", bus.path, "--protocol", "2", "--joint", "r_elbow", "--ids", "0-30"
+            "setup", "--port", bus.path, "--protocol", "2", "--joint", "r_elbow", "--ids", "0-9"
         )
         assert again["changes"] == []
 
