@@ -112,8 +112,13 @@ def shipped_calibration_path(robot_spec: RobotSpec) -> Path:
     return Path(robot_spec.root) / CALIBRATION_FILE
 
 
+def calibration_backend(cal: ImuCalibration) -> str:
+    """The backend a calibration was made on (its ``device`` is ``backend:imu model``)."""
+    return cal.device.split(":", 1)[0] if cal.device else ""
+
+
 def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None) -> Path | None:
-    """The file :func:`load_default_calibration` would read, or None."""
+    """The first existing file :func:`load_default_calibration` would consider, or None."""
     if explicit is not None:
         return Path(explicit)
     for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
@@ -123,7 +128,10 @@ def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None) 
 
 
 def load_default_calibration(
-    robot_spec: RobotSpec, explicit: Path | str | None = None, warn: bool = True
+    robot_spec: RobotSpec,
+    explicit: Path | str | None = None,
+    warn: bool = True,
+    backend: str | None = None,
 ) -> ImuCalibration:
     """The calibration other commands use, in this order:
 
@@ -133,14 +141,31 @@ def load_default_calibration(
     3. the robot folder's shipped ``imu_calibration.json``;
     4. no correction and the default :class:`DetectorThresholds`, with a warning (the
        defaults false-fire on a walking robot: calibrate).
+
+    With ``backend``, files of 2 and 3 made on another backend are skipped with a
+    warning: the walk template and the thresholds describe one backend's walk (the
+    shipped file is pybullet's; on the fake backend it would see pybullet's walk as
+    pushes).  An explicit file is always used.
     """
-    path = find_calibration(robot_spec, explicit)
-    if path is not None:
-        return ImuCalibration.load(path)
+    if explicit is not None:
+        return ImuCalibration.load(explicit)
+    for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
+        if not p.is_file():
+            continue
+        cal = ImuCalibration.load(p)
+        made_on = calibration_backend(cal)
+        if backend is not None and made_on and made_on != backend:
+            if warn:
+                warnings.warn(f"IMU calibration {p} was made on the {made_on} backend, not "
+                              f"{backend}; not using it (run `polaris calibrate-imu "
+                              f"--backend {backend}`)", stacklevel=2)
+            continue
+        return cal
     if warn:
         warnings.warn(
-            f"no IMU calibration for robot '{robot_spec.name}' (looked in "
-            f"{default_calibration_path(robot_spec.name)} and "
+            f"no IMU calibration for robot '{robot_spec.name}'"
+            + (f" on the {backend} backend" if backend else "")
+            + f" (looked in {default_calibration_path(robot_spec.name)} and "
             f"{shipped_calibration_path(robot_spec)}); using default detector thresholds, "
             "which fire while the robot walks; run `polaris calibrate-imu`",
             stacklevel=2,

@@ -143,6 +143,26 @@ def test_load_default_calibration_order(tmp_path, monkeypatch):
         load_default_calibration(spec, tmp_path / "missing.json")
 
 
+def test_calibrations_of_another_backend_are_skipped(tmp_path, monkeypatch):
+    monkeypatch.setenv("POLARIS_HOME", str(tmp_path / "home"))
+    folder = tmp_path / "robot"
+    folder.mkdir()
+    spec = SimpleNamespace(name="bot", root=folder)
+    cal = ImuCalibration.identity(DetectorThresholds(source="pyb"))
+    from dataclasses import replace
+
+    replace(cal, device="pybullet:mpu6050").save(folder / "imu_calibration.json")
+    assert load_default_calibration(spec, backend="pybullet").thresholds.source == "pyb"
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        assert load_default_calibration(spec, backend="fake").thresholds.source == "default"
+    text = " ".join(str(w.message) for w in rec)
+    assert "made on the pybullet backend" in text and "on the fake backend" in text
+    # explicit files are always used
+    assert load_default_calibration(spec, folder / "imu_calibration.json",
+                                    backend="fake").thresholds.source == "pyb"
+
+
 def test_shipped_polaris_calibration_loads(polaris_spec):
     path = Path(polaris_spec.root) / "imu_calibration.json"
     if not path.is_file():
