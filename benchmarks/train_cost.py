@@ -1,0 +1,169 @@
+"""Training cost: simulated pushes and wall time until the RL policy reaches a target
+success on a held-out slice of the thesis protocol, thesis-faithful vs our defaults.
+
+    python benchmarks/train_cost.py [--variants thesis,fast] [--max-pushes 1200]
+        [--eval-every 300] [--eval-pushes 2] [--target 0.9] [--workers 2]
+        [--time-limit 1500] [--out runs/train_cost.json]
+
+Each variant trains ``polaris train --strategy rl`` settings (presets in
+polaris_cli/training.py; ``fast+mirror`` and ``fast-cmp`` etc. are ablations) with the
+same training seed; every ``--eval-every`` training pushes the current policy is
+written and evaluated through the ordinary path (detector -> ``react`` -> gait,
+``run_trial`` with the ``rl`` strategy and that policy file) on the thesis grid,
+concrete and turf, ``--eval-pushes`` per cell (4 x 3 x 2 surfaces x n), with an
+evaluation seed training never uses.  It prints, per variant, the first checkpoint
+at or above ``--target`` (pushes, training wall time) or that none reached it, and
+every checkpoint's rate with its Wilson interval.  Evaluation pushes are not counted
+as training pushes; their wall time is reported apart.  ``--time-limit`` stops a
+variant's training (not the running evaluation) after that many wall seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+
+def variant_config(name: str, seed: int, backend: str, budget: int) -> Any:
+    from polaris_cli.training import presets
+
+    ps = presets()
+    base, *mods = name.split("+")
+    minus = base.split("-")
+    cfg = replace(ps[minus[0]], strategy="rl", seed=seed, backend=backend, budget=budget)
+    for m in minus[1:]:  # e.g. fast-cmp: without the CMP warm start
+        if m == "cmp":
+            cfg = replace(cfg, q=replace(cfg.q, include_cmp=False))
+        elif m == "widen":
+            cfg = replace(cfg, q=replace(cfg.q, widen=False))
+        elif m == "box":
+            cfg = replace(cfg, q=replace(cfg.q, start_box=1.0))
+        elif m == "stop":
+            cfg = replace(cfg, q=replace(cfg.q, early_stop=0))
+        else:
+            raise SystemExit(f"unknown ablation -{m} (cmp, widen, box, stop)")
+    for m in mods:  # e.g. fast+mirror
+        if m == "mirror":
+            cfg = replace(cfg, mirror=True)
+        else:
+            raise SystemExit(f"unknown addition +{m} (mirror)")
+    return cfg
+
+
+def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any) -> tuple[int, int]:
+    from polaris_cli.experiment import thesis_protocol
+    from polaris_cli.trial import run_trial
+
+    specs = thesis_protocol(["rl"], ["concrete", "turf"], n, seed, backend=backend,
+                            policy={"rl": str(policy)})
+    ok = sum(int(r.success) for _, r in pool.imap(run_trial, specs))
+    return ok, len(specs)
+
+
+def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    from polaris_cli.stats import Rate
+    from polaris_cli.training import Trainer, make_pool
+
+    cfg = variant_config(name, args.seed, args.backend, args.max_pushes)
+    tmp = Path(tempfile.mkdtemp(prefix=f"train_cost_{name}_"))
+    trainer = Trainer(cfg, tmp)
+    pool = make_pool(args.workers)
+    checkpoints: list[dict[str, Any]] = []
+    state = {"next": args.eval_every, "train_wall": 0.0, "eval_wall": 0.0, "t0": time.time(),
+             "stop": False}
+    reached: dict[str, Any] | None = None
+
+    def on_round(tr: Trainer, n: int, k: int) -> None:
+        nonlocal reached
+        if tr.state["pushes"] < state["next"] and tr.state["pushes"] < cfg.budget:
+            if time.time() - state["t0"] - state["eval_wall"] > args.time_limit:
+                state["stop"] = True
+                raise KeyboardInterrupt
+            return
+        state["next"] += args.eval_every
+        train_wall = time.time() - state["t0"] - state["eval_wall"]
+        path = tr.write_rl_policy(tmp / "rl.json")
+        t = time.time()
+        ok, tot = evaluate(path, args.eval_pushes, args.eval_seed, args.backend, pool)
+        state["eval_wall"] += time.time() - t
+        r = Rate(ok, tot)
+        cp = {"pushes": tr.state["pushes"], "train_wall_s": round(train_wall, 1),
+              "success": r.to_dict()}
+        checkpoints.append(cp)
+        print(f"  {name}: {tr.state['pushes']} pushes, {train_wall:.0f} s: "
+              f"{ok}/{tot} = {100 * ok / tot:.0f}%", flush=True)
+        if reached is None and ok / tot >= args.target:
+            reached = cp
+            if not args.keep_going:
+                state["stop"] = True
+                raise KeyboardInterrupt
+        if time.time() - state["t0"] - state["eval_wall"] > args.time_limit:
+            state["stop"] = True
+            raise KeyboardInterrupt
+
+    from polaris_cli.training import TrainingInterrupted
+
+    try:
+        trainer.run(pool, on_round=on_round)
+    except TrainingInterrupted:
+        pass
+    finally:
+        getattr(pool, "close", lambda: None)()
+    return {"variant": name, "config": cfg.to_json(), "reached": reached,
+            "target": args.target, "checkpoints": checkpoints,
+            "train_pushes": trainer.state["pushes"],
+            "train_wall_s": round(time.time() - state["t0"] - state["eval_wall"], 1),
+            "eval_wall_s": round(state["eval_wall"], 1),
+            "stopped_by": "target" if reached else
+                          ("time limit" if state["stop"] else "max pushes")}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--variants", default="thesis,fast")
+    ap.add_argument("--max-pushes", type=int, default=1200)
+    ap.add_argument("--eval-every", type=int, default=300)
+    ap.add_argument("--eval-pushes", type=int, default=2, help="per cell and surface")
+    ap.add_argument("--target", type=float, default=0.9)
+    ap.add_argument("--seed", type=int, default=0, help="training seed")
+    ap.add_argument("--eval-seed", type=int, default=9090)
+    ap.add_argument("--backend", default="pybullet")
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--time-limit", type=float, default=1500.0,
+                    help="training wall s per variant")
+    ap.add_argument("--keep-going", action="store_true", help="train on after the target")
+    ap.add_argument("--out", type=Path, default=Path("runs/train_cost.json"))
+    args = ap.parse_args()
+    results = []
+    for v in [s.strip() for s in args.variants.split(",") if s.strip()]:
+        print(f"{v}:", flush=True)
+        results.append(run_variant(v, args))
+    from polaris_cli.output import write_atomic
+
+    doc = {"args": {k: str(v) for k, v in vars(args).items()}, "results": results,
+           "cpu": os.cpu_count()}
+    write_atomic(args.out, json.dumps(doc, indent=1) + "\n")
+    print(f"\n{'variant':<14}{'reached':>10}{'pushes':>9}{'train s':>9}{'last rate':>11}")
+    for r in results:
+        last = r["checkpoints"][-1]["success"] if r["checkpoints"] else None
+        lr = f"{100 * last['rate']:.0f}%" if last else "-"
+        if r["reached"]:
+            print(f"{r['variant']:<14}{'yes':>10}{r['reached']['pushes']:>9}"
+                  f"{r['reached']['train_wall_s']:>9.0f}{lr:>11}")
+        else:
+            print(f"{r['variant']:<14}{'no':>10}{r['train_pushes']:>9}{r['train_wall_s']:>9.0f}"
+                  f"{lr:>11}   ({r['stopped_by']})")
+    print(f"results in {args.out}")
+
+
+if __name__ == "__main__":
+    main()
