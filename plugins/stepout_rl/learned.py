@@ -23,7 +23,7 @@ class LearnedStep(Strategy):
     """A learned look-up table: push state -> two steps and the first foot."""
 
     name: ClassVar[str] = "rl"
-    description: ClassVar[str] = "Q-learning (thesis 3.4.5.2): learned two-step table per push state"
+    description: ClassVar[str] = "Q-learning (thesis 3.4.5.2): two learned steps per push state"
 
     def __init__(self, policy: str | None = None) -> None:
         if policy is None:
