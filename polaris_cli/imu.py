@@ -946,6 +946,7 @@ class PushDetector(ABC):
         self.tilt_deg = 0.0
         self.last_features: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._walk_t0: float | None = None
+        self._rate_checked = False
         tm = self.template
         if tm is not None:
             self._tm_rate = tm.rate
@@ -1046,6 +1047,18 @@ class PushDetector(ABC):
         stride toward what it reads while nothing is happening."""
         if self._walk_t0 is None:
             self._walk_t0 = t
+        elif self._t is not None and not self._rate_checked and t > self._t:
+            self._rate_checked = True
+            rate = 1.0 / (t - self._t)
+            if abs(rate / self._tm_rate - 1.0) > 0.05:
+                import warnings
+
+                warnings.warn(
+                    f"IMU samples arrive at {rate:.0f} Hz but the walk template was recorded "
+                    f"at {self._tm_rate:.0f} Hz; calibrate with the backend options the "
+                    "trials use (`polaris calibrate-imu --imu-rate/--physics-hz`)",
+                    stacklevel=3,
+                )
         i = int(round((t - self._walk_t0) * self._tm_rate))
         if i < 0:
             return ax, ay

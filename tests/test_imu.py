@@ -623,3 +623,14 @@ def test_start_walk_sets_the_template_clock() -> None:
     det = AccelDetector(cal)
     det.start_walk(-0.1)  # the walk started earlier: the template is 0.1 s off
     assert det.run(samples)
+
+
+def test_a_template_at_another_rate_warns() -> None:
+    from polaris_cli.imu import WalkTemplate
+
+    cal = ImuCalibration.identity().with_walk_template(
+        WalkTemplate(500.0, 0.5, np.zeros((10, 2)), np.zeros((250, 2))))
+    acc = np.array([0.0, 0.0, G])
+    samples = [ImuSample(i * 0.01, acc, np.zeros(3)) for i in range(5)]  # 100 Hz
+    with pytest.warns(UserWarning, match="walk template was recorded at 500 Hz"):
+        AccelDetector(cal).run(samples)
