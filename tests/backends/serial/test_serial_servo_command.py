@@ -106,7 +106,7 @@ def test_setup_assigns_an_id_to_a_factory_servo(robot: RobotSpec) -> None:
         assert {"id", "baud_rate"} <= {c["register"] for c in doc["changes"]}
         assert factory.id == 18 and factory.baud == 2_000_000
         again = _cli(
-            "setup", "--port", bus.path, "--protocol", "2", "--joint", "r_elbow", "--ids", "0-9"
+            "setup", "--port", bus.path, "--protocol", "2", "--joint", "r_elbow", "--ids", "15-20"
         )
         assert again["changes"] == []
 
