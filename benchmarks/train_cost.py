@@ -8,14 +8,20 @@ success on a held-out slice of the thesis protocol, thesis-faithful vs our defau
 Each variant trains ``polaris train --strategy rl`` settings (presets in
 polaris_cli/training.py; ``fast+mirror`` and ``fast-cmp`` etc. are ablations) with the
 same training seed; every ``--eval-every`` training pushes the current policy is
-written and evaluated through the ordinary path (detector -> ``react`` -> gait,
-``run_trial`` with the ``rl`` strategy and that policy file) on the thesis grid,
+written and evaluated (``--detection oracle``, the default: the plan of the true push
+state at 0.05 s after the push, as in training, so that the figure measures learning
+and not the push detector, which false-fires while walking today; ``--detection
+detector``: the ordinary path, detector -> ``react`` -> gait) on the thesis grid,
 concrete and turf, ``--eval-pushes`` per cell (4 x 3 x 2 surfaces x n), with an
 evaluation seed training never uses.  It prints, per variant, the first checkpoint
 at or above ``--target`` (pushes, training wall time) or that none reached it, and
 every checkpoint's rate with its Wilson interval.  Evaluation pushes are not counted
 as training pushes; their wall time is reported apart.  ``--time-limit`` stops a
 variant's training (not the running evaluation) after that many wall seconds.
+
+    python benchmarks/train_cost.py --score rl=FILE,drl=FILE --eval-pushes 10 --eval-seed 2027
+
+scores finished policies the same way, without training.
 """
 
 from __future__ import annotations
@@ -59,14 +65,34 @@ def variant_config(name: str, seed: int, backend: str, budget: int) -> Any:
     return cfg
 
 
-def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any) -> tuple[int, int]:
-    from polaris_cli.experiment import thesis_protocol
-    from polaris_cli.trial import run_trial
+def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any,
+             detection: str = "oracle", strategy: str = "rl") -> tuple[int, int]:
+    """Successes on the thesis grid (concrete, turf, ``n`` per cell) with ``policy``.
 
-    specs = thesis_protocol(["rl"], ["concrete", "turf"], n, seed, backend=backend,
-                            policy={"rl": str(policy)})
-    ok = sum(int(r.success) for _, r in pool.imap(run_trial, specs))
-    return ok, len(specs)
+    ``detector``: the ordinary path (detector -> react -> gait).  ``oracle``: the
+    policy's plan for the *true* push state reaches the gait 0.05 s after the push,
+    exactly as in training, so the figure measures what was learned, not the detector.
+    """
+    from polaris_cli.experiment import thesis_protocol
+    from polaris_cli.qlearning import load_policy
+    from polaris_cli.training import _train_trial
+    from polaris_cli.trial import WINDOW, run_trial
+
+    specs = thesis_protocol([strategy], ["concrete", "turf"], n, seed, backend=backend,
+                            policy={strategy: str(policy)})
+    if detection == "detector":
+        ok = sum(int(r.success) for _, r in pool.imap(run_trial, specs))
+        return ok, len(specs)
+    plans = load_policy(policy, strategy).plans
+    names = {0.30: "light", 0.40: "medium", 0.50: "strong"}
+    items = []
+    for sp in specs:
+        plan = plans[f"{sp.direction}-{names[round(sp.distance_m, 2)]}"]
+        items.append((replace(sp, strategy="random", policy=None),
+                      [p.to_array().tolist() for p in plan.steps], plan.first_foot,
+                      WINDOW, 0.05))
+    ok = sum(int(r) for _, r in pool.imap(_train_trial, items))
+    return ok, len(items)
 
 
 def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
@@ -93,7 +119,8 @@ def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
         train_wall = time.time() - state["t0"] - state["eval_wall"]
         path = tr.write_rl_policy(tmp / "rl.json")
         t = time.time()
-        ok, tot = evaluate(path, args.eval_pushes, args.eval_seed, args.backend, pool)
+        ok, tot = evaluate(path, args.eval_pushes, args.eval_seed, args.backend, pool,
+                           args.detection)
         state["eval_wall"] += time.time() - t
         r = Rate(ok, tot)
         cp = {"pushes": tr.state["pushes"], "train_wall_s": round(train_wall, 1),
@@ -141,8 +168,35 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=1500.0,
                     help="training wall s per variant")
     ap.add_argument("--keep-going", action="store_true", help="train on after the target")
+    ap.add_argument("--detection", choices=("oracle", "detector"), default="oracle",
+                    help="how evaluation pushes reach the policy (see evaluate())")
+    ap.add_argument("--score", default=None,
+                    help="only score trained policies: STRATEGY=FILE,... (no training)")
     ap.add_argument("--out", type=Path, default=Path("runs/train_cost.json"))
     args = ap.parse_args()
+    if args.score:
+        from polaris_cli.stats import Rate
+        from polaris_cli.training import make_pool
+
+        pool = make_pool(args.workers)
+        scores = {}
+        for item in args.score.split(","):
+            strat, _, path = item.partition("=")
+            t = time.time()
+            ok, tot = evaluate(Path(path).expanduser(), args.eval_pushes, args.eval_seed,
+                               args.backend, pool, args.detection, strat)
+            r = Rate(ok, tot)
+            lo, hi = r.ci
+            scores[strat] = r.to_dict()
+            print(f"{strat}: {ok}/{tot} = {100 * r.p:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] "
+                  f"({args.detection} detection, seed {args.eval_seed}, {time.time() - t:.0f} s)",
+                  flush=True)
+        getattr(pool, "close", lambda: None)()
+        from polaris_cli.output import write_atomic
+
+        write_atomic(args.out, json.dumps({"args": {k: str(v) for k, v in vars(args).items()},
+                                           "scores": scores}, indent=1) + "\n")
+        return
     results = []
     for v in [s.strip() for s in args.variants.split(",") if s.strip()]:
         print(f"{v}:", flush=True)
