@@ -70,7 +70,7 @@ class TrainConfig:
     surfaces: tuple[str, ...] = ("concrete", "turf")
     backend: str = "pybullet"
     seed: int = 0
-    budget: int = 3000  # simulated pushes in all (drl: RL stage + verification)
+    budget: int = 1800  # simulated pushes in all (drl: RL stage + verification)
     iterations: int | None = None  # per model (both steps); None: budget / models
     batch: int = 4  # proposals per model per round
     mirror: bool = False  # learn right pushes, mirror them for left pushes

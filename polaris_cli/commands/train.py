@@ -118,7 +118,8 @@ def register(app: typer.Typer) -> None:
         iterations: int | None = typer.Option(None, "--iterations",
                                               help="Iterations per model, both steps "
                                                    "(default: budget / models; thesis 10,000)."),
-        budget: int = typer.Option(3000, "--budget", help="Simulated pushes in all."),
+        budget: int = typer.Option(1800, "--budget", help="Simulated pushes in all "
+                                                          "(~15-20 min on 2 cores, pybullet)."),
         seed: int = typer.Option(0, "--seed", help="Training seed."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes (speed only, not results)."),
