@@ -27,6 +27,7 @@ scores finished policies the same way, without training.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import tempfile
@@ -141,6 +142,10 @@ def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
 
     try:
         trainer.run(pool, on_round=on_round)
+        if not checkpoints or checkpoints[-1]["pushes"] != trainer.state["pushes"]:
+            state["next"] = 0  # training ended early (every model stopped): score the end
+            with contextlib.suppress(KeyboardInterrupt):
+                on_round(trainer, 0, 0)
     except TrainingInterrupted:
         pass
     finally:
