@@ -6,8 +6,9 @@ Walks open loop at step-x 3 cm (the single-step engine, DIRECT mode, no video) a
 prints, for each physics rate, the fastest of ``--repeat`` runs: the speed (simulated
 s / wall s), the share of wall time spent in our control code (gait, IK, sag
 feed-forward, clamp; the rest is the backend: physics, servo model, IMU, sim truth),
-and the same without sim truth.  Threads are pinned to one (OMP/OPENBLAS/MKL = 1) and
-the process to one CPU where the OS allows.
+and the same without sim truth; also per CPU second of this process, which other
+load on the machine does not inflate the way it does wall time.  Threads are pinned
+to one (OMP/OPENBLAS/MKL = 1) and the process to one CPU where the OS allows.
 """
 
 from __future__ import annotations
@@ -38,12 +39,13 @@ def measure(physics_hz: float, seconds: float, surface: str, truth: bool) -> dic
     gait = SingleStepEngine(spec, default=replace(spec.walk, step_x=0.03))
     judges = [WalkJudge(spec.fall_tilt)] if truth else []
     loop = ControlLoop(be, spec, gait, judges=judges)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     n = loop.run(seconds)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {
         "physics_hz": physics_hz, "truth": truth, "sim_s": n * be.dt, "wall_s": wall,
-        "speed": n * be.dt / wall, "control_share": loop.timing.control_share,
+        "speed": n * be.dt / wall, "cpu_speed": n * be.dt / cpu,
+        "control_share": loop.timing.control_share,
         "control_ms_per_tick": 1e3 * loop.timing.control / n,
         "backend_ms_per_tick": 1e3 * loop.timing.backend / n,
     }
@@ -79,12 +81,15 @@ def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"walking at step-x 3 cm on {args.surface}, {args.seconds:g} simulated s, one core "
           f"({platform.machine()}, load average {load:.2f}), best of {args.repeat}")
-    print(f"{'physics':>8} {'truth':>6} {'sim s / wall s':>15} {'control share':>14} "
-          f"{'control ms/tick':>16} {'backend ms/tick':>16}")
+    print(f"{'physics':>8} {'truth':>6} {'sim s / wall s':>15} {'sim s / CPU s':>14} "
+          f"{'control share':>14} {'control ms/tick':>16} {'backend ms/tick':>16}")
     for r in rows:
         print(f"{r['physics_hz']:>6.0f}Hz {('yes' if r['truth'] else 'no'):>6} "
-              f"{r['speed']:>14.1f}x {100 * r['control_share']:>13.1f}% "
+              f"{r['speed']:>14.1f}x {r['cpu_speed']:>13.1f}x "
+              f"{100 * r['control_share']:>13.1f}% "
               f"{r['control_ms_per_tick']:>16.3f} {r['backend_ms_per_tick']:>16.3f}")
+    print("(CPU-time speed: what one core gives this process; wall-time speed drops when "
+          "other work shares the core)")
     print("goal: >= 20x real time")
 
 
