@@ -90,6 +90,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -171,7 +172,9 @@ class PybulletBackend(Backend):
                  solver_iterations: int = 50, imu_rate: float | None = None,
                  imu_model: str | None = None, p_gain: float = P_GAIN_DEFAULT,
                  d_gain: float = 0.0,
-                 quantise: bool = True, truth: bool = True, settle: float = 0.5) -> None:
+                 quantise: bool = True, truth: bool = True, settle: float = 0.5,
+                 mass_scale: Sequence[float] | None = None,
+                 torque_scale: Sequence[float] | None = None) -> None:
         if physics_hz <= 0 or not math.isfinite(physics_hz):
             raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
         if p_gain <= 0 or d_gain < 0:
@@ -184,6 +187,13 @@ class PybulletBackend(Backend):
         if settle < 0 or not math.isfinite(settle):
             raise ParameterError(f"settle = {settle} s; it must be >= 0")
         self.settle = float(settle)
+        # randomised worlds: per-link mass factors (base first, then URDF link order)
+        # and per-servo stall-torque factors (joint order); extra entries are ignored
+        self.mass_scale = None if mass_scale is None else tuple(map(float, mass_scale))
+        self.torque_scale = None if torque_scale is None else tuple(map(float, torque_scale))
+        for name, sc in (("mass_scale", self.mass_scale), ("torque_scale", self.torque_scale)):
+            if sc is not None and any(not (math.isfinite(v) and v > 0) for v in sc):
+                raise ParameterError(f"{name} factors must be > 0")
         self.p = _import_pybullet()
         self.cid: int | None = None
         self._saved: tuple | None = None  # (key, pybullet state id) of the settled world
@@ -218,7 +228,8 @@ class PybulletBackend(Backend):
         tested), so a reset costs about a millisecond instead of about 50.
         """
         key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz,
-               self.solver_iterations, self.settle, self.p_gain, self.d_gain)
+               self.solver_iterations, self.settle, self.p_gain, self.d_gain,
+               self.mass_scale, self.torque_scale)
         if self.cid is not None and self._saved is not None and self._saved[0] == key:
             self.p.restoreState(self._saved[1], physicsClientId=self.cid)
         else:
@@ -279,6 +290,15 @@ class PybulletBackend(Backend):
         for li in [-1, *self.link_ids]:
             p.changeDynamics(self.body, li, linearDamping=0.0, angularDamping=0.0,
                              physicsClientId=cid)
+        if self.mass_scale is not None:
+            for k, li in enumerate([-1, *self.link_ids]):
+                if k >= len(self.mass_scale):
+                    break
+                info = p.getDynamicsInfo(self.body, li, physicsClientId=cid)
+                f = self.mass_scale[k]
+                p.changeDynamics(self.body, li, mass=info[0] * f,
+                                 localInertiaDiagonal=[v * f for v in info[2]],
+                                 physicsClientId=cid)
         self.masses = np.array([p.getDynamicsInfo(self.body, li, physicsClientId=cid)[0]
                                 for li in [-1, *self.link_ids]])
         self.mass = float(self.masses.sum())
@@ -288,12 +308,14 @@ class PybulletBackend(Backend):
 
         # servo models, one row per joint
         kp, kd, stall, w0 = [], [], [], []
-        for j in robot.joints:
+        for i, j in enumerate(robot.joints):
             m = robot.servo_models[j.servo_model]
-            a, b = servo_gains(m.stall_torque, self.p_gain, self.d_gain)
+            ts = self.torque_scale
+            tau = m.stall_torque * (ts[i] if ts is not None and i < len(ts) else 1.0)
+            a, b = servo_gains(tau, self.p_gain, self.d_gain)
             kp.append(a)
             kd.append(b)
-            stall.append(m.stall_torque)
+            stall.append(tau)
             w0.append(m.no_load_speed)
         self.kp, self.kd = np.array(kp), np.array(kd)
         self._has_kd = bool(np.any(self.kd > 0))

@@ -321,3 +321,21 @@ def test_reset_restores_the_settled_world_bit_for_bit(polaris_spec):
     reused.reset(polaris_spec, load_surface("turf"), 4)
     assert reused.surface.name == "turf"
     reused.close()
+
+
+def test_randomised_masses_and_servo_torque_reach_the_physics() -> None:
+    from polaris_cli.backends.pybullet import PybulletBackend
+    from polaris_cli.robot import load_robot
+    from polaris_cli.surfaces import load_surface
+
+    spec = load_robot("polaris")
+    plain = PybulletBackend(settle=0.0)
+    plain.reset(spec, load_surface("concrete"), 0)
+    heavy = PybulletBackend(settle=0.0, mass_scale=[1.1] * 40, torque_scale=[0.8] * 20)
+    heavy.reset(spec, load_surface("concrete"), 0)
+    try:
+        assert abs(heavy.mass - 1.1 * plain.mass) < 1e-6
+        assert np.allclose(heavy.stall, 0.8 * plain.stall)
+    finally:
+        plain.close()
+        heavy.close()
