@@ -180,7 +180,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     being calibrated; evaluation never passes it.
     """
     from polaris_cli.control import ControlLoop, WalkJudge
-    from polaris_cli.gait import P_GAIN_FOR_SAG, SingleStepEngine
+    from polaris_cli.gait import SingleStepEngine
     from polaris_cli.imu import ImuCalibration, make_detector
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
@@ -205,9 +205,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         rec = VideoRecorder(video)
     try:
         be.reset(robot, surface, spec.seed)
-        # servo-sag feed-forward only where the backend's servos sag (not the fake's)
-        gait = SingleStepEngine(robot, sag_compensation=P_GAIN_FOR_SAG
-                                if getattr(be, "servo_sag", True) else None)
+        gait = SingleStepEngine.for_backend(robot, be)
         cycle = 2 * robot.walk.step_pace
         phase = 0.0 if spec.push_phase is None else float(spec.push_phase) % 1.0
         t_push = cycle * (1.0 + phase)

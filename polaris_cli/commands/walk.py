@@ -24,7 +24,7 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
     from polaris_cli import __version__
     from polaris_cli.control import ControlLoop, WalkJudge
     from polaris_cli.errors import ParameterError
-    from polaris_cli.gait import P_GAIN_FOR_SAG, SingleStepEngine
+    from polaris_cli.gait import SingleStepEngine
     from polaris_cli.plugins import get_registry
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
@@ -55,9 +55,7 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
     judge = WalkJudge(spec.fall_tilt)
     try:
         obs0 = be.reset(spec, surf, seed)
-        # the sag feed-forward only where the backend's servos sag, at its P gain
-        sag = getattr(be, "p_gain", P_GAIN_FOR_SAG) if getattr(be, "servo_sag", True) else None
-        gait = SingleStepEngine(spec, default=params, sag_compensation=sag)
+        gait = SingleStepEngine.for_backend(spec, be, default=params)
         loop = ControlLoop(be, spec, gait, judges=[judge],
                            on_tick=(lambda _o: rec.capture(be)) if rec else None)
         if rec is not None:
