@@ -17,14 +17,15 @@ from polaris_cli.errors import PolarisError
 
 #: command modules, in the order ``polaris --help`` lists them
 COMMAND_MODULES = [
-    "robot",
     "push",
     "eval",
-    "bounds",
-    "plugins",
     "walk",
-    "train",
     "calibrate_imu",
+    "train",
+    "bounds",
+    "robot",
+    "servo",
+    "plugins",
 ]
 
 app = typer.Typer(

@@ -9,3 +9,5 @@ def polaris_register(registry: Registry) -> None:
                          "deterministic, no physics engine; for tests and demos")
     registry.add_backend("pybullet", "polaris_cli.backends.pybullet:PybulletBackend",
                          "pybullet physics: torque/speed-limited servo model, simulated IMU")
+    registry.add_backend("serial", "polaris_cli.backends.serial.backend:SerialBackend",
+                         "real robot: Dynamixel bus (dynamixel-sdk) and IMU")
