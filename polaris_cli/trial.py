@@ -193,6 +193,11 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     cal_path = options.get("calibration")
     cal = ImuCalibration.load(cal_path) if cal_path else None
     detector = make_detector(options.get("detector", "accel"), cal)
+    if not hasattr(backend_class(spec.backend), "apply_push"):
+        from polaris_cli.errors import ParameterError
+
+        raise ParameterError(f"backend '{spec.backend}' cannot push the robot: push trials "
+                             "need a simulator (--backend pybullet or fake)")
     world: dict[str, float] = {}
     extra: dict[str, Any] = {}
     if options.get("world") == "random":
