@@ -427,7 +427,9 @@ def run_walk(job: RunJob) -> RunRecord:
 
     try:
         be.reset(robot, surface, job.seed)
-        gait = SingleStepEngine(robot)
+        # the engine trial.py walks with (sag feed-forward where the backend's servos sag)
+        make = getattr(SingleStepEngine, "for_backend", None)
+        gait = make(robot, be) if make is not None else SingleStepEngine(robot)
         if job.direction is not None:
             assert job.distance_m is not None and job.t_push is not None
             be.apply_push(make_push(job.direction, job.distance_m, job.t_push))
