@@ -21,7 +21,8 @@ variant's training (not the running evaluation) after that many wall seconds.
 
     python benchmarks/train_cost.py --score rl=FILE,drl=FILE --eval-pushes 10 --eval-seed 2027
 
-scores finished policies the same way, without training.
+scores finished policies the same way, without training (``cmp=-`` scores the CMP
+table under the same detection).
 """
 
 from __future__ import annotations
@@ -80,11 +81,22 @@ def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any,
     from polaris_cli.trial import WINDOW, run_trial
 
     specs = thesis_protocol([strategy], ["concrete", "turf"], n, seed, backend=backend,
-                            policy={strategy: str(policy)})
+                            policy={strategy: str(policy)} if strategy != "cmp" else None)
     if detection == "detector":
         ok = sum(int(r.success) for _, r in pool.imap(run_trial, specs))
         return ok, len(specs)
-    plans = load_policy(policy, strategy).plans
+    if strategy == "cmp":  # the hand-tuned table, for comparison under the same detection
+        from polaris_cli.qlearning import PUSH_STATES
+        from polaris_cli.robot import load_robot
+        from polaris_cli.stepout import first_foot
+        from polaris_cli.types import State, StepPlan
+        from polaris_plugins.cmp import apply_deltas, load_table
+
+        robot, table = load_robot("polaris"), load_table()
+        plans = {s: StepPlan(tuple(apply_deltas(robot, d) for d in table[s]),
+                             first_foot(State.parse(s))) for s in PUSH_STATES}
+    else:
+        plans = load_policy(policy, strategy).plans
     names = {0.30: "light", 0.40: "medium", 0.50: "strong"}
     items = []
     for sp in specs:
