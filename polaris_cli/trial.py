@@ -179,9 +179,10 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     ``polaris train`` uses it so that what is learned does not depend on a detector
     being calibrated; evaluation never passes it.
     """
+    from polaris_cli.calibration import load_default_calibration
     from polaris_cli.control import ControlLoop, WalkJudge
     from polaris_cli.gait import SingleStepEngine
-    from polaris_cli.imu import ImuCalibration, make_detector
+    from polaris_cli.imu import make_detector
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
 
@@ -190,8 +191,8 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     options = dict(spec.options)
     strategy = make_strategy(spec.strategy, spec.policy)
     strategy.reset(robot, spec.seed)
-    cal_path = options.get("calibration")
-    cal = ImuCalibration.load(cal_path) if cal_path else None
+    # explicit file, else what calibrate-imu wrote, else the robot's shipped one
+    cal = load_default_calibration(robot, options.get("calibration"), backend=spec.backend)
     detector = make_detector(options.get("detector", "accel"), cal)
     if not hasattr(backend_class(spec.backend), "apply_push"):
         from polaris_cli.errors import ParameterError
