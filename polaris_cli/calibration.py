@@ -43,7 +43,6 @@ Where calibrations live (:func:`default_calibration_path`): ``$POLARIS_HOME`` (e
 from __future__ import annotations
 
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -67,6 +66,7 @@ from polaris_cli.imu import (
     holding_orientations,
     make_detector,
 )
+from polaris_cli.paths import robot_dir
 from polaris_cli.types import ImuSample, State
 
 if TYPE_CHECKING:
@@ -96,15 +96,9 @@ _STRENGTH_OF = {0.30: "light", 0.40: "medium", 0.50: "strong"}
 # --------------------------------------------------------------------------- where
 
 
-def polaris_home() -> Path:
-    """``$POLARIS_HOME`` if set, else ``~/.polaris``."""
-    env = os.environ.get("POLARIS_HOME")
-    return Path(env).expanduser() if env else Path.home() / ".polaris"
-
-
 def default_calibration_path(robot: str) -> Path:
     """Where ``polaris calibrate-imu`` writes by default: ``<home>/<robot>/<file>``."""
-    return polaris_home() / robot / CALIBRATION_FILE
+    return robot_dir(robot) / CALIBRATION_FILE
 
 
 def shipped_calibration_path(robot_spec: RobotSpec) -> Path:
