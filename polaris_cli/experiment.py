@@ -134,18 +134,28 @@ def sweep_protocol(strategies: Sequence[str], surface: str, impulses: Sequence[f
                    seed: int, robot: str = "polaris", backend: str = "pybullet",
                    directions: Sequence[str] = THESIS_DIRECTIONS,
                    policy: dict[str, str] | None = None,
-                   options: tuple[tuple[str, Any], ...] = ()) -> list[TrialSpec]:
-    """Pushes from harmless to hopeless: ``n`` per (direction, impulse level)."""
+                   options: tuple[tuple[str, Any], ...] = (),
+                   random_phase: bool = False) -> list[TrialSpec]:
+    """Pushes from harmless to hopeless: ``n`` per (direction, impulse level).
+
+    With ``random_phase`` each push comes at a uniformly random phase of the gait
+    cycle, so a level's success rate is a probability over the gait, not one outcome
+    repeated (the simulator is deterministic but for sensor noise).
+    """
     specs: list[TrialSpec] = []
     idx = 0
+    rng = np.random.default_rng(trial_seed(seed, surface, -2))
     for d in directions:
         for j in impulses:
             for _ in range(n):
                 s_seed = trial_seed(seed, surface, 10_000_000 + idx)
                 idx += 1
+                phase = float(rng.uniform(0.0, 1.0))
                 specs += [TrialSpec(strategy=s, surface=surface, robot=robot, backend=backend,
                                     direction=d, distance_m=None, impulse_ns=float(j),
-                                    seed=s_seed, policy=(policy or {}).get(s), options=options)
+                                    seed=s_seed, policy=(policy or {}).get(s),
+                                    push_phase=phase if random_phase else None,
+                                    options=options)
                           for s in strategies]
     return specs
 

@@ -97,7 +97,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     if sweep:
         levels = impulses or parse_impulses("0.5:6.0:12")
         specs = [s for surf in surfaces for s in sweep_protocol(
-            strategies, surf, levels, pushes, seed, robot, backend, policy=pol, options=opts)]
+            strategies, surf, levels, pushes, seed, robot, backend, policy=pol, options=opts,
+            random_phase=random_phase)]
     else:
         specs = thesis_protocol(strategies, surfaces, pushes, seed, robot, backend,
                                 policy=pol, options=opts, any_angle=any_angle,
