@@ -144,7 +144,7 @@ def sweep_protocol(strategies: Sequence[str], surface: str, impulses: Sequence[f
     """
     specs: list[TrialSpec] = []
     idx = 0
-    rng = np.random.default_rng(trial_seed(seed, surface, -2))
+    rng = np.random.default_rng(trial_seed(seed, f"{surface}:phase", -1))
     for d in directions:
         for j in impulses:
             for _ in range(n):
