@@ -275,7 +275,10 @@ def survival_curves(results: Iterable[TrialResult]) -> list[SurvivalCurve]:
             a = b = math.nan
         else:
             fit = fit_logistic(x, y)
-            j50, j90, a, b = fit.impulse_at(0.5), fit.impulse_at(0.9), fit.a, fit.b
+            a, b = fit.a, fit.b
+            # report J only inside the swept range: outside it the fit extrapolates
+            j50, j90 = (v if levels[0] <= v <= levels[-1] else math.nan
+                        for v in (fit.impulse_at(0.5), fit.impulse_at(0.9)))
         curves.append(SurvivalCurve(strategy, direction, tuple(levels), rates, j50, j90, a, b))
     return curves
 
