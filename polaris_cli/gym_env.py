@@ -123,6 +123,7 @@ class PushRecoveryEnv(gym.Env):
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
+        from polaris_cli.calibration import load_default_calibration
         from polaris_cli.control import ControlLoop, WalkJudge
         from polaris_cli.experiment import TrialSpec
         from polaris_cli.gait import SingleStepEngine
@@ -144,10 +145,12 @@ class PushRecoveryEnv(gym.Env):
         be = make_backend(self.backend_name, self.options)
         be.reset(self.robot, load_surface(surface), trial_seed)
         self._be = be
-        self._gait = SingleStepEngine(self.robot)
+        self._gait = SingleStepEngine.for_backend(self.robot, be)
         self.t_push = 2 * self.robot.walk.step_pace
         be.apply_push(make_push(spec, self.t_push))
-        self._hook = _Hook(make_detector(self.detector_name), self.n_imu)
+        cal = load_default_calibration(self.robot, self.options.get("calibration"),
+                                       warn=False, backend=self.backend_name)
+        self._hook = _Hook(make_detector(self.detector_name, cal), self.n_imu)
         self._judge = WalkJudge(self.robot.fall_tilt)
         self._loop = ControlLoop(be, self.robot, self._gait, hooks=[self._hook],
                                  judges=[self._judge])
