@@ -140,14 +140,15 @@ def fault_soak(
             EmulatedImu(rate_hz=1000.0, seed=seed) as emu,
         ):
             safety = SafetyConfig(reconnect_timeout_s=1.0)
-            be = SerialBackend(
-                bus.pattern,
-                protocol=protocol,
-                safety=safety,
-                imu=Mpu6050SerialReader(emu.path),
-                home_on_reset=False,
-            )
-            be.reset(robot)
+
+            def connect() -> SerialBackend:
+                b = SerialBackend(bus.pattern, protocol=protocol, safety=safety,  # noqa: B023
+                                  imu=Mpu6050SerialReader(emu.path),  # noqa: B023
+                                  home_on_reset=False)
+                b.reset(robot)
+                return b
+
+            be = connect()
             k = 0
             ids = [j.servo_id for j in robot.joints]
             while res.injected < injections:
@@ -181,14 +182,7 @@ def fault_soak(
                         outcome = "failed"
                 setattr(res, outcome, getattr(res, outcome) + 1)
                 if outcome != "survived":
-                    be = SerialBackend(
-                        bus.pattern,
-                        protocol=protocol,
-                        safety=safety,
-                        imu=Mpu6050SerialReader(emu.path),
-                        home_on_reset=False,
-                    )
-                    be.reset(robot)
+                    be = connect()
             be.close()
             total_oob += bus.goals_out_of_limits
             res.messages = sorted(set(res.messages))[:5]
