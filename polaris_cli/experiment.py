@@ -68,6 +68,7 @@ class TrialResult:
     plan: tuple[dict[str, float], ...] = ()
     timeline: tuple[tuple[float, str], ...] = ()
     world: tuple[tuple[str, float], ...] = ()  # the randomised world actually used
+    delivered_impulse_ns: float | None = None  # push model "pendulum": what the body gave
 
     def row(self) -> dict[str, Any]:
         """A flat CSV row."""
@@ -80,6 +81,7 @@ class TrialResult:
             "survived": int(self.survived), "acted": int(self.acted),
             "fell_at_s": self.fell_at, "detected": self.detected,
             "detect_latency_s": self.detect_latency, "push_phase": self.spec.push_phase,
+            "delivered_impulse_ns": self.delivered_impulse_ns,
             **{f"world_{k}": v for k, v in self.world},
         }
 

@@ -216,7 +216,16 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         phase = 0.0 if spec.push_phase is None else float(spec.push_phase) % 1.0
         t_push = cycle * (1.0 + phase)
         push = make_push(spec, t_push)
-        be.apply_push(push)
+        pendulum = options.get("push_model", "force") == "pendulum"
+        if pendulum:
+            if spec.distance_m is None or not hasattr(be, "apply_pendulum"):
+                from polaris_cli.errors import ParameterError
+
+                raise ParameterError("--push-model pendulum needs a release distance (--dist) "
+                                     "and the pybullet backend")
+            be.apply_pendulum(push, spec.distance_m)
+        else:
+            be.apply_push(push)
         reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
                            forced_at=t_push + forced_delay)
         judge = WalkJudge(robot.fall_tilt)
@@ -239,11 +248,19 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     acted = reactor.plan is not None and steps_at_plan is not None and (
         gait.steps_taken > steps_at_plan or gait.step is not None)
     success = survived and (acted or (not strategy.uses_imu and forced_plan is None))
-    timeline = [(t_push, f"push {push.force:.1f} N for {push.duration:.2f} s on the "
-                         f"{spec.direction} ({push.angle_deg:.0f}°)")]
+    if pendulum:
+        timeline = [(t_push, f"pendulum (2 kg, 1.4 m rope) released {spec.distance_m:.2f} m "
+                             f"away hits the {spec.direction} ({push.angle_deg:.0f}°)")]
+    else:
+        timeline = [(t_push, f"push {push.force:.1f} N for {push.duration:.2f} s on the "
+                             f"{spec.direction} ({push.angle_deg:.0f}°)")]
     timeline += reactor.timeline
     timeline.append((judge.fell_at, "fell") if judge.fell else
                     (t_push + window, "survived"))
+    delivered = getattr(be, "pendulum_impulse", None) if pendulum else None
+    if pendulum:
+        timeline.append((t_push, f"pendulum body delivered {delivered or 0.0:.2f} N·s "
+                                 f"(force model {push.impulse:.2f} N·s)"))
     if written:
         timeline.append((t_push + window, f"video {written}"))
     ev = reactor.first
@@ -257,6 +274,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         plan=tuple({k: getattr(p, k) for k in p.names()} for p in plan.steps) if plan else (),
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
         world=tuple(sorted(world.items())),
+        delivered_impulse_ns=delivered,
     )
 
 

@@ -199,6 +199,8 @@ class PybulletBackend(Backend):
         self._saved: tuple | None = None  # (key, pybullet state id) of the settled world
         self.robot: RobotSpec | None = None
         self._pushes: list[Push] = []
+        self._pendulum: dict | None = None  # a swinging 2 kg body (push model "pendulum")
+        self.pendulum_impulse: float | None = None  # N*s it delivered to the robot
         self._imu_batch: tuple[ImuSample, ...] = ()
         self._since_read: list[ImuSample] = []
         self._burst: tuple[ImuSample, ...] = ()
@@ -230,6 +232,9 @@ class PybulletBackend(Backend):
         key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz,
                self.solver_iterations, self.settle, self.p_gain, self.d_gain,
                self.mass_scale, self.torque_scale)
+        if self._pendulum is not None or self.pendulum_impulse is not None:
+            self._saved = None  # a pendulum body was added to this world: build it anew
+        self._pendulum, self.pendulum_impulse = None, None
         if self.cid is not None and self._saved is not None and self._saved[0] == key:
             self.p.restoreState(self._saved[1], physicsClientId=self.cid)
         else:
@@ -500,6 +505,8 @@ class PybulletBackend(Backend):
             set_motors(body, jidx, torque_mode, forces=tau.tolist(), physicsClientId=cid)
             if self._pushes:
                 self._apply_pushes()
+            if self._pendulum is not None:
+                self._pendulum_substep()
             if self._pile_drag > 0.0:
                 self._apply_pile_drag()
             sim_step(physicsClientId=cid)
@@ -626,6 +633,80 @@ class PybulletBackend(Backend):
             raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
                                  "force >= 0 and duration > 0")
         self._pushes.append(push)
+
+    def apply_pendulum(self, push: Push, distance: float, mass: float = 2.0,
+                       rope: float = 1.4, hit_height: float | None = None,
+                       radius: float = 0.05) -> None:
+        """The second push model: a real ``mass`` kg ball on a ``rope`` m rope, released
+        ``distance`` m (horizontal) from the torso so that it hits at ``push.t_start``.
+
+        The rope is a rigid point-to-point constraint (taut); the swing time is the exact
+        pendulum quarter period, ``√(l/g)·K(sin(θ₀/2))``.  The ball hits the side
+        ``push.angle_deg`` at ``hit_height`` above the torso origin (default: the torso's
+        mid-height, our reading of the RoboCup rule "the torso").  The impulse it
+        actually delivers (sum of contact normal forces × time) is kept in
+        :attr:`pendulum_impulse`; after the first contact ends the ball is removed so it
+        cannot hit twice.
+        """
+        self._require()
+        if not 0 < distance < rope:
+            raise ParameterError(f"pendulum release distance {distance} m must lie in (0, "
+                                 f"{rope}) m")
+        theta = math.asin(distance / rope)
+        k = math.sin(theta / 2)
+        a, b = 1.0, math.sqrt(1 - k * k)  # arithmetic-geometric mean -> K(k)
+        for _ in range(30):
+            a, b = (a + b) / 2, math.sqrt(a * b)
+        quarter = math.sqrt(rope / G) * math.pi / (2 * a)
+        depth = 0.5 * (0.12 if abs(math.cos(math.radians(push.angle_deg))) > 0.7 else 0.20)
+        self._pendulum = {"push": push, "theta": theta, "rope": rope, "mass": mass,
+                          "radius": radius, "release": push.t_start - quarter,
+                          "hit_height": 0.13 if hit_height is None else hit_height,
+                          "standoff": depth + radius, "ball": None, "impulse": 0.0,
+                          "touching": False, "touched": False, "apart": 0}
+
+    def _pendulum_substep(self) -> None:
+        pd, p, cid = self._pendulum, self.p, self.cid
+        assert pd is not None
+        if pd["ball"] is None:
+            if self.t + 1e-12 < pd["release"]:
+                return
+            pos, quat = self.torso_pose()
+            yaw = p.getEulerFromQuaternion(quat)[2]
+            a = math.radians(pd["push"].angle_deg) + yaw
+            u = np.array([math.cos(a), math.sin(a), 0.0])  # the way the ball moves the robot
+            hit = np.asarray(pos) - u * pd["standoff"] + np.array([0, 0, pd["hit_height"]])
+            pivot = hit + np.array([0.0, 0.0, pd["rope"]])
+            start = pivot + pd["rope"] * (-u * math.sin(pd["theta"])
+                                          + np.array([0, 0, -math.cos(pd["theta"])]))
+            col = p.createCollisionShape(p.GEOM_SPHERE, radius=pd["radius"], physicsClientId=cid)
+            vis = p.createVisualShape(p.GEOM_SPHERE, radius=pd["radius"],
+                                      rgbaColor=[0.8, 0.1, 0.1, 1], physicsClientId=cid)
+            ball = p.createMultiBody(pd["mass"], col, vis, basePosition=start.tolist(),
+                                     physicsClientId=cid)
+            p.changeDynamics(ball, -1, linearDamping=0.0, angularDamping=0.0,
+                             restitution=0.0, physicsClientId=cid)
+            p.setCollisionFilterPair(ball, self.ground, -1, -1, 0, physicsClientId=cid)
+            pd["constraint"] = p.createConstraint(
+                ball, -1, -1, -1, p.JOINT_POINT2POINT, [0, 0, 0],
+                (pivot - start).tolist(), pivot.tolist(), physicsClientId=cid)
+            pd["ball"] = ball
+            return
+        ball = pd["ball"]
+        force = sum(c[9] for c in p.getContactPoints(ball, self.body, physicsClientId=cid))
+        if force > 0:
+            pd["impulse"] += force * self.h
+            pd["touching"] = pd["touched"] = True
+            pd["apart"] = 0
+        elif pd["touched"]:
+            pd["apart"] += 1
+            if pd["apart"] > 10:  # the first contact is over: take the ball away
+                p.removeConstraint(pd["constraint"], physicsClientId=cid)
+                p.removeBody(ball, physicsClientId=cid)
+                self.pendulum_impulse = pd["impulse"]
+                self._pendulum = None
+                return
+        self.pendulum_impulse = pd["impulse"]
 
     def _apply_pushes(self) -> None:
         t = self.t  # the sub-step about to run covers [t, t + h)

@@ -205,6 +205,9 @@ def register(app: typer.Typer) -> None:
             help="Per push: friction 0.5-1.25, soft contact, +-10% link masses, +-20% servo "
                  "torque (where the backend models them); values drawn are recorded."),
         detector: str = typer.Option("accel", "--detector", help="accel | velocity"),
+        push_model: str = typer.Option("force", "--push-model",
+                                       help="force (eqs. 3.27-3.32) | pendulum (a real 2 kg "
+                                            "body on the rope, pybullet)"),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Evaluate strategies on the thesis protocol (4 directions x 3 distances x N).
@@ -215,7 +218,11 @@ def register(app: typer.Typer) -> None:
 
         if latency_ms < 0 or not math.isfinite(latency_ms):
             raise ParameterError(f"--latency-ms {latency_ms}: must be >= 0")
+        if push_model not in ("force", "pendulum"):
+            raise ParameterError(f"--push-model {push_model}: use force or pendulum")
         options: dict[str, Any] = {"detector": detector}
+        if push_model != "force":
+            options["push_model"] = push_model
         if latency_ms:
             options["latency_ms"] = latency_ms
         if randomize_world:

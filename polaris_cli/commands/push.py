@@ -34,6 +34,10 @@ def register(app: typer.Typer) -> None:
         phase: float | None = typer.Option(
             None, "--phase", help="Push at this fraction [0, 1) of the gait cycle after the "
                                   "first two steps (default: right after them)."),
+        push_model: str = typer.Option(
+            "force", "--push-model", help="force: eqs. 3.27-3.32 (F = m·v/Δt for 0.1 s at "
+            "the bottom of the torso); pendulum: a real 2 kg body on the 1.4 m rope hits "
+            "the torso (pybullet), and the impulse it delivers is reported."),
         seed: int = typer.Option(0, "--seed", help="Seed of the trial (sensor noise)."),
         gui: bool = typer.Option(False, "--gui", help="Open the pybullet window."),
         video: Path | None = typer.Option(None, "--video", help="Write a .gif of the trial."),
@@ -60,15 +64,19 @@ def register(app: typer.Typer) -> None:
             from polaris_cli.video import check_video_path
 
             check_video_path(video)
+        if push_model not in ("force", "pendulum"):
+            raise ParameterError(f"--push-model {push_model}: use force or pendulum")
         spec = TrialSpec(strategy=strategy, surface=surface, robot=robot, backend=backend,
                          direction=direction, distance_m=dist_m, impulse_ns=impulse, seed=seed,
-                         policy=policy or default_policy(strategy, robot), push_phase=phase)
+                         policy=policy or default_policy(strategy, robot), push_phase=phase,
+                         options=(("push_model", push_model),))
         res = run_trial(spec, gui=gui, video=video)
         doc = {
             "robot": robot, "backend": backend, "model": res.model_label, "surface": surface,
             "strategy": strategy, "policy": spec.policy, "seed": seed, "version": __version__,
             "push": {"direction": direction, "angle_deg": res.angle_deg,
-                     "distance_cm": dist, "impulse_ns": res.impulse_ns, "force_n": res.force_n},
+                     "distance_cm": dist, "impulse_ns": res.impulse_ns, "force_n": res.force_n,
+                     "model": push_model, "delivered_impulse_ns": res.delivered_impulse_ns},
             "detected": res.detected, "detect_latency_s": res.detect_latency,
             "plan": list(res.plan), "acted": res.acted, "survived": res.survived,
             "success": res.success, "fell_after_s": res.fell_at,

@@ -339,3 +339,20 @@ def test_randomised_masses_and_servo_torque_reach_the_physics() -> None:
     finally:
         plain.close()
         heavy.close()
+
+
+@pytest.mark.parametrize(("side", "dist"), [("front", 0.3), ("right", 0.5)])
+def test_pendulum_body_delivers_about_its_momentum(side: str, dist: float) -> None:
+    """A 2 kg ball on the rope hits the walking robot: the impulse it hands over is of the
+    order of its m·v (what the force model assumes), less for a heavier robot moving
+    away, more when the torso's sway carries it toward the ball (measured 3.1 N·s for a
+    2.7 N·s ball on the right, where the torso sways into it at the push time)."""
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.push import pendulum_impulse
+    from polaris_cli.trial import run_trial
+
+    r = run_trial(TrialSpec(strategy="open_loop", direction=side, distance_m=dist, seed=0,
+                            options=(("push_model", "pendulum"),)), window=0.5)
+    assert r.delivered_impulse_ns is not None
+    assert 0.3 * pendulum_impulse(dist) < r.delivered_impulse_ns < 1.5 * pendulum_impulse(dist)
+    assert any("pendulum body delivered" in e for _, e in r.timeline)
