@@ -2,14 +2,13 @@
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from polaris_cli.lipm import ray_to_polygon, robot_bounds
 from polaris_cli.robot import load_robot
+from polaris_cli.testing import run_cli
 
 
 def test_ray_to_polygon_square() -> None:
@@ -39,8 +38,7 @@ def test_polaris_bounds_follow_the_recursion_by_hand() -> None:
 
 
 def test_bounds_cli_json() -> None:
-    out = subprocess.run([sys.executable, "-m", "polaris_cli.cli", "bounds", "--json"],
-                         capture_output=True, text=True, timeout=120)
+    out = run_cli("bounds", "--json", timeout=120)
     assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
     assert set(doc["directions"]) == {"front", "back", "left", "right"}

@@ -12,20 +12,14 @@ from typer.testing import CliRunner
 from polaris_cli.commands import calibrate_imu as cmd
 from polaris_cli.errors import ConfigError, ParameterError
 from polaris_cli.imu import ImuCalibration
+from polaris_cli.testing import single_command_app
 
 FAST = ["--backend", "fake", "--samples", "300", "--fp-seconds", "3", "--walk-seconds", "3"]
 
 
 @pytest.fixture(scope="module")
 def app() -> typer.Typer:
-    a = typer.Typer()
-    cmd.register(a)
-
-    @a.command("noop")
-    def _noop() -> None:  # a second command keeps "calibrate-imu" a sub-command
-        pass
-
-    return a
+    return single_command_app(cmd.register)
 
 
 def _run(app, *args, json_out=True):

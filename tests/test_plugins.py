@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 import textwrap
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,6 +13,7 @@ import pytest
 from polaris_cli import plugins
 from polaris_cli.errors import PluginError, UnknownNameError
 from polaris_cli.strategy import Strategy
+from polaris_cli.testing import run_cli
 from polaris_cli.types import Observation, PushEvent, StepPlan
 
 
@@ -86,9 +85,7 @@ def _make_dist(root: Path, name: str, module_body: str) -> None:
 
 
 def _polaris(args: list[str], extra_path: Path) -> subprocess.CompletedProcess[str]:
-    env = dict(os.environ, PYTHONPATH=str(extra_path))
-    return subprocess.run([sys.executable, "-m", "polaris_cli.cli", *args],
-                          capture_output=True, text=True, env=env, timeout=120)
+    return run_cli(*args, env={"PYTHONPATH": str(extra_path)}, timeout=120)
 
 
 def test_third_party_plugin_discovered_through_entry_point(tmp_path: Path) -> None:

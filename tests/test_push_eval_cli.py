@@ -2,15 +2,15 @@
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from polaris_cli.testing import run_cli
+
 
 def _polaris(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "polaris_cli.cli", *args],
-                          capture_output=True, text=True, timeout=300)
+    return run_cli(*args)
 
 
 @pytest.mark.parametrize(("args", "needle"), [

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import re
 import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -13,12 +12,12 @@ import pytest
 
 from polaris_cli.errors import RobotSpecError
 from polaris_cli.robot import load_robot_folder
+from polaris_cli.testing import run_cli
 
 
 def run_show(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     """``polaris robot show`` in a fresh interpreter, so the exit status is the real one."""
-    return subprocess.run([sys.executable, "-m", "polaris_cli.cli", "robot", "show", *args],
-                          capture_output=True, text=True, timeout=120, cwd=cwd)
+    return run_cli("robot", "show", *args, cwd=cwd, timeout=120)
 
 
 def _edit(old: str, new: str, count: int = 1) -> Callable[[Path], None]:

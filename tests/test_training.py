@@ -4,9 +4,7 @@ are JSON (no pickle) and bad ones exit 2 with one line; fake backend, tiny budge
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,6 +13,7 @@ import pytest
 from polaris_cli.errors import PolicyError
 from polaris_cli.executor import make_executor
 from polaris_cli.qlearning import POLICY_FORMAT, load_policy
+from polaris_cli.testing import run_cli
 from polaris_cli.training import Trainer, TrainingInterrupted, presets
 
 
@@ -78,9 +77,7 @@ def test_policy_files_are_json_not_pickle(tmp_path: Path) -> None:
 
 
 def _cli(*args: str, home: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "POLARIS_HOME": str(home)}
-    return subprocess.run([sys.executable, "-m", "polaris_cli.cli", *args], env=env,
-                          capture_output=True, text=True, timeout=300)
+    return run_cli(*args, env={"POLARIS_HOME": str(home)})
 
 
 @pytest.fixture(scope="module")

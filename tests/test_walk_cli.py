@@ -11,18 +11,12 @@ from typer.testing import CliRunner
 
 from polaris_cli.commands import walk as walk_cmd
 from polaris_cli.errors import ParameterError, PolarisError, UnknownNameError
+from polaris_cli.testing import single_command_app
 
 
 @pytest.fixture(scope="module")
 def app() -> typer.Typer:
-    a = typer.Typer()
-    walk_cmd.register(a)
-
-    @a.command("noop")
-    def _noop() -> None:  # a second command keeps "walk" a sub-command
-        pass
-
-    return a
+    return single_command_app(walk_cmd.register)
 
 
 def _json(app, *args):
