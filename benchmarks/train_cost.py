@@ -6,7 +6,8 @@ success on a held-out slice of the thesis protocol, thesis-faithful vs our defau
         [--time-limit 1500] [--out runs/train_cost.json]
 
 Each variant trains ``polaris train --strategy rl`` settings (presets in
-polaris_cli/training.py; ``fast+mirror`` and ``fast-cmp`` etc. are ablations) with the
+polaris_cli/training.py; ``thesis+box`` (one speed-up added to the thesis settings),
+``fast-cmp`` (one removed from the defaults) and ``+mirror`` are ablations) with the
 same training seed; every ``--eval-every`` training pushes the current policy is
 written and evaluated (``--detection oracle``, the default: the plan of the true push
 state at 0.05 s after the push, as in training, so that the figure measures learning
@@ -41,29 +42,47 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
 
+#: one speed-up each, as the ``fast`` preset sets it: ``thesis+box`` is the thesis
+#: settings with only the smaller starting box, ``fast-box`` the defaults without it
+SPEEDUPS = {
+    "explore": ("q", "n_explore"),  # 16 random explorations per step instead of 500
+    "box": ("q", "start_box"),  # explore 30% of each range around the walk first
+    "nominal": ("q", "include_nominal"),  # try the unchanged walk early
+    "cmp": ("q", "include_cmp"),  # try the CMP table's plan first (warm start)
+    "stop": ("q", "early_stop"),  # a step is done after 12 wins in a row
+    "widen": ("q", "widen"),  # no win in the box: explore the whole ranges
+    "replay": ("q", "replay"),
+    "batch": ("", "batch"),  # 4 proposals per model per round
+    "share": ("", "step1_share"),
+}
+
+
 def variant_config(name: str, seed: int, backend: str, budget: int) -> Any:
+    """``thesis``, ``fast``, ``fast-X`` (the defaults without speed-up X), ``thesis+X``
+    (the thesis settings with only X), ``...+mirror`` (learn right, mirror to left)."""
     from polaris_cli.training import presets
 
     ps = presets()
-    base, *mods = name.split("+")
+    base, *adds = name.split("+")
     minus = base.split("-")
+    if minus[0] not in ps:
+        raise SystemExit(f"unknown preset {minus[0]!r} (thesis, fast)")
     cfg = replace(ps[minus[0]], strategy="rl", seed=seed, backend=backend, budget=budget)
-    for m in minus[1:]:  # e.g. fast-cmp: without the CMP warm start
-        if m == "cmp":
-            cfg = replace(cfg, q=replace(cfg.q, include_cmp=False))
-        elif m == "widen":
-            cfg = replace(cfg, q=replace(cfg.q, widen=False))
-        elif m == "box":
-            cfg = replace(cfg, q=replace(cfg.q, start_box=1.0))
-        elif m == "stop":
-            cfg = replace(cfg, q=replace(cfg.q, early_stop=0))
-        else:
-            raise SystemExit(f"unknown ablation -{m} (cmp, widen, box, stop)")
-    for m in mods:  # e.g. fast+mirror
-        if m == "mirror":
-            cfg = replace(cfg, mirror=True)
-        else:
-            raise SystemExit(f"unknown addition +{m} (mirror)")
+
+    def take(cfg: Any, m: str, src: Any, sign: str) -> Any:
+        if m == "mirror" and sign == "+":
+            return replace(cfg, mirror=True)
+        if m not in SPEEDUPS:
+            raise SystemExit(f"unknown speed-up {sign}{m} ({', '.join(SPEEDUPS)}, +mirror)")
+        part, field = SPEEDUPS[m]
+        if part == "q":
+            return replace(cfg, q=replace(cfg.q, **{field: getattr(src.q, field)}))
+        return replace(cfg, **{field: getattr(src, field)})
+
+    for m in minus[1:]:  # e.g. fast-cmp: the defaults without the CMP warm start
+        cfg = take(cfg, m, ps["thesis"], "-")
+    for m in adds:  # e.g. thesis+box: the thesis settings with the smaller box only
+        cfg = take(cfg, m, ps["fast"], "+")
     return cfg
 
 

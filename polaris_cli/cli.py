@@ -22,6 +22,7 @@ COMMAND_MODULES = [
     "walk",
     "calibrate_imu",
     "train",
+    "tune_cmp",
     "bounds",
     "robot",
     "servo",

@@ -124,12 +124,9 @@ class PushRecoveryEnv(gym.Env):
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         from polaris_cli.calibration import load_default_calibration
-        from polaris_cli.control import ControlLoop, WalkJudge
         from polaris_cli.experiment import TrialSpec
-        from polaris_cli.gait import SingleStepEngine
         from polaris_cli.imu import make_detector
-        from polaris_cli.surfaces import load_surface
-        from polaris_cli.trial import make_backend, make_push
+        from polaris_cli.trial import build_rig
 
         self._close_backend()
         rng = self.np_random
@@ -140,20 +137,16 @@ class PushRecoveryEnv(gym.Env):
         trial_seed = int(rng.integers(2**31 - 1))
         spec = TrialSpec(strategy="random", surface=surface, robot=self.robot.name,
                          backend=self.backend_name, direction=direction,
-                         distance_m=float(distance), seed=trial_seed)
+                         distance_m=float(distance), seed=trial_seed,
+                         options=tuple(sorted(self.options.items())))
         self._spec = spec
-        be = make_backend(self.backend_name, self.options)
-        be.reset(self.robot, load_surface(surface), trial_seed)
-        self._be = be
-        self._gait = SingleStepEngine.for_backend(self.robot, be)
-        self.t_push = 2 * self.robot.walk.step_pace
-        be.apply_push(make_push(spec, self.t_push))
         cal = load_default_calibration(self.robot, self.options.get("calibration"),
                                        warn=False, backend=self.backend_name)
         self._hook = _Hook(make_detector(self.detector_name, cal), self.n_imu)
-        self._judge = WalkJudge(self.robot.fall_tilt)
-        self._loop = ControlLoop(be, self.robot, self._gait, hooks=[self._hook],
-                                 judges=[self._judge])
+        rig = build_rig(spec, self.robot, [self._hook])
+        self._rig = rig
+        self._be, self._gait, self._judge, self._loop = rig.backend, rig.gait, rig.judge, rig.loop
+        self.t_push = rig.t_push
         while (self._loop.obs is None or self._loop.obs.t < self.t_push + self.delay) \
                 and not self._judge.fell:
             self._loop.tick()

@@ -167,6 +167,73 @@ class _Reactor:
         return None
 
 
+@dataclass
+class TrialRig:
+    """A trial's world set up and its push scheduled: the robot on its surface, the
+    walking engine, the fall judge and the control loop.  ``run_trial`` and the Gym
+    environment (gym_env.py) both drive one; ``close`` releases the backend."""
+
+    robot: Any
+    backend: Any
+    gait: Any
+    judge: Any
+    loop: Any
+    t_push: float
+    push: Push
+    pendulum: bool
+    world: dict[str, float]
+
+    def close(self) -> None:
+        self.backend.close()
+
+
+def push_time(robot: Any, spec: TrialSpec) -> float:
+    """When the spec's push starts: after two steps, or at ``push_phase`` of the next
+    two-step cycle."""
+    phase = 0.0 if spec.push_phase is None else float(spec.push_phase) % 1.0
+    return 2 * robot.walk.step_pace * (1.0 + phase)
+
+
+def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = False,
+              on_tick: Any = None) -> TrialRig:
+    """Backend (randomised world if asked), reset, engine, the push scheduled at
+    :func:`push_time` (force model or pendulum body), judge and loop with ``hooks``."""
+    from polaris_cli.control import ControlLoop, WalkJudge
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.gait import SingleStepEngine
+    from polaris_cli.surfaces import load_surface
+
+    surface = load_surface(spec.surface)
+    options = dict(spec.options)
+    if not hasattr(backend_class(spec.backend), "apply_push"):
+        raise ParameterError(f"backend '{spec.backend}' cannot push the robot: push trials "
+                             "need a simulator (--backend pybullet or fake)")
+    world: dict[str, float] = {}
+    extra: dict[str, Any] = {}
+    if options.get("world") == "random":
+        surface, extra, world = draw_world(surface, spec.seed, backend_class(spec.backend))
+    be = make_backend(spec.backend, options, gui, **extra)
+    try:
+        be.reset(robot, surface, spec.seed)
+        gait = SingleStepEngine.for_backend(robot, be)
+        t_push = push_time(robot, spec)
+        push = make_push(spec, t_push)
+        pendulum = options.get("push_model", "force") == "pendulum"
+        if pendulum:
+            if spec.distance_m is None or not hasattr(be, "apply_pendulum"):
+                raise ParameterError("--push-model pendulum needs a release distance (--dist) "
+                                     "and the pybullet backend")
+            be.apply_pendulum(push, spec.distance_m)
+        else:
+            be.apply_push(push)
+        judge = WalkJudge(robot.fall_tilt)
+        loop = ControlLoop(be, robot, gait, hooks=list(hooks), judges=[judge], on_tick=on_tick)
+    except BaseException:
+        be.close()
+        raise
+    return TrialRig(robot, be, gait, judge, loop, t_push, push, pendulum, world)
+
+
 def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
               window: float = WINDOW, forced_plan: StepPlan | None = None,
               forced_delay: float = 0.05) -> TrialResult:
@@ -180,68 +247,40 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     being calibrated; evaluation never passes it.
     """
     from polaris_cli.calibration import load_default_calibration
-    from polaris_cli.control import ControlLoop, WalkJudge
-    from polaris_cli.gait import SingleStepEngine
     from polaris_cli.imu import make_detector
     from polaris_cli.robot import load_robot
-    from polaris_cli.surfaces import load_surface
 
     robot = load_robot(spec.robot)
-    surface = load_surface(spec.surface)
     options = dict(spec.options)
     strategy = make_strategy(spec.strategy, spec.policy)
     strategy.reset(robot, spec.seed)
     # explicit file, else what calibrate-imu wrote, else the robot's shipped one
     cal = load_default_calibration(robot, options.get("calibration"), backend=spec.backend)
     detector = make_detector(options.get("detector", "accel"), cal)
-    if not hasattr(backend_class(spec.backend), "apply_push"):
-        from polaris_cli.errors import ParameterError
-
-        raise ParameterError(f"backend '{spec.backend}' cannot push the robot: push trials "
-                             "need a simulator (--backend pybullet or fake)")
-    world: dict[str, float] = {}
-    extra: dict[str, Any] = {}
-    if options.get("world") == "random":
-        surface, extra, world = draw_world(surface, spec.seed, backend_class(spec.backend))
-    be = make_backend(spec.backend, options, gui, **extra)
+    t_push = push_time(robot, spec)
+    reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
+                       forced_at=t_push + forced_delay)
     rec = None
     if video is not None:
         from polaris_cli.video import VideoRecorder
 
         rec = VideoRecorder(video)
+    rig = build_rig(spec, robot, [reactor], gui,
+                    on_tick=(lambda _o: rec.capture(rig.backend)) if rec else None)
+    gait, judge, push, pendulum = rig.gait, rig.judge, rig.push, rig.pendulum
     try:
-        be.reset(robot, surface, spec.seed)
-        gait = SingleStepEngine.for_backend(robot, be)
-        cycle = 2 * robot.walk.step_pace
-        phase = 0.0 if spec.push_phase is None else float(spec.push_phase) % 1.0
-        t_push = cycle * (1.0 + phase)
-        push = make_push(spec, t_push)
-        pendulum = options.get("push_model", "force") == "pendulum"
-        if pendulum:
-            if spec.distance_m is None or not hasattr(be, "apply_pendulum"):
-                from polaris_cli.errors import ParameterError
-
-                raise ParameterError("--push-model pendulum needs a release distance (--dist) "
-                                     "and the pybullet backend")
-            be.apply_pendulum(push, spec.distance_m)
-        else:
-            be.apply_push(push)
-        reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
-                           forced_at=t_push + forced_delay)
-        judge = WalkJudge(robot.fall_tilt)
-        loop = ControlLoop(be, robot, gait, hooks=[reactor], judges=[judge],
-                           on_tick=(lambda _o: rec.capture(be)) if rec else None)
         steps_at_plan: int | None = None
-        n = round((t_push + window) / be.dt)
+        n = round((t_push + window) / rig.backend.dt)
         for _ in range(n):
-            loop.tick()
+            rig.loop.tick()
             if reactor.plan is not None and steps_at_plan is None:
                 steps_at_plan = gait.steps_taken
             if judge.fell:
                 break
         written = rec.close() if rec is not None else None
+        delivered = getattr(rig.backend, "pendulum_impulse", None) if pendulum else None
     finally:
-        be.close()
+        rig.close()
     fell_at = None if judge.fell_at is None else judge.fell_at - t_push
     survived = not judge.fell
     # acted: a plan came and the engine started at least one of its steps
@@ -257,7 +296,6 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     timeline += reactor.timeline
     timeline.append((judge.fell_at, "fell") if judge.fell else
                     (t_push + window, "survived"))
-    delivered = getattr(be, "pendulum_impulse", None) if pendulum else None
     if pendulum:
         timeline.append((t_push, f"pendulum body delivered {delivered or 0.0:.2f} N·s "
                                  f"(force model {push.impulse:.2f} N·s)"))
@@ -270,18 +308,24 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         detected=ev.state.name if ev else None,
         detect_latency=(ev.t - t_push) if ev else None,
         impulse_ns=push.impulse, force_n=push.force, angle_deg=push.angle_deg,
-        model_label=getattr(be, "model_label", spec.backend),
+        model_label=getattr(rig.backend, "model_label", spec.backend),
         plan=tuple({k: getattr(p, k) for k in p.names()} for p in plan.steps) if plan else (),
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
-        world=tuple(sorted(world.items())),
+        world=tuple(sorted(rig.world.items())),
         delivered_impulse_ns=delivered,
     )
 
 
+
+
 def default_policy(strategy: str, robot: str) -> str | None:
-    """The last policy ``polaris train`` wrote for this strategy and robot, if any."""
+    """The last policy ``polaris train`` (or ``polaris tune-cmp``) wrote for this strategy
+    and robot, if any."""
     from polaris_cli.paths import policy_path
     from polaris_cli.robot import load_robot
 
     path = policy_path(load_robot(robot).name, strategy)
-    return str(path) if path.exists() else None
+    for p in (path, path.with_suffix(".toml")):  # .toml: what `polaris tune-cmp` writes
+        if p.exists():
+            return str(p)
+    return None

@@ -1,8 +1,10 @@
 """CMP: the hand-tuned hip/ankle look-up table of thesis section 3.4.2, as a plugin.
 
-The table (``table.toml`` beside this file, or any file given as the policy) maps each
-of the 12 push states to changes of the nine walking parameters for two steps.  It is
-data: ``polaris tune-cmp`` rewrites it, a team can ship its own.
+The table maps each of the 12 push states to changes of the nine walking parameters
+for two steps.  It is data: ``hand.toml`` beside this file is the hand-written start,
+``table.toml`` what ``polaris tune-cmp`` made from it in simulation (its ``[meta]``
+holds the command), and a team can ship its own (``--policy FILE``, or the table
+``polaris tune-cmp`` last wrote to the robot's policy folder).  See README.md here.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from polaris_cli.strategy import Strategy
 from polaris_cli.types import Observation, PushEvent, State, StepPlan, WalkParams
 
 TABLE = Path(__file__).with_name("table.toml")
+HAND_TABLE = Path(__file__).with_name("hand.toml")
 PUSH_STATES = [s.name for s in State.all() if s.kind == "push"]
 
 
