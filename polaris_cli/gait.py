@@ -175,6 +175,7 @@ class SingleStepEngine:
         self.com_vel = np.zeros(2)  # CoM reference velocity at the last key frame
         self._from_rest = True
         self.next_swing = self._first
+        self._plan_foot: str | None = None  # first foot of a plan not yet begun
         self.step: _Step | None = None
         self.queue.clear()
         self.q = self.spec.home_q.copy()
@@ -202,7 +203,8 @@ class SingleStepEngine:
         steps = [self.spec.check_params(p) for p in plan.steps]
         self.queue.clear()
         self.queue.extend(steps)
-        self.next_swing = plan.first_foot
+        # _end_step would hand the next step to the other foot: the plan's foot wins
+        self._plan_foot = plan.first_foot
 
     @classmethod
     def for_backend(cls, spec: RobotSpec, backend: object,
@@ -230,7 +232,8 @@ class SingleStepEngine:
 
     def _begin_step(self) -> None:
         p = self.queue.popleft() if self.queue else self.default
-        swing = self.next_swing
+        swing = self._plan_foot or self.next_swing
+        self._plan_foot = None
         stance = _other(swing)
         s = _SIGN[swing]
         S = self.feet[stance].copy()

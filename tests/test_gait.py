@@ -221,3 +221,20 @@ def test_in_range_plans_never_raise_mid_walk(polaris_spec, engine):
             assert np.all(engine.q_ik <= polaris_spec.upper + 1e-9)
         clamped += engine.ik_clamped > 0
     assert clamped > 0  # some of these plans do need it
+
+
+def test_a_plan_arriving_mid_step_keeps_its_first_foot(polaris_spec, engine):
+    """The swing foot finishes its step, then the plan's first foot steps, even if it is
+    the same foot (two steps in a row); the foot's end of step must not overrule it."""
+    big = replace(polaris_spec.walk, step_y=-0.03)
+    for foot in ("left", "right"):
+        engine.reset()
+        for _ in range(3):
+            engine.tick(DT)
+        swinging = engine.step.swing
+        first = swinging if foot == "left" else ("right" if swinging == "left" else "left")
+        engine.set_plan(StepPlan((big,), first_foot=first))
+        st = engine.step
+        while engine.step is st:
+            engine.tick(DT)
+        assert engine.step.swing == first and engine.step.params == big
