@@ -111,14 +111,28 @@ def calibration_backend(cal: ImuCalibration) -> str:
     return cal.device.split(":", 1)[0] if cal.device else ""
 
 
-def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None) -> Path | None:
+def surface_calibration_name(surface: str) -> str:
+    """The file name of a calibration made for one surface: ``imu_calibration.<surface>.json``
+    (the walk template and thresholds depend on the ground the robot walks on)."""
+    return f"{Path(CALIBRATION_FILE).stem}.{surface}.json"
+
+
+def calibration_candidates(robot_spec: RobotSpec, surface: str | None = None) -> list[Path]:
+    """The files :func:`load_default_calibration` looks at, in order (they may not exist)."""
+    out = []
+    for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
+        if surface:
+            out.append(p.with_name(surface_calibration_name(surface)))
+        out.append(p)
+    return out
+
+
+def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None,
+                     surface: str | None = None) -> Path | None:
     """The first existing file :func:`load_default_calibration` would consider, or None."""
     if explicit is not None:
         return Path(explicit)
-    for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
-        if p.is_file():
-            return p
-    return None
+    return next((p for p in calibration_candidates(robot_spec, surface) if p.is_file()), None)
 
 
 def load_default_calibration(
@@ -126,13 +140,15 @@ def load_default_calibration(
     explicit: Path | str | None = None,
     warn: bool = True,
     backend: str | None = None,
+    surface: str | None = None,
 ) -> ImuCalibration:
     """The calibration other commands use, in this order:
 
     1. ``explicit`` (a missing or broken file is a ConfigError, exit 2);
-    2. ``$POLARIS_HOME/<robot>/imu_calibration.json`` (else ``~/.polaris/...``) if it
-       exists (what ``polaris calibrate-imu`` wrote);
-    3. the robot folder's shipped ``imu_calibration.json``;
+    2. ``$POLARIS_HOME/<robot>/`` (else ``~/.polaris/<robot>/``): with ``surface``,
+       ``imu_calibration.<surface>.json`` first, then ``imu_calibration.json`` (what
+       ``polaris calibrate-imu`` writes by default);
+    3. the robot folder's shipped files, in the same order;
     4. no correction and the default :class:`DetectorThresholds`, with a warning (the
        defaults false-fire on a walking robot: calibrate).
 
@@ -143,7 +159,8 @@ def load_default_calibration(
     """
     if explicit is not None:
         return ImuCalibration.load(explicit)
-    for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
+    home, shipped = default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)
+    for p in calibration_candidates(robot_spec, surface):
         if not p.is_file():
             continue
         cal = ImuCalibration.load(p)
@@ -159,8 +176,7 @@ def load_default_calibration(
         warnings.warn(
             f"no IMU calibration for robot '{robot_spec.name}'"
             + (f" on the {backend} backend" if backend else "")
-            + f" (looked in {default_calibration_path(robot_spec.name)} and "
-            f"{shipped_calibration_path(robot_spec)}); using default detector thresholds, "
+            + f" (looked in {home} and {shipped}); using default detector thresholds, "
             "which fire while the robot walks; run `polaris calibrate-imu`",
             stacklevel=2,
         )

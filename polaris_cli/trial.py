@@ -249,13 +249,16 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     from polaris_cli.calibration import load_default_calibration
     from polaris_cli.imu import make_detector
     from polaris_cli.robot import load_robot
+    from polaris_cli.surfaces import load_surface
 
     robot = load_robot(spec.robot)
     options = dict(spec.options)
     strategy = make_strategy(spec.strategy, spec.policy)
     strategy.reset(robot, spec.seed)
-    # explicit file, else what calibrate-imu wrote, else the robot's shipped one
-    cal = load_default_calibration(robot, options.get("calibration"), backend=spec.backend)
+    # explicit file, else what calibrate-imu wrote (for this surface first), else the
+    # robot's shipped one(s)
+    cal = load_default_calibration(robot, options.get("calibration"), backend=spec.backend,
+                                   surface=load_surface(spec.surface).name)
     detector = make_detector(options.get("detector", "accel"), cal)
     t_push = push_time(robot, spec)
     reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,

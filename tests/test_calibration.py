@@ -305,3 +305,23 @@ def test_run_walk_records_samples_on_fake():
     rec = run_walk(RunJob("polaris", "fake", "concrete", 3, 0.5, keep_samples=True))
     assert rec.samples is not None and rec.samples.shape[1] == 7
     assert rec.step_times and rec.events == []
+
+
+def test_a_calibration_for_the_surface_comes_first(tmp_path, monkeypatch):
+    """imu_calibration.<surface>.json beats the generic file in the same folder; the
+    user's folder still beats the shipped one."""
+    monkeypatch.setenv("POLARIS_HOME", str(tmp_path / "home"))
+    folder = tmp_path / "robot"
+    folder.mkdir()
+    spec = SimpleNamespace(name="bot", root=folder)
+    ImuCalibration.identity(DetectorThresholds(source="generic")).save(
+        folder / "imu_calibration.json")
+    ImuCalibration.identity(DetectorThresholds(source="turf")).save(
+        folder / "imu_calibration.turf.json")
+    assert load_default_calibration(spec, surface="turf").thresholds.source == "turf"
+    assert load_default_calibration(spec, surface="concrete").thresholds.source == "generic"
+    assert load_default_calibration(spec).thresholds.source == "generic"
+    assert find_calibration(spec, surface="turf") == folder / "imu_calibration.turf.json"
+    ImuCalibration.identity(DetectorThresholds(source="home")).save(
+        default_calibration_path("bot"))
+    assert load_default_calibration(spec, surface="turf").thresholds.source == "home"
