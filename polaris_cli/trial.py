@@ -74,11 +74,12 @@ def make_backend(name: str, options: dict[str, Any], gui: bool = False,
     kw: dict[str, Any] = {k: v for k, v in options.items() if k in BACKEND_OPTIONS}
     if gui:
         kw["gui"] = True
-    return backend_class(name)(**kw, **extra)
+    return backend_class(name)(**{**kw, **extra})  # a randomised world's draw wins
 
 
-#: TrialSpec options passed to the backend constructor
-BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz")
+#: TrialSpec options passed to the backend constructor (``torque_scale``: per servo
+#: factors on the torque envelope, for diagnostics such as benchmarks/torque_limit.py)
+BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz", "torque_scale")
 
 #: ranges of the randomised world (issue "harder, fairer pushes"): each trial draws
 #: its own from its seed, and the values drawn are stored with the result

@@ -1,0 +1,86 @@
+"""Why strong pushes are not recovered: the same plans with stronger servos.
+
+    python benchmarks/torque_limit.py [--scales 1,1.5,3] [--phases 8] [--surface concrete]
+        [--states front-strong,back-strong,left-strong,right-strong] [--workers 2]
+
+A diagnostic, not a result about Polaris: every servo's torque envelope (stall torque
+and the speed it falls off with) is multiplied by each ``--scale`` (the randomised
+world's ``torque_scale``), and strong pushes (50 cm release) are repeated at
+``--phases`` evenly spaced gait phases with two reactions: the CMP table's plan for the
+true state, handed to the gait 0.05 s after the push as in training, and open loop
+(no reaction).  If success rises with torque while the plan stays the same, the
+servos' torque, not the choice of step, is what stops the recovery.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+
+def _one(item: tuple[Any, Any]) -> bool:
+    from polaris_cli.trial import run_trial
+
+    spec, plan = item
+    return bool(run_trial(spec, forced_plan=plan).success if plan is not None
+                else run_trial(spec).success)
+
+
+def main() -> None:
+    from polaris_cli import __version__
+    from polaris_cli.executor import make_executor
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.robot import load_robot
+    from polaris_cli.stats import Rate
+    from polaris_cli.stepout import first_foot
+    from polaris_cli.types import State, StepPlan
+    from polaris_plugins.cmp import apply_deltas, load_table
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scales", default="1,1.5,3")
+    ap.add_argument("--phases", type=int, default=8)
+    ap.add_argument("--surface", default="concrete")
+    ap.add_argument("--states", default="front-strong,back-strong,left-strong,right-strong")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = ap.parse_args()
+    robot, table = load_robot("polaris"), load_table()
+    scales = [float(s) for s in args.scales.split(",")]
+    states = [State.parse(s.strip()) for s in args.states.split(",") if s.strip()]
+    n_servo = len(robot.joints)
+    items, keys = [], []
+    for sc in scales:
+        opts = (("torque_scale", (sc,) * n_servo),)
+        for st in states:
+            plan = StepPlan(tuple(apply_deltas(robot, d) for d in table[st.name]),
+                            first_foot(st), note="cmp")
+            for k in range(args.phases):
+                spec = TrialSpec("random" if plan else "open_loop", surface=args.surface,
+                                 direction=st.direction.label, distance_m=st.strength.value,
+                                 seed=args.seed + k, push_phase=k / args.phases, options=opts)
+                items += [(spec, plan), (TrialSpec(**{**spec.__dict__,
+                                                      "strategy": "open_loop"}), None)]
+                keys += [(sc, st.name, "cmp plan"), (sc, st.name, "open loop")]
+    wins: dict[tuple[float, str, str], int] = {}
+    for i, ok in make_executor(args.workers).imap(_one, items):
+        wins[keys[i]] = wins.get(keys[i], 0) + int(ok)
+    print(f"strong pushes, {args.phases} phases each, pybullet, {args.surface}, polaris, "
+          f"seed {args.seed}, polaris {__version__}")
+    print(f"{'torque x':>9} {'reaction':>10} " + " ".join(f"{s.name:>13}" for s in states)
+          + "   all, Wilson 95%")
+    for sc in scales:
+        for reaction in ("cmp plan", "open loop"):
+            row = [wins.get((sc, s.name, reaction), 0) for s in states]
+            r = Rate(sum(row), args.phases * len(states))
+            lo, hi = r.ci
+            print(f"{sc:>9.2f} {reaction:>10} "
+                  + " ".join(f"{w:>10}/{args.phases:<2}" for w in row)
+                  + f"   {100 * r.p:.0f}% [{100 * lo:.0f}, {100 * hi:.0f}]")
+
+
+if __name__ == "__main__":
+    main()
