@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from dataclasses import replace
 from typing import Any
 
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -36,9 +37,8 @@ def main() -> None:
     from polaris_cli.experiment import TrialSpec
     from polaris_cli.robot import load_robot
     from polaris_cli.stats import Rate
-    from polaris_cli.stepout import first_foot
-    from polaris_cli.types import State, StepPlan
-    from polaris_plugins.cmp import apply_deltas, load_table
+    from polaris_cli.types import State
+    from polaris_plugins.cmp import cmp_plan, load_table
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scales", default="1,1.5,3")
@@ -56,14 +56,12 @@ def main() -> None:
     for sc in scales:
         opts = (("torque_scale", (sc,) * n_servo),)
         for st in states:
-            plan = StepPlan(tuple(apply_deltas(robot, d) for d in table[st.name]),
-                            first_foot(st), note="cmp")
+            plan = cmp_plan(robot, table[st.name], st)
             for k in range(args.phases):
-                spec = TrialSpec("random" if plan else "open_loop", surface=args.surface,
+                spec = TrialSpec("random", surface=args.surface,
                                  direction=st.direction.label, distance_m=st.strength.value,
                                  seed=args.seed + k, push_phase=k / args.phases, options=opts)
-                items += [(spec, plan), (TrialSpec(**{**spec.__dict__,
-                                                      "strategy": "open_loop"}), None)]
+                items += [(spec, plan), (replace(spec, strategy="open_loop"), None)]
                 keys += [(sc, st.name, "cmp plan"), (sc, st.name, "open loop")]
     wins: dict[tuple[float, str, str], int] = {}
     for i, ok in make_executor(args.workers).imap(_one, items):

@@ -107,13 +107,11 @@ def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any,
     if strategy == "cmp":  # the hand-tuned table, for comparison under the same detection
         from polaris_cli.qlearning import PUSH_STATES
         from polaris_cli.robot import load_robot
-        from polaris_cli.stepout import first_foot
-        from polaris_cli.types import State, StepPlan
-        from polaris_plugins.cmp import apply_deltas, load_table
+        from polaris_cli.types import State
+        from polaris_plugins.cmp import cmp_plan, load_table
 
         robot, table = load_robot("polaris"), load_table()
-        plans = {s: StepPlan(tuple(apply_deltas(robot, d) for d in table[s]),
-                             first_foot(State.parse(s))) for s in PUSH_STATES}
+        plans = {s: cmp_plan(robot, table[s], State.parse(s)) for s in PUSH_STATES}
     else:
         plans = load_policy(policy, strategy).plans
     names = {0.30: "light", 0.40: "medium", 0.50: "strong"}

@@ -95,7 +95,7 @@ class PushRecoveryEnv(gym.Env):
         self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32),
                                             shape=(n_obs,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(9,), dtype=np.float32)
-        self._be: Any = None
+        self._rig: Any = None
         self._done = True
 
     # ------------------------------------------------------------------ helpers
@@ -115,9 +115,9 @@ class PushRecoveryEnv(gym.Env):
         return np.concatenate([onehot, imu.reshape(-1)]).astype(np.float32)
 
     def _close_backend(self) -> None:
-        if self._be is not None:
-            self._be.close()
-            self._be = None
+        if self._rig is not None:
+            self._rig.close()
+            self._rig = None
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None,
@@ -143,13 +143,11 @@ class PushRecoveryEnv(gym.Env):
         cal = load_default_calibration(self.robot, self.options.get("calibration"),
                                        warn=False, backend=self.backend_name, surface=surface)
         self._hook = _Hook(make_detector(self.detector_name, cal), self.n_imu)
-        rig = build_rig(spec, self.robot, [self._hook])
-        self._rig = rig
-        self._be, self._gait, self._judge, self._loop = rig.backend, rig.gait, rig.judge, rig.loop
+        rig = self._rig = build_rig(spec, self.robot, [self._hook])
         self.t_push = rig.t_push
-        while (self._loop.obs is None or self._loop.obs.t < self.t_push + self.delay) \
-                and not self._judge.fell:
-            self._loop.tick()
+        while (rig.loop.obs is None or rig.loop.obs.t < self.t_push + self.delay) \
+                and not rig.judge.fell:
+            rig.loop.tick()
         self._done = False
         info = {"direction": direction, "distance_m": float(distance), "surface": surface,
                 "trial_seed": trial_seed}
@@ -168,16 +166,17 @@ class PushRecoveryEnv(gym.Env):
                                                                     _strength(self._spec))),
                         note="gym action")
         self._hook.pending = plan
-        steps0 = self._gait.steps_taken
-        fell = self._judge.fell
+        rig = self._rig
+        steps0 = rig.gait.steps_taken
+        fell = rig.judge.fell
         try:
-            while not self._judge.fell and self._loop.obs is not None and \
-                    self._loop.obs.t < self.t_push + self.window:
-                self._loop.tick()
-            fell = self._judge.fell
+            while not rig.judge.fell and rig.loop.obs is not None and \
+                    rig.loop.obs.t < self.t_push + self.window:
+                rig.loop.tick()
+            fell = rig.judge.fell
         except PolarisError:  # a step the legs cannot reach mid-fall
             fell = True
-        acted = self._gait.steps_taken > steps0 or self._gait.step is not None
+        acted = rig.gait.steps_taken > steps0 or rig.gait.step is not None
         success = (not fell) and acted
         self._done = True
         obs = self._obs()

@@ -76,6 +76,14 @@ def apply_deltas(robot: RobotSpec, deltas: dict[str, float]) -> WalkParams:
     return robot.clip_params(WalkParams(**changed))
 
 
+def cmp_plan(robot: RobotSpec, entry: tuple[dict[str, float], ...], state: State,
+             note: str = "") -> StepPlan:
+    """A table entry (per-step deltas) as the plan the walking engine takes, first foot
+    by the thesis's rule; the strategy, the tuner and the benchmarks all build it here."""
+    return StepPlan(tuple(apply_deltas(robot, d) for d in entry), first_foot(state),
+                    note=note or f"cmp {state.name}")
+
+
 class CmpStrategy(Strategy):
     """Look the detected state up; step with the thesis's first foot."""
 
@@ -94,8 +102,7 @@ class CmpStrategy(Strategy):
         entry = self.table.get(event.state.name)
         if self.robot is None or entry is None:
             return None
-        steps = tuple(apply_deltas(self.robot, d) for d in entry)
-        return StepPlan(steps, first_foot(event.state), note=f"cmp {event.state.name}")
+        return cmp_plan(self.robot, entry, event.state)
 
     def info(self) -> dict[str, Any]:
         return {"table": str(self.table_path)}

@@ -167,10 +167,9 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
          on_progress: Callable[[int], None] | None = None) -> TuneResult:
     """Coordinate search of the four knobs per state (module docstring)."""
     from polaris_cli.robot import load_robot
-    from polaris_cli.stepout import first_foot
     from polaris_cli.training import _train_trial
     from polaris_cli.trial import WINDOW
-    from polaris_plugins.cmp import apply_deltas
+    from polaris_plugins.cmp import cmp_plan
 
     robot = load_robot(cfg.robot)
     states = push_states()
@@ -181,11 +180,10 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
         nonlocal done
         items, owner = [], []
         for c, (state, k) in enumerate(cands):
-            s1, s2 = knobs_to_entry(robot, state, k)
-            steps = [apply_deltas(robot, s1).to_array().tolist(),
-                     apply_deltas(robot, s2).to_array().tolist()]
+            plan = cmp_plan(robot, knobs_to_entry(robot, state, k), state)
+            steps = [p.to_array().tolist() for p in plan.steps]
             for sp in specs[state.name]:
-                items.append((sp, steps, first_foot(state), WINDOW, 0.05))
+                items.append((sp, steps, plan.first_foot, WINDOW, 0.05))
                 owner.append(c)
         wins = [0] * len(cands)
         for i, ok in executor.imap(_train_trial, items):

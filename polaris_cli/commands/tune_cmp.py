@@ -7,6 +7,7 @@ first (the robot's policy folder, as ``polaris train`` does), and prints the sco
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -68,9 +69,8 @@ def run_tune(cfg: Any, out: Path, workers: int, quiet: bool = False) -> dict[str
         for c in ("state", "start", "tuned", "step (cm)", "pace (s)", "lean", "step 2 share"):
             t.add_column(c)
         for k, kn in result.knobs.items():
-            lean_unit = "°" if k.startswith(("front", "back")) else " cm"
-            lean = (f"{kn['lean'] * 57.29578:.1f}{lean_unit}" if lean_unit == "°"
-                    else f"{kn['lean'] * 100:.2f}{lean_unit}")
+            lean = (f"{math.degrees(kn['lean']):.1f}°" if k.startswith(("front", "back"))
+                    else f"{kn['lean'] * 100:.2f} cm")
             t.add_row(k, f"{result.start_score[k]}/{cfg.pushes}",
                       f"{result.score[k]}/{cfg.pushes}", f"{kn['step'] * 100:.1f}",
                       f"{kn['pace']:+.3f}", lean, f"{kn['step2']:.1f}")
