@@ -54,6 +54,7 @@ SPEEDUPS = {
     "replay": ("q", "replay"),
     "batch": ("", "batch"),  # 4 proposals per model per round
     "share": ("", "step1_share"),
+    "surface": ("", "per_surface"),  # a model per (surface, push state)
 }
 
 
@@ -113,11 +114,12 @@ def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any,
         robot, table = load_robot("polaris"), load_table()
         plans = {s: cmp_plan(robot, table[s], State.parse(s)) for s in PUSH_STATES}
     else:
-        plans = load_policy(policy, strategy).plans
+        pol = load_policy(policy, strategy)
     names = {0.30: "light", 0.40: "medium", 0.50: "strong"}
     items = []
     for sp in specs:
-        plan = plans[f"{sp.direction}-{names[round(sp.distance_m, 2)]}"]
+        table = plans if strategy == "cmp" else pol.plans_for(sp.surface)
+        plan = table[f"{sp.direction}-{names[round(sp.distance_m, 2)]}"]
         items.append((replace(sp, strategy="random", policy=None),
                       [p.to_array().tolist() for p in plan.steps], plan.first_foot,
                       WINDOW, 0.05))

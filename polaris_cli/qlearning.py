@@ -405,16 +405,25 @@ def plan_entry(steps: Sequence[WalkParams], first_foot: str, source: str,
 
 def write_policy(path: Path, strategy: str, robot: str, plans: dict[str, dict[str, Any]],
                  training: dict[str, Any], tables: dict[str, Any] | None = None,
-                 net: dict[str, Any] | None = None) -> Path:
-    """The policy JSON: plans for all 12 push states, the tables, provenance."""
+                 net: dict[str, Any] | None = None,
+                 surfaces: dict[str, dict[str, dict[str, Any]]] | None = None) -> Path:
+    """The policy JSON: plans for all 12 push states, the tables, provenance.
+
+    ``surfaces`` (optional): a full set of plans per surface name, learned on that
+    ground alone; a trial on a listed surface plays those, any other surface ``plans``.
+    """
     from polaris_cli.output import to_jsonable, write_atomic
 
-    missing = [s for s in PUSH_STATES if s not in plans]
-    if missing:
-        raise ValueError(f"policy lacks plans for {missing}")
+    for where, section in [("", plans)] + [(f"surfaces.{k}: ", v)
+                                           for k, v in (surfaces or {}).items()]:
+        missing = [s for s in PUSH_STATES if s not in section]
+        if missing:
+            raise ValueError(f"policy {where}lacks plans for {missing}")
     doc = {"format": POLICY_FORMAT, "version": POLICY_VERSION, "strategy": strategy,
            "robot": robot, "params": WalkParams.names(), "units": "SI (m, s, rad)",
            "plans": plans, "training": training, "tables": tables or {}}
+    if surfaces:
+        doc["surfaces"] = surfaces
     if net is not None:
         doc["net"] = net
     return write_atomic(path, json.dumps(to_jsonable(doc), indent=1) + "\n")
@@ -422,13 +431,18 @@ def write_policy(path: Path, strategy: str, robot: str, plans: dict[str, dict[st
 
 @dataclass(frozen=True)
 class Policy:
-    """A validated policy file: state name -> two-step plan."""
+    """A validated policy file: state name -> two-step plan (per surface, optionally)."""
 
     path: str
     strategy: str
     robot: str
     plans: dict[str, StepPlan]
     doc: dict[str, Any]
+    by_surface: dict[str, dict[str, StepPlan]] = field(default_factory=dict)
+
+    def plans_for(self, surface: str | None) -> dict[str, StepPlan]:
+        """The plans learned on ``surface`` if the file has them, else the general ones."""
+        return self.by_surface.get(surface or "", self.plans)
 
 
 def load_policy(path: Path | str, strategy: str | None = None) -> Policy:
@@ -457,13 +471,25 @@ def load_policy(path: Path | str, strategy: str | None = None) -> Policy:
     if doc.get("params") != WalkParams.names():
         raise PolicyError(path, "params", "parameter names differ from Table 3.4's nine",
                           "retrain with this polaris")
-    plans_doc = doc.get("plans")
+    plans = _plans(path, doc, doc.get("plans"), "plans", fix_train)
+    sdoc = doc.get("surfaces", {})
+    if not isinstance(sdoc, dict):
+        raise PolicyError(path, "surfaces", "not a table of surface -> plans", fix_train)
+    by_surface = {str(k): _plans(path, doc, v, f"surfaces.{k}", fix_train)
+                  for k, v in sdoc.items()}
+    return Policy(str(path), str(doc["strategy"]), str(doc.get("robot", "")), plans, doc,
+                  by_surface)
+
+
+def _plans(path: Path, doc: dict[str, Any], plans_doc: Any, where: str,
+           fix_train: str) -> dict[str, StepPlan]:
+    """One section's 12 plans, validated (``where`` names it in errors)."""
     if not isinstance(plans_doc, dict):
-        raise PolicyError(path, "plans", "missing table", fix_train)
+        raise PolicyError(path, where, "missing table", fix_train)
     plans: dict[str, StepPlan] = {}
     for state in PUSH_STATES:
         e = plans_doc.get(state)
-        key = f"plans.{state}"
+        key = f"{where}.{state}"
         if not isinstance(e, dict):
             raise PolicyError(path, key, "missing", fix_train)
         steps = e.get("steps")
@@ -483,7 +509,7 @@ def load_policy(path: Path | str, strategy: str | None = None) -> Policy:
                               fix_train)
         plans[state] = StepPlan(tuple(WalkParams.from_array(a) for a in arr), foot,
                                 note=f"{doc['strategy']} {state} ({e.get('source', '')})")
-    return Policy(str(path), str(doc["strategy"]), str(doc.get("robot", "")), plans, doc)
+    return plans
 
 
 def config_dict(cfg: QConfig) -> dict[str, Any]:

@@ -23,6 +23,11 @@ class Strategy(ABC):
     def reset(self, robot: RobotSpec, seed: int = 0) -> None:  # noqa: B027 - optional hook
         """Called before each trial with the robot and a seed for any randomness."""
 
+    def set_surface(self, surface: str) -> None:  # noqa: B027 - optional hook
+        """The ground the operator declared (``--surface``), told before ``reset``, for
+        strategies that keep plans per surface.  A declaration, as for the IMU
+        calibration, not simulator truth: a real robot's operator names it the same way."""
+
     def observe(self, obs: Observation, samples: Sequence[ImuSample]) -> None:  # noqa: B027
         """Called every control tick with the observation (no truth) and the tick's IMU
         samples, for strategies that keep their own estimates (e.g. CoM velocity)."""

@@ -74,6 +74,7 @@ class TrainConfig:
     iterations: int | None = None  # per model (both steps); None: budget / models
     batch: int = 4  # proposals per model per round
     mirror: bool = False  # learn right pushes, mirror them for left pushes
+    per_surface: bool = False  # a model per (surface, push state), not per push state
     window: float = 3.0  # s after the push judged (as in evaluation)
     delay: float = 0.05  # s after push start the plan reaches the gait
     step1_share: float = 0.6  # of a model's iterations spent on step 1
@@ -115,7 +116,8 @@ def presets() -> dict[str, TrainConfig]:
                               mirror=False, net=asdict(THESIS_NET), verify_share=0.0,
                               drl_iterations=10_500),
         "fast": TrainConfig(q=fast_q, drl_q=replace(fast_q, n_explore=500, start_box=0.6),
-                            iterations=None, batch=4, mirror=False, net=asdict(DEFAULT_NET),
+                            iterations=None, batch=4, mirror=False, per_surface=True,
+                            budget=3600, net=asdict(DEFAULT_NET),
                             verify_share=0.2, drl_iterations=3000, step1_share=0.7),
     }
 
@@ -204,9 +206,22 @@ class Trainer:
         self.robot = load_robot(self.cfg.robot)
         self.grid = Grid.for_robot(self.robot, self.cfg.q.levels, self.cfg.q.start_box)
         self.keys = model_keys(self.cfg.mirror)
+        if self.split_surfaces:
+            self.keys = [f"{g}/{k}" for g in self.cfg.surfaces for k in self.keys]
         if not self.state:
             self.state = self._fresh()
         self.learners = {d["key"]: ModelLearner.from_json(d) for d in self.state["models"]}
+
+    @property
+    def split_surfaces(self) -> bool:
+        """Models keyed ``<surface>/<push state>`` (``per_surface`` and two or more)."""
+        return self.cfg.per_surface and len(self.cfg.surfaces) > 1
+
+    @staticmethod
+    def parts(key: str) -> tuple[str | None, str]:
+        """'turf/front-light' -> ('turf', 'front-light'); 'front-light' -> (None, ...)."""
+        surface, _, state = key.rpartition("/")
+        return surface or None, state
 
     @property
     def policy_path(self) -> Path:
@@ -274,7 +289,7 @@ class Trainer:
 
     # ---------------------------------------------------------------- plans
     def _state_of(self, key: str) -> State:
-        d, s = key.split("-")
+        d, s = self.parts(key)[1].split("-")
         return State("push", Direction[d.upper()], Strength[s.upper()])
 
     def _item(self, key: str, prop_row: int, iteration: int, first: tuple[int, ...],
@@ -286,7 +301,9 @@ class Trainer:
         rng = iteration_rng(self.cfg.seed, m.index, prop_row, iteration, 100 + stream)
         surface = self.cfg.surfaces[int(rng.integers(len(self.cfg.surfaces)))]
         seed = int(rng.integers(2**31 - 1))
-        direction, dist = split_key(key)
+        own, state = self.parts(key)
+        surface = own or surface  # the same draws either way; a surface's model, its ground
+        direction, dist = split_key(state)
         spec = TrialSpec(strategy="random", surface=surface, robot=self.cfg.robot,
                          backend=self.cfg.backend, direction=direction, distance_m=dist,
                          seed=seed)
@@ -306,7 +323,7 @@ class Trainer:
         if self.cfg.q.include_cmp:
             from polaris_plugins.cmp import apply_deltas, load_table
 
-            entry = load_table().get(key, ({}, {}))
+            entry = load_table().get(self.parts(key)[1], ({}, {}))
             for row in (0, 1):
                 d = entry[row] if row < len(entry) else {}
                 rows[row].append(tuple(int(v) for v in self.grid.nearest(
@@ -321,23 +338,32 @@ class Trainer:
         return {k: self.learners[k].plan_actions(self.grid) for k in self.keys}
 
     def policy_plans(self, actions: dict[str, tuple[tuple[int, ...], tuple[int, ...]]],
-                     source: str) -> dict[str, dict[str, Any]]:
-        """All 12 push states; left pushes mirrored from right ones when learned so."""
+                     source: str) -> tuple[dict[str, dict[str, Any]],
+                                           dict[str, dict[str, dict[str, Any]]]]:
+        """All 12 push states, left pushes mirrored from right ones when learned so:
+        the general plans and, for per-surface models, each surface's.  The general
+        plans of per-surface training are the first surface's (``--surface`` order)."""
         from polaris_cli.stepout import first_foot
 
-        plans: dict[str, dict[str, Any]] = {}
+        by: dict[str | None, dict[str, dict[str, Any]]] = {}
         for key, (a1, a2) in actions.items():
+            surface, state = self.parts(key)
+            src = f"{source}, {surface}" if surface else source
+            plans = by.setdefault(surface, {})
             steps = (self.grid.params(a1), self.grid.params(a2))
             m = self.learners[key]
-            plans[key] = plan_entry(steps, first_foot(self._state_of(key)), source,
-                                    levels=[list(a1), list(a2)], trained_pushes=m.pushes,
-                                    trained_wins=m.wins)
-            if self.cfg.mirror and key.startswith("right-"):
-                left = key.replace("right-", "left-")
+            plans[state] = plan_entry(steps, first_foot(self._state_of(key)), src,
+                                      levels=[list(a1), list(a2)], trained_pushes=m.pushes,
+                                      trained_wins=m.wins)
+            if self.cfg.mirror and state.startswith("right-"):
+                left = state.replace("right-", "left-")
                 plans[left] = plan_entry(tuple(mirror_params(p) for p in steps),
-                                         mirror_foot(plans[key]["first_foot"]),
-                                         f"{source}, mirrored from {key}")
-        return plans
+                                         mirror_foot(plans[state]["first_foot"]),
+                                         f"{src}, mirrored from {state}")
+        if None in by:
+            return by[None], {}
+        surfaces = {g: by[g] for g in self.cfg.surfaces}
+        return surfaces[self.cfg.surfaces[0]], surfaces
 
     # ---------------------------------------------------------------- the loop
     def run(self, executor: Any, on_round: Callable[[Trainer, int, int], None] | None = None,
@@ -549,8 +575,9 @@ class Trainer:
         info = self.training_info() | {"grid": {"levels": self.grid.k,
                                                 "lo": self.grid.lo.tolist(),
                                                 "hi": self.grid.hi.tolist()}}
-        return write_policy(path, "rl", self.robot.name,
-                            self.policy_plans(self.rl_plans(), "q-learning"), info, tables)
+        plans, surfaces = self.policy_plans(self.rl_plans(), "q-learning")
+        return write_policy(path, "rl", self.robot.name, plans, info, tables,
+                            surfaces=surfaces)
 
     def write_drl_policy(self, path: Path) -> Path:
         chosen = {k: (tuple(v[0]), tuple(v[1])) for k, v in self.state["verify"]["chosen"].items()}
@@ -558,8 +585,9 @@ class Trainer:
                                                         if k != "per_model"},
                                        "verify": self.state["verify"].get("candidates", {})}
         net = {k: e for k, e in self.state["net"].items()}
-        return write_policy(path, "drl", self.robot.name,
-                            self.policy_plans(chosen, "drl"), info, net=net)
+        plans, surfaces = self.policy_plans(chosen, "drl")
+        return write_policy(path, "drl", self.robot.name, plans, info, net=net,
+                            surfaces=surfaces)
 
     def finish(self) -> dict[str, Any]:
         files = {"checkpoint": str(self.checkpoint_path)}
@@ -621,6 +649,8 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
         raise ParameterError(f"--budget {cfg.budget} must be >= 1")
     if cfg.iterations is not None and cfg.iterations < 2:
         raise ParameterError(f"--iterations {cfg.iterations} must be >= 2")
+    if not cfg.surfaces or len(set(cfg.surfaces)) != len(cfg.surfaces):
+        raise ParameterError(f"--surface {','.join(cfg.surfaces)!r}: name each surface once")
     if cfg.batch < 1:
         raise ParameterError(f"--batch {cfg.batch} must be >= 1")
     if not 0 <= cfg.verify_share < 1:

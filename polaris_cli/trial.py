@@ -255,6 +255,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     robot = load_robot(spec.robot)
     options = dict(spec.options)
     strategy = make_strategy(spec.strategy, spec.policy)
+    strategy.set_surface(load_surface(spec.surface).name)
     strategy.reset(robot, spec.seed)
     # explicit file, else what calibrate-imu wrote (for this surface first), else the
     # robot's shipped one(s)

@@ -19,7 +19,7 @@ from polaris_cli.training import Trainer, TrainingInterrupted, presets
 
 def _cfg(strategy: str = "rl", budget: int = 60, **kw):
     c = replace(presets()["fast"], strategy=strategy, backend="fake", budget=budget, seed=5,
-                surfaces=("concrete",), batch=2, **kw)
+                **{"surfaces": ("concrete",), "batch": 2, **kw})
     if strategy == "drl":
         c = replace(c, net={**c.net, "epochs": 20}, drl_iterations=300)
     return c
@@ -47,6 +47,38 @@ def test_resume_equals_uninterrupted(tmp_path: Path, strategy: str) -> None:
     assert _policy(tmp_path / "a" / f"{strategy}.json") == \
         _policy(tmp_path / "b" / f"{strategy}.json")
     assert _policy(tmp_path / "a" / "rl.json") == _policy(tmp_path / "b" / "rl.json")
+
+
+def test_per_surface_resume_equals_uninterrupted(tmp_path: Path) -> None:
+    cfg = _cfg("rl", budget=96, surfaces=("concrete", "turf"))
+    a = Trainer(cfg, tmp_path / "a")
+    a.run(make_executor(1))
+    b = Trainer(cfg, tmp_path / "b")
+    with pytest.raises(TrainingInterrupted):
+        b.run(make_executor(1), stop_after_rounds=1)
+    Trainer.resume(cfg, tmp_path / "b").run(make_executor(1))
+    assert _policy(tmp_path / "a" / "rl.json") == _policy(tmp_path / "b" / "rl.json")
+
+
+def test_per_surface_models_train_on_their_own_ground(tmp_path: Path) -> None:
+    cfg = _cfg("rl", budget=96, surfaces=("concrete", "turf"))
+    t = Trainer(cfg, tmp_path)
+    assert len(t.keys) == 24 and t.keys[0] == "concrete/front-light"
+    for key in ("concrete/back-strong", "turf/back-strong", "turf/left-light"):
+        for it in range(6):  # the surface draw would pick either; the model's wins
+            spec = t._item(key, 0, it, t.grid.nominal, t.grid.nominal)[0]
+            assert spec.surface == key.split("/")[0]
+            assert spec.direction == key.split("/")[1].split("-")[0]
+    t.run(make_executor(1))
+    pol = load_policy(tmp_path / "rl.json", "rl")
+    assert set(pol.by_surface) == {"concrete", "turf"}
+    assert all(len(v) == 12 for v in pol.by_surface.values())
+    assert pol.plans_for("carpet") is pol.plans  # another ground: the general table
+    assert pol.plans_for("turf") is pol.by_surface["turf"]
+    doc = json.loads((tmp_path / "rl.json").read_text())
+    assert doc["plans"] == doc["surfaces"]["concrete"]  # general = the first surface's
+    one = Trainer(replace(cfg, per_surface=False), tmp_path / "one")
+    assert len(one.keys) == 12 and "/" not in one.keys[0]
 
 
 def test_workers_change_speed_not_results(tmp_path: Path) -> None:
@@ -96,6 +128,54 @@ def test_push_and_eval_use_the_last_trained_policy(trained: Path) -> None:
              home=trained)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["plan"], "the learned plan was applied"
+
+
+def test_the_declared_surface_picks_its_table(tmp_path: Path) -> None:
+    from polaris_cli.robot import load_robot
+    from polaris_cli.types import Direction, PushEvent, State, Strength
+    from polaris_plugins.stepout_rl.learned import LearnedStep
+
+    path = _two_surface_policy(tmp_path)
+    doc = json.loads(path.read_text())
+    robot = load_robot("polaris")
+    ev = PushEvent(0.7, State("push", Direction.FRONT, Strength.LIGHT), 1.0, 0.0)
+    firsts = {}
+    for surface in ("concrete", "turf", "carpet"):
+        s = LearnedStep(str(path))
+        s.set_surface(surface)
+        s.reset(robot)
+        firsts[surface] = s.react(ev, None).steps[0].step_x  # type: ignore[arg-type]
+        assert s.info()["table"] == (surface if surface != "carpet" else "general")
+    want = {g: doc["surfaces"][g]["front-light"]["steps"][0][0] for g in ("concrete", "turf")}
+    assert firsts["concrete"] == pytest.approx(want["concrete"])
+    assert firsts["turf"] == pytest.approx(want["turf"]) != firsts["concrete"]
+    assert firsts["carpet"] == pytest.approx(doc["plans"]["front-light"]["steps"][0][0])
+
+
+def _two_surface_policy(tmp_path: Path) -> Path:
+    """A policy whose turf table differs from its concrete (= general) one."""
+    from polaris_cli.qlearning import PUSH_STATES, plan_entry, write_policy
+    from polaris_cli.robot import load_robot
+
+    robot = load_robot("polaris")
+    nominal = robot.walk
+    turf = replace(nominal, step_x=nominal.step_x + 0.02)
+    plans = {s: plan_entry((nominal, nominal), "right", "test") for s in PUSH_STATES}
+    other = {s: plan_entry((turf, nominal), "right", "test") for s in PUSH_STATES}
+    return write_policy(tmp_path / "two.json", "rl", robot.name, plans, {},
+                        surfaces={"concrete": plans, "turf": other})
+
+
+def test_a_damaged_surface_table_exits_2_naming_it(tmp_path: Path) -> None:
+    path = _two_surface_policy(tmp_path)
+    doc = json.loads(path.read_text())
+    doc["surfaces"]["turf"]["back-medium"]["first_foot"] = "both"
+    path.write_text(json.dumps(doc))
+    r = _cli("push", "--strategy", "rl", "--backend", "fake", "--policy", str(path),
+             home=tmp_path)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "surfaces.turf.back-medium.first_foot" in lines[0]
 
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "wrong_key"])

@@ -4,8 +4,10 @@ The policy (``polaris train --strategy rl``; format in polaris_cli/qlearning.py 
 README.md beside this file) holds a two-step plan for each of the 12 push states.
 ``react`` answers any push event with its state's plan, whenever it arrives (an early
 or false detection gets the plan of the state the detector reported, never an
-error); stable and fall events get no plan.  Steps are clipped into the robot's
-ranges at ``reset``.
+error); stable and fall events get no plan.  A policy trained per surface holds a
+table per surface; the declared surface's (``set_surface``) is played, any other
+surface gets the general table.  Steps are clipped into the robot's ranges at
+``reset``.
 """
 
 from __future__ import annotations
@@ -33,16 +35,22 @@ class LearnedStep(Strategy):
         self.policy = load_policy(policy, self.name)
         self.plans: dict[str, StepPlan] = dict(self.policy.plans)
         self.robot: RobotSpec | None = None
+        self.surface: str | None = None
+        self._clipped_for: tuple[int, str | None] | None = None
+
+    def set_surface(self, surface: str) -> None:
+        self.surface = surface
 
     def reset(self, robot: RobotSpec, seed: int = 0) -> None:
         if self.policy.robot and self.policy.robot != robot.name:
             raise PolicyError(self.policy.path, "robot",
                               f"trained for robot {self.policy.robot!r}, not {robot.name!r}",
                               f"run `polaris train --strategy {self.name} --robot {robot.name}`")
-        if self.robot is not robot:
+        if self._clipped_for != (id(robot), self.surface):
             self.plans = {k: StepPlan(tuple(robot.clip_params(p) for p in v.steps),
                                       v.first_foot, v.note)
-                          for k, v in self.policy.plans.items()}
+                          for k, v in self.policy.plans_for(self.surface).items()}
+            self._clipped_for = (id(robot), self.surface)
         self.robot = robot
 
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
@@ -51,4 +59,5 @@ class LearnedStep(Strategy):
         return self.plans.get(event.state.name)
 
     def info(self) -> dict[str, Any]:
-        return {"policy": self.policy.path}
+        return {"policy": self.policy.path,
+                "table": self.surface if self.surface in self.policy.by_surface else "general"}

@@ -73,8 +73,8 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
         def on_round(tr: Trainer, n: int, k: int) -> None:
             el = time.perf_counter() - t0
             done = tr.state["pushes"] - p0
-            cond = " ".join(f"{key.split('-')[0][:1]}{key.split('-')[1][:1]}:"
-                            f"{m.wins}/{m.pushes}" for key, m in tr.learners.items())
+            cond = " ".join(f"{_short(key)}:{m.wins}/{m.pushes}"
+                            for key, m in tr.learners.items())
             bar.update(task, completed=tr.state["pushes"],
                        rate=f"{done / max(el, 1e-9):.1f} pushes/s | {cond}")
 
@@ -105,6 +105,13 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
     return result
 
 
+def _short(key: str) -> str:
+    """'turf/front-light' -> 'tfl', 'front-light' -> 'fl' (the progress line)."""
+    surface, _, state = key.rpartition("/")
+    d, st = state.split("-")
+    return f"{surface[:1]}{d[:1]}{st[:1]}"
+
+
 def register(app: typer.Typer) -> None:
     @app.command("train")
     def train_cmd(
@@ -118,8 +125,9 @@ def register(app: typer.Typer) -> None:
         iterations: int | None = typer.Option(None, "--iterations",
                                               help="Iterations per model, both steps "
                                                    "(default: budget / models; thesis 10,000)."),
-        budget: int = typer.Option(1800, "--budget", help="Simulated pushes in all "
-                                                          "(~15-20 min on 2 cores, pybullet)."),
+        budget: int | None = typer.Option(None, "--budget",
+                                          help="Simulated pushes in all (preset fast: 3600, "
+                                               "~15-20 min on 2 cores, pybullet)."),
         seed: int = typer.Option(0, "--seed", help="Training seed."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes (speed only, not results)."),
@@ -130,6 +138,9 @@ def register(app: typer.Typer) -> None:
         batch: int | None = typer.Option(None, "--batch", help="Proposals per model per round."),
         mirror: bool | None = typer.Option(None, "--mirror/--no-mirror",
                                            help="Learn right pushes, mirror for left."),
+        per_surface: bool | None = typer.Option(None, "--per-surface/--one-model",
+                                                help="A model per surface and push state "
+                                                     "(fast) or one per push state (thesis)."),
         window: float | None = typer.Option(None, "--window", help="s judged after a push."),
         step1_share: float | None = typer.Option(None, "--step1-share",
                                                  help="Share of iterations for step 1."),
@@ -176,7 +187,8 @@ def register(app: typer.Typer) -> None:
         surfaces = tuple(s.strip() for s in surface.split(",") if s.strip())
         overrides = {"robot": robot, "backend": backend, "iterations": iterations,
                      "budget": budget, "seed": seed, "surfaces": surfaces, "batch": batch,
-                     "mirror": mirror, "window": window, "step1_share": step1_share,
+                     "mirror": mirror, "per_surface": per_surface, "window": window,
+                     "step1_share": step1_share,
                      "levels": levels, "n_explore": explore, "alpha": alpha, "gamma": gamma,
                      "reward": reward, "epsilon": epsilon, "replay": replay,
                      "start_box": start_box, "early_stop": early_stop,
