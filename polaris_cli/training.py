@@ -362,8 +362,11 @@ class Trainer:
                                          f"{src}, mirrored from {state}")
         if None in by:
             return by[None], {}
-        surfaces = {g: by[g] for g in self.cfg.surfaces}
-        return surfaces[self.cfg.surfaces[0]], surfaces
+        from polaris_cli.surfaces import load_surface
+
+        # named as the trial names the declared ground (a surface file's own name)
+        surfaces = {load_surface(g).name: by[g] for g in self.cfg.surfaces}
+        return by[self.cfg.surfaces[0]], surfaces
 
     # ---------------------------------------------------------------- the loop
     def run(self, executor: Any, on_round: Callable[[Trainer, int, int], None] | None = None,

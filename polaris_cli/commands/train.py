@@ -3,7 +3,9 @@
 Writes ``<out>/<strategy>.json`` (the policy), ``<out>/<strategy>.ckpt.json`` (the
 checkpoint, after every round) and ``<out>/<strategy>.curve.png``; ``--strategy drl``
 also writes the RL stage's policy as ``<out>/rl.json``.  The default ``--out`` is the
-robot's policy folder, where ``polaris push`` and ``polaris eval`` look first.
+robot's policy folder, where ``polaris push`` and ``polaris eval`` look first.  With
+``--per-surface`` (preset fast) the policy holds a table per surface, and a trial plays
+the table of the surface it declares.
 """
 
 from __future__ import annotations
