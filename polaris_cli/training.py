@@ -602,11 +602,13 @@ class Trainer:
             files["curve"] = str(self.learning_curve(self.curve_path))
         except Exception as exc:  # noqa: BLE001 - a figure must not lose a trained policy
             files["curve_error"] = str(exc)
+        info = self.training_info()
         return {"strategy": self.cfg.strategy, "files": files,
+                "provenance": {k: v for k, v in info.items() if k != "per_model"},
                 "pushes": self.state["pushes"], "wall_s": round(self.wall_s, 1),
                 "pushes_per_s": round(self.state["pushes"] / self.wall_s, 2)
                 if self.wall_s > 0 else None,
-                "curve": self.curve_points(), "per_model": self.training_info()["per_model"],
+                "curve": self.curve_points(), "per_model": info["per_model"],
                 "net": self.net_summary() if self.cfg.strategy == "drl" else None,
                 "verify": self.state["verify"].get("candidates")
                 if self.cfg.strategy == "drl" else None}

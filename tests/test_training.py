@@ -69,7 +69,9 @@ def test_per_surface_models_train_on_their_own_ground(tmp_path: Path) -> None:
             spec = t._item(key, 0, it, t.grid.nominal, t.grid.nominal)[0]
             assert spec.surface == key.split("/")[0]
             assert spec.direction == key.split("/")[1].split("-")[0]
-    t.run(make_executor(1))
+    res = t.run(make_executor(1))
+    assert res["provenance"]["config"]["surfaces"] == ["concrete", "turf"]
+    assert res["provenance"]["config"]["per_surface"] and res["provenance"]["polaris"]
     pol = load_policy(tmp_path / "rl.json", "rl")
     assert set(pol.by_surface) == {"concrete", "turf"}
     assert all(len(v) == 12 for v in pol.by_surface.values())
