@@ -45,3 +45,34 @@ def test_reactive_strategy_records_detection_and_plan() -> None:
     r = run_trial(_spec(strategy="cmp", direction="back", distance_m=0.4))
     assert r.detected is not None and r.acted == bool(r.plan)
     assert any("push" in e for _, e in r.timeline)
+
+
+def test_the_strategy_is_told_the_declared_surface_before_reset() -> None:
+    from polaris_cli import plugins
+    from polaris_cli.strategy import Strategy
+
+    calls: list[tuple[str, str]] = []
+
+    class Ground(Strategy):
+        name = "ground_test"
+
+        def set_surface(self, surface: str) -> None:
+            calls.append(("surface", surface))
+
+        def reset(self, robot, seed=0) -> None:  # noqa: ANN001
+            calls.append(("reset", robot.name))
+
+        def react(self, event, obs):  # noqa: ANN001, ANN201
+            return None
+
+    class Plugin:
+        @plugins.hookimpl
+        def polaris_register(self, registry: plugins.Registry) -> None:
+            registry.add_strategy(Ground)
+
+    plugins.register_plugin(Plugin(), "ground_test_plugin")
+    try:
+        run_trial(_spec(strategy="ground_test", surface="turf"))
+    finally:
+        plugins.unregister_plugin("ground_test_plugin")
+    assert calls == [("surface", "turf"), ("reset", "polaris")]
