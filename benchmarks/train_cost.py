@@ -186,8 +186,9 @@ def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
             "train_pushes": trainer.state["pushes"],
             "train_wall_s": round(time.time() - state["t0"] - state["eval_wall"], 1),
             "eval_wall_s": round(state["eval_wall"], 1),
-            "stopped_by": "target" if reached else
-                          ("time limit" if state["stop"] else "max pushes")}
+            "stopped_by": "target" if reached else "time limit" if state["stop"] else
+                          "max pushes" if trainer.state["pushes"] >= cfg.budget else
+                          "training done"}
 
 
 def main() -> None:
