@@ -201,6 +201,15 @@ def test_bad_policy_exits_2_with_one_line(trained: Path, tmp_path: Path, damage:
         assert "plans.front-strong" in lines[0]
 
 
+def test_a_surface_named_twice_exits_2_and_writes_nothing(tmp_path: Path) -> None:
+    r = _cli("train", "--strategy", "rl", "--backend", "fake", "--budget", "4",
+             "--surface", "concrete,concrete", "--out", str(tmp_path / "out"), home=tmp_path)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "name each surface once" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
 def test_no_policy_says_how_to_get_one(tmp_path: Path) -> None:
     r = _cli("push", "--strategy", "drl", "--backend", "fake", home=tmp_path)
     assert r.returncode == 2

@@ -129,7 +129,7 @@ def register(app: typer.Typer) -> None:
                                                    "(default: budget / models; thesis 10,000)."),
         budget: int | None = typer.Option(None, "--budget",
                                           help="Simulated pushes in all (preset fast: 3600, "
-                                               "~15-20 min on 2 cores, pybullet)."),
+                                               "~11 min on 2 cores, pybullet)."),
         seed: int = typer.Option(0, "--seed", help="Training seed."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes (speed only, not results)."),
