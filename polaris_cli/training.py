@@ -344,6 +344,7 @@ class Trainer:
         the general plans and, for per-surface models, each surface's.  The general
         plans of per-surface training are the first surface's (``--surface`` order)."""
         from polaris_cli.stepout import first_foot
+        from polaris_cli.surfaces import load_surface
 
         by: dict[str | None, dict[str, dict[str, Any]]] = {}
         for key, (a1, a2) in actions.items():
@@ -362,8 +363,6 @@ class Trainer:
                                          f"{src}, mirrored from {state}")
         if None in by:
             return by[None], {}
-        from polaris_cli.surfaces import load_surface
-
         # named as the trial names the declared ground (a surface file's own name)
         surfaces = {load_surface(g).name: by[g] for g in self.cfg.surfaces}
         return by[self.cfg.surfaces[0]], surfaces

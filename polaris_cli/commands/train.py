@@ -109,9 +109,11 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
 
 def _short(key: str) -> str:
     """'turf/front-light' -> 'tfl', 'front-light' -> 'fl' (the progress line)."""
-    surface, _, state = key.rpartition("/")
+    from polaris_cli.training import Trainer
+
+    surface, state = Trainer.parts(key)
     d, st = state.split("-")
-    return f"{surface[:1]}{d[:1]}{st[:1]}"
+    return f"{(surface or '')[:1]}{d[:1]}{st[:1]}"
 
 
 def register(app: typer.Typer) -> None:
