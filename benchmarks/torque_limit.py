@@ -1,15 +1,18 @@
 """Why strong pushes are not recovered: the same plans with stronger servos.
 
     python benchmarks/torque_limit.py [--scales 1,1.5,3] [--phases 8] [--surface concrete]
-        [--states front-strong,back-strong,left-strong,right-strong] [--workers 2]
+        [--states front-strong,back-strong,left-strong,right-strong] [--policy FILE]
+        [--workers 2]
 
 A diagnostic, not a result about Polaris: every servo's torque envelope (stall torque
 and the speed it falls off with) is multiplied by each ``--scale`` (the randomised
 world's ``torque_scale``), and strong pushes (50 cm release) are repeated at
 ``--phases`` evenly spaced gait phases with two reactions: the CMP table's plan for the
-true state, handed to the gait 0.05 s after the push as in training, and open loop
-(no reaction).  If success rises with torque while the plan stays the same, the
-servos' torque, not the choice of step, is what stops the recovery.
+true state (or, with ``--policy``, a trained rl/drl policy's plan for the surface),
+handed to the gait 0.05 s after the push as in training, and open loop (no reaction).
+Phase 0 is the thesis protocol's push instant.  If success rises with torque while
+the plan stays the same, the servos' torque, not the choice of step, is what stops the
+recovery.
 """
 
 from __future__ import annotations
@@ -47,8 +50,16 @@ def main() -> None:
     ap.add_argument("--states", default="front-strong,back-strong,left-strong,right-strong")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--policy", default=None, help="an rl/drl policy JSON instead of cmp")
     args = ap.parse_args()
     robot, table = load_robot("polaris"), load_table()
+    learned = None
+    if args.policy:
+        from polaris_cli.qlearning import load_policy
+        from polaris_cli.surfaces import load_surface
+
+        learned = load_policy(args.policy).plans_for(load_surface(args.surface).name)
+    label = "policy" if learned else "cmp plan"
     scales = [float(s) for s in args.scales.split(",")]
     states = [State.parse(s.strip()) for s in args.states.split(",") if s.strip()]
     n_servo = len(robot.joints)
@@ -56,22 +67,23 @@ def main() -> None:
     for sc in scales:
         opts = (("torque_scale", (sc,) * n_servo),)
         for st in states:
-            plan = cmp_plan(robot, table[st.name], st)
+            plan = learned[st.name] if learned else cmp_plan(robot, table[st.name], st)
             for k in range(args.phases):
                 spec = TrialSpec("random", surface=args.surface,
                                  direction=st.direction.label, distance_m=st.strength.value,
                                  seed=args.seed + k, push_phase=k / args.phases, options=opts)
                 items += [(spec, plan), (replace(spec, strategy="open_loop"), None)]
-                keys += [(sc, st.name, "cmp plan"), (sc, st.name, "open loop")]
+                keys += [(sc, st.name, label), (sc, st.name, "open loop")]
     wins: dict[tuple[float, str, str], int] = {}
     for i, ok in make_executor(args.workers).imap(_one, items):
         wins[keys[i]] = wins.get(keys[i], 0) + int(ok)
     print(f"strong pushes, {args.phases} phases each, pybullet, {args.surface}, polaris, "
-          f"seed {args.seed}, polaris {__version__}")
+          f"seed {args.seed}, polaris {__version__}"
+          + (f", plans of {args.policy}" if learned else ""))
     print(f"{'torque x':>9} {'reaction':>10} " + " ".join(f"{s.name:>13}" for s in states)
           + "   all, Wilson 95%")
     for sc in scales:
-        for reaction in ("cmp plan", "open loop"):
+        for reaction in (label, "open loop"):
             row = [wins.get((sc, s.name, reaction), 0) for s in states]
             r = Rate(sum(row), args.phases * len(states))
             lo, hi = r.ci
