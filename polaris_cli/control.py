@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -159,6 +160,13 @@ class ControlLoop:
     on_tick: Callable[[Observation], None] | None = None  # video, logs (after step)
     timing: Timing = field(default_factory=Timing)
     obs: Observation | None = None
+    #: estimation.StateEstimator: updated every tick from the observation without truth;
+    #: hooks see its estimate as ``obs.estimate`` and the gait reads it (``gait.sense``)
+    estimator: Any = None
+    #: s: sensor latency; IMU samples reach the estimator and the hooks this late
+    imu_latency: float = 0.0
+    _imu_queue: deque[ImuSample] = field(default_factory=deque)
+    _imu_last: ImuSample | None = None
 
     def tick(self) -> Observation:
         """One control tick; returns the observation it started from."""
@@ -167,12 +175,19 @@ class ControlLoop:
         t0 = clock()
         obs = be.read()
         t1 = clock()
+        burst_fn = getattr(be, "imu_burst", None)
+        burst = (burst_fn() if burst_fn is not None else (obs.imu,)) or (obs.imu,)
+        if self.imu_latency > 0:
+            burst, imu = self._delayed(obs, burst)
+            obs = replace(obs, imu=imu)
+        est = None
+        if self.estimator is not None:
+            est = self.estimator.update(obs.without_truth(), burst, self.gait.stance_foot)
+            self.gait.sense(est)
         if self.hooks:
-            seen = obs.without_truth()
-            burst_fn = getattr(be, "imu_burst", None)
-            burst = burst_fn() if burst_fn is not None else (obs.imu,)
+            seen = replace(obs.without_truth(), estimate=est)
             for hook in self.hooks:
-                plan = hook(seen, burst or (obs.imu,))
+                plan = hook(seen, burst)
                 if plan is not None:
                     self.gait.set_plan(plan)
         q = self.robot.clamp(self.gait.tick(be.dt))
@@ -189,6 +204,21 @@ class ControlLoop:
             self.on_tick(obs)
         self.obs = obs
         return obs
+
+    def _delayed(self, obs: Observation, burst: tuple[ImuSample, ...]
+                 ) -> tuple[tuple[ImuSample, ...], ImuSample]:
+        """The samples that have reached the controller by ``obs.t`` with ``imu_latency``,
+        and the newest of them (the first reading until one has)."""
+        q = self._imu_queue
+        q.extend(burst)
+        ready = []
+        while q and q[0].t <= obs.t - self.imu_latency + 1e-9:
+            ready.append(q.popleft())
+        if self._imu_last is None:
+            self._imu_last = burst[0]
+        if ready:
+            self._imu_last = ready[-1]
+        return tuple(ready) or (self._imu_last,), self._imu_last
 
     def run(self, seconds: float, stop_on_fall: bool = False,
             fallen: Callable[[], bool] | None = None) -> int:

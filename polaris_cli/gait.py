@@ -82,7 +82,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from polaris_cli.errors import KinematicsError, ParameterError
+from polaris_cli.errors import KinematicsError, ParameterError, UnknownNameError
 from polaris_cli.lipm import G, lipm_coefficients, omega
 from polaris_cli.robot import RobotSpec
 from polaris_cli.types import StepPlan, WalkParams
@@ -92,6 +92,10 @@ _SIGN = {"left": 1.0, "right": -1.0}
 #: the servo P gain the sag feed-forward assumes (the pybullet backend's default)
 P_GAIN_FOR_SAG = 850.0
 FOOT_CLEARANCE = 0.0  # m, least gap between the two soles' inner edges
+#: the walking engine's modes: the thesis's open loop, and feedback stepping (default)
+GAIT_MODES = ("feedback", "thesis")
+#: feedback mode: the least swing time left to a foot that is re-targeted in the air (s)
+MIN_SWING_LEFT = 0.04
 
 
 def _other(side: str) -> str:
@@ -119,6 +123,12 @@ class _Step:
     v_ds0: np.ndarray | None = None  # CoM reference velocity entering double support
     v_ss0: np.ndarray | None = None  # ... at the start of single support (LIPM)
     v_ss1: np.ndarray | None = None  # ... at the end of single support (LIPM)
+    centre0: np.ndarray | None = None  # walk centre before this step (to re-plan it)
+    ss_t0: float = 0.0  # when the single-support CoM segment starts (moves on a re-target)
+    # feedback mode: swing phase in [0, 1] and the commanded swing sole relative to the
+    # stance sole (horizontal), both advanced tick by tick so a new target blends in
+    s: float = 0.0
+    cur: np.ndarray | None = None
 
 
 class SingleStepEngine:
@@ -128,7 +138,7 @@ class SingleStepEngine:
                  double_support: float = 0.2, first_foot: str = "left",
                  kinematics: object | None = None,
                  sag_compensation: float | None = P_GAIN_FOR_SAG,
-                 start_prep: float = 0.0) -> None:
+                 start_prep: float = 0.0, mode: str = "feedback") -> None:
         from polaris_cli.kinematics import Kinematics
 
         if spec.ik is None:
@@ -139,6 +149,10 @@ class SingleStepEngine:
                                  "[0, 0.9)")
         if first_foot not in SIDES:
             raise ParameterError(f"first_foot = '{first_foot}'; use 'left' or 'right'")
+        if mode not in GAIT_MODES:
+            raise UnknownNameError("gait mode", mode, list(GAIT_MODES))
+        #: "feedback" (closed-loop swing, plans act at once) or "thesis" (open loop)
+        self.mode = mode
         self.spec = spec
         self.kin = kinematics or Kinematics(spec)
         self.double_support = float(double_support)
@@ -179,6 +193,13 @@ class SingleStepEngine:
         self.step: _Step | None = None
         self.queue.clear()
         self.q = self.spec.home_q.copy()
+        self.est = None  # the latest estimation.Estimate (feedback mode reads it)
+        self._ref_vel = np.zeros(2)  # CoM reference velocity, last tick
+        #: when the last plan took effect (engine time) and how: "now" (double support,
+        #: its step begun at once), "swing" (took over the foot in the air), "boundary"
+        self.plan_started_at: float | None = None
+        self.plan_start_kind = ""
+        self._plan_waiting = False
         # torso origin in the odometry frame (updated every tick by _solve)
         self.torso = -np.array([p.x_offset, 0.0]) - self._com_xy(self.q, p.hip_pitch)
 
@@ -205,16 +226,78 @@ class SingleStepEngine:
         self.queue.extend(steps)
         # _end_step would hand the next step to the other foot: the plan's foot wins
         self._plan_foot = plan.first_foot
+        self._plan_waiting = True
+        st = self.step
+        if self.mode != "feedback" or st is None or not steps:
+            return
+        if self.t - st.t0 < st.t_ds - 1e-9:
+            # double support: both feet are down, so the plan's first foot steps now
+            self.centre = st.centre0.copy()
+            self.com_vel = self._ref_vel.copy()
+            self.step = None
+            self._begin_step()
+            self._mark_plan("now")
+        elif st.swing == plan.first_foot:
+            # the plan's foot is in the air: it takes the plan's first step from here
+            self._retarget(self.queue.popleft())
+            self._plan_foot = None
+            self._mark_plan("swing")
+
+    def _mark_plan(self, kind: str) -> None:
+        self.plan_started_at, self.plan_start_kind = self.t, kind
+        self._plan_waiting = False
+
+    def sense(self, estimate: object) -> None:
+        """The tick's state estimate (estimation.Estimate): feedback mode places the swing
+        foot relative to the measured stance sole in the level frame with it."""
+        self.est = estimate
+
+    @property
+    def stance_foot(self) -> str:
+        """The support foot of the step in progress (or of the next one)."""
+        if self.step is not None:
+            return _other(self.step.swing)
+        return _other(self._plan_foot or self.next_swing)
+
+    def _retarget(self, p: WalkParams) -> None:
+        """Feedback mode: the step in progress, in single support, lands per ``p`` instead.
+
+        The foothold moves at once (the swing blends toward it over the time left); the
+        swing ends ``p.step_pace`` of single support after it began, but never sooner
+        than :data:`MIN_SWING_LEFT` from now; the CoM reference's single-support segment
+        is re-planned from where it is now to the new feet midpoint.
+        """
+        st = self.step
+        assert st is not None and st.centre0 is not None
+        s = _SIGN[st.swing]
+        centre = st.centre0 + np.array([p.step_x, p.step_y])
+        B = centre + np.array([0.0, s * p.y_offset])
+        min_gap = self.spec.foot.width + FOOT_CLEARANCE
+        if s * (B[1] - st.stance[1]) < min_gap:
+            B[1] = st.stance[1] + s * min_gap
+            centre[1] = B[1] - s * p.y_offset
+            self.clamped_steps += 1
+        self.centre = centre
+        t_ss = (1.0 - self.double_support) * p.step_pace
+        end = max(st.t0 + st.t_ds + t_ss, self.t + MIN_SWING_LEFT)
+        st.params, st.land, st.dur = p, B, end - st.t0
+        st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t
+        M1 = 0.5 * (st.stance + B)
+        rho = self._rho(st.w, st.t_ds, end - self.t)
+        st.com_ss1 = st.stance + rho * (M1 - st.stance)
+        _, st.v_ss1 = _lipm_between_vel(st.com_ss0 - st.stance, st.com_ss1 - st.stance, st.w,
+                                        end - self.t)
 
     @classmethod
     def for_backend(cls, spec: RobotSpec, backend: object,
-                    default: WalkParams | None = None) -> SingleStepEngine:
+                    default: WalkParams | None = None,
+                    mode: str = "feedback") -> SingleStepEngine:
         """The engine for ``backend``: sag feed-forward at the backend's servo P gain
         where its servos sag (``servo_sag``, true for pybullet and hardware), none where
         they do not (the fake backend)."""
         sag = (getattr(backend, "p_gain", P_GAIN_FOR_SAG)
                if getattr(backend, "servo_sag", True) else None)
-        return cls(spec, default=default, sag_compensation=sag)
+        return cls(spec, default=default, sag_compensation=sag, mode=mode)
 
     def set_default(self, params: WalkParams) -> None:
         """The parameters used whenever the queue is empty."""
@@ -231,6 +314,7 @@ class SingleStepEngine:
         return p.z_offset + self.spec.ik.ankle_height + float(self._com_torso[2])
 
     def _begin_step(self) -> None:
+        planned = bool(self.queue)
         p = self.queue.popleft() if self.queue else self.default
         swing = self._plan_foot or self.next_swing
         self._plan_foot = None
@@ -249,18 +333,26 @@ class SingleStepEngine:
         t_ds = self.double_support * pace
         t_ss = pace - t_ds
         w = omega(self._z0(p), G)
-        rho_y = 2.0 / (2.0 + w * t_ds * math.tanh(w * t_ss / 2.0))
-        rho_x = 2.0 / (2.0 + w * t_ds / math.tanh(w * t_ss / 2.0))
-        rho = np.array([rho_x, rho_y])
+        rho = self._rho(w, t_ds, t_ss)
         M0, M1 = 0.5 * (S + A), 0.5 * (S + B)
         ss0, ss1 = S + rho * (M0 - S), S + rho * (M1 - S)
         v_ss0, v_ss1 = _lipm_between_vel(ss0 - S, ss1 - S, w, t_ss)
         prep = self.start_prep * pace if self._from_rest else 0.0
         self.step = _Step(p, swing, self.t, pace, t_ds + prep, S, A, B, self.com_ref.copy(),
                           ss0, ss1, w, self.posture, pace + prep, self.com_vel.copy(),
-                          v_ss0, v_ss1)
+                          v_ss0, v_ss1, centre0=self.centre.copy(),
+                          ss_t0=self.t + t_ds + prep)
         self._from_rest = False
         self.centre = centre
+        if self._plan_waiting and planned:
+            self._mark_plan("boundary")
+
+    def _rho(self, w: float, t_ds: float, t_ss: float) -> np.ndarray:
+        """Steady-state LIPM key-frame ratios (x, y) for this double/single support."""
+        t_ss = max(t_ss, 1e-3)
+        rho_y = 2.0 / (2.0 + w * t_ds * math.tanh(w * t_ss / 2.0))
+        rho_x = 2.0 / (2.0 + w * t_ds / math.tanh(w * t_ss / 2.0))
+        return np.array([rho_x, rho_y])
 
     def _end_step(self) -> None:
         st = self.step
@@ -290,6 +382,7 @@ class SingleStepEngine:
     def tick(self, dt: float) -> np.ndarray:
         """Advance ``dt`` seconds; joint targets (robot order) for the new time."""
         self.t += dt
+        ref0 = self.com_ref.copy()
         if self.step is None and self.walking:
             self._begin_step()
         st = self.step
@@ -313,13 +406,19 @@ class SingleStepEngine:
                 self.com_ref = _hermite(st.com_ds0, st.v_ds0, st.com_ss0, st.v_ss0, st.t_ds,
                                         tau)
             else:
-                t_ss = st.dur - st.t_ds
-                ts = tau - st.t_ds
+                if self.mode == "feedback":  # the segment moves when a step is re-targeted
+                    t_ss, ts = st.t0 + st.dur - st.ss_t0, self.t - st.ss_t0
+                else:
+                    t_ss, ts = st.dur - st.t_ds, tau - st.t_ds
                 self.com_ref = _lipm_between(st.com_ss0 - st.stance, st.com_ss1 - st.stance,
                                              st.w, t_ss, ts) + st.stance
-                sp = ts / t_ss
-                smooth = sp - math.sin(2.0 * math.pi * sp) / (2.0 * math.pi)
-                feet[st.swing] = st.start + (st.land - st.start) * smooth
+                if self.mode == "feedback":
+                    sp = self._swing_phase(st, dt)
+                    feet[st.swing] = st.stance + st.cur
+                else:
+                    sp = ts / t_ss
+                    smooth = sp - math.sin(2.0 * math.pi * sp) / (2.0 * math.pi)
+                    feet[st.swing] = st.start + (st.land - st.start) * smooth
                 feet_z[st.swing] = st.params.step_height * 0.5 * (1.0 - math.cos(2 * math.pi * sp))
         # each foot's share of the weight: by the CoM reference between the feet, all
         # of it on the stance foot in single support
@@ -330,12 +429,41 @@ class SingleStepEngine:
             wl = (self.com_ref[1] - yr) / (yl - yr) if abs(yl - yr) > 1e-6 else 0.5
             wl = min(1.0, max(0.0, wl))
             self.load = {"left": wl, "right": 1.0 - wl}
-        self.q = self._solve(feet, feet_z, post)
+        self._ref_vel = (self.com_ref - ref0) / dt if dt > 0 else self._ref_vel
+        swing = None
+        if (self.mode == "feedback" and self.est is not None and st is not None
+                and self.t - st.t0 >= st.t_ds):
+            swing = (st.swing, st.cur, feet_z[st.swing])
+        self.q = self._solve(feet, feet_z, post, swing)
         return self.q
 
+    def _swing_phase(self, st: _Step, dt: float) -> float:
+        """Feedback mode: advance the swing phase and the commanded swing sole one tick.
+
+        The phase runs to 1 exactly at the step's (possibly moved) end; the sole moves by
+        the same share of the smooth curve ``s − sin(2πs)/2π`` that is left toward the
+        current target, so an unchanged target gives the thesis's curve exactly and a new
+        one blends in without a jump."""
+        if st.cur is None:
+            st.cur, st.s = st.start - st.stance, 0.0
+        left = st.t0 + st.dur - (self.t - dt)  # swing time left as of the last tick
+        s0 = st.s
+        s1 = 1.0 if left <= dt + 1e-12 else s0 + (1.0 - s0) * dt / left
+        s1 = min(1.0, max(s0, s1))
+        f0, f1 = _smooth(s0), _smooth(s1)
+        target = st.land - st.stance
+        if f0 < 1.0:
+            st.cur = st.cur + (target - st.cur) * (f1 - f0) / (1.0 - f0)
+        st.s = s1
+        return s1
+
     def _solve(self, feet: dict[str, np.ndarray], feet_z: dict[str, float],
-               post: WalkParams) -> np.ndarray:
-        """Joint targets putting the whole-body CoM over ``com_ref`` with ``feet``."""
+               post: WalkParams, swing: tuple[str, np.ndarray, float] | None = None
+               ) -> np.ndarray:
+        """Joint targets putting the whole-body CoM over ``com_ref`` with ``feet``.
+
+        ``swing`` = (side, sole offset from the stance sole, height) re-solves that leg
+        closed loop from the estimate (:meth:`_swing_leg`)."""
         pitch = post.hip_pitch
         cp, sp = math.cos(pitch), math.sin(pitch)
         h = post.z_offset  # torso origin above the ankles when the feet are on the ground
@@ -357,11 +485,48 @@ class SingleStepEngine:
         self.torso = torso
         for i in self._ankle_pitch_idx:
             q[i] += -pitch - post.ankle_pitch
+        if swing is not None:
+            self._swing_leg(q, *swing)
         q = self.spec.clamp(q)  # tilt and ankle pitch can push an ankle past its limit
         self.q_ik = q.copy()  # the pose the gait wants the joints at
         if self.sag is not None:
             q = q + self.sag.offsets(q, pitch, self.load)
         return q
+
+
+    def _swing_leg(self, q: np.ndarray, side: str, rel: np.ndarray, height: float) -> None:
+        """Feedback mode: the swing leg's joints that put its sole at ``rel`` (x, y) from
+        the *measured* stance sole and ``height`` above it, in the level frame, with the
+        sole level (the estimate's attitude, not the commanded torso tilt)."""
+        from polaris_cli.kinematics import leg_ik
+
+        est = self.est
+        dims = self.spec.ik
+        R = est.R  # type: ignore[attr-defined]
+        stance = est.soles[_other(side)]  # type: ignore[attr-defined]
+        target = stance + np.array([rel[0], rel[1], height + dims.ankle_height])
+        ankle = R.T @ target
+        idx = self._leg_idx[side]
+        try:
+            sol = leg_ik(dims, side, ankle)
+        except KinematicsError:
+            sol = leg_ik(dims, side, _reachable(dims, side, tuple(ankle)))
+            self.ik_clamped += 1
+        # level the sole: R_foot(torso) = Rx(hr) Ry(dp) Rx(dr - hr) must equal Rᵀ
+        hr = sol[1]
+        c, sn = math.cos(hr), math.sin(hr)
+        rx_t = np.array([[1.0, 0.0, 0.0], [0.0, c, sn], [0.0, -sn, c]])  # Rx(-hr)
+        M = rx_t @ R.T
+        dp = math.atan2(-M[2, 0], M[0, 0])
+        dr = math.atan2(-M[1, 2], M[1, 1]) + hr
+        sol[4] += dp
+        sol[5] += dr
+        q[idx] = sol
+
+
+def _smooth(s: float) -> float:
+    """The swing's horizontal profile: zero velocity at lift-off and touch-down."""
+    return s - math.sin(2.0 * math.pi * s) / (2.0 * math.pi)
 
 
 class SagCompensation:

@@ -18,7 +18,6 @@ and ``acted`` are recorded, so either definition can be tabulated.
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -125,9 +124,7 @@ class _Reactor:
     detector: Any
     strategy: Strategy
     t_push: float
-    latency: float = 0.0  # s: sensor latency; samples reach the detector this late
     timeline: list[tuple[float, str]] = field(default_factory=list)
-    _queue: deque[ImuSample] = field(default_factory=deque)
     first: PushEvent | None = None
     plan: StepPlan | None = None
     plan_t: float | None = None
@@ -145,12 +142,6 @@ class _Reactor:
             return None
         if not self.strategy.uses_imu:
             return None
-        if self.latency > 0:
-            self._queue.extend(samples)
-            ready = []
-            while self._queue and self._queue[0].t <= obs.t - self.latency + 1e-9:
-                ready.append(self._queue.popleft())
-            samples = ready
         self.strategy.observe(obs, samples)
         for s in samples:
             ev = self.detector.update(s)
@@ -196,11 +187,12 @@ def push_time(robot: Any, spec: TrialSpec) -> float:
 
 
 def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = False,
-              on_tick: Any = None) -> TrialRig:
+              on_tick: Any = None, calibration: Any = None) -> TrialRig:
     """Backend (randomised world if asked), reset, engine, the push scheduled at
     :func:`push_time` (force model or pendulum body), judge and loop with ``hooks``."""
     from polaris_cli.control import ControlLoop, WalkJudge
     from polaris_cli.errors import ParameterError
+    from polaris_cli.estimation import StateEstimator
     from polaris_cli.gait import SingleStepEngine
     from polaris_cli.surfaces import load_surface
 
@@ -216,7 +208,9 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
     be = make_backend(spec.backend, options, gui, **extra)
     try:
         be.reset(robot, surface, spec.seed)
-        gait = SingleStepEngine.for_backend(robot, be)
+        mode = options.get("gait", "feedback")
+        gait = SingleStepEngine.for_backend(robot, be, mode=mode)
+        estimator = StateEstimator(robot, calibration)
         t_push = push_time(robot, spec)
         push = make_push(spec, t_push)
         pendulum = options.get("push_model", "force") == "pendulum"
@@ -228,7 +222,9 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
         else:
             be.apply_push(push)
         judge = WalkJudge(robot.fall_tilt)
-        loop = ControlLoop(be, robot, gait, hooks=list(hooks), judges=[judge], on_tick=on_tick)
+        latency = float(options.get("latency_ms", 0.0)) / 1000.0
+        loop = ControlLoop(be, robot, gait, hooks=list(hooks), judges=[judge], on_tick=on_tick,
+                           estimator=estimator, imu_latency=latency)
     except BaseException:
         be.close()
         raise
@@ -260,7 +256,8 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     # explicit file, else what calibrate-imu wrote (for this surface first), else the
     # robot's shipped one(s)
     cal = load_default_calibration(robot, options.get("calibration"), backend=spec.backend,
-                                   surface=load_surface(spec.surface).name)
+                                   surface=load_surface(spec.surface).name,
+                                   gait=options.get("gait", "feedback"))
     detector = make_detector(options.get("detector", "accel"), cal)
     t_push = push_time(robot, spec)
     reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
@@ -271,7 +268,8 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
 
         rec = VideoRecorder(video)
     rig = build_rig(spec, robot, [reactor], gui,
-                    on_tick=(lambda _o: rec.capture(rig.backend)) if rec else None)
+                    on_tick=(lambda _o: rec.capture(rig.backend)) if rec else None,
+                    calibration=cal)
     gait, judge, push, pendulum = rig.gait, rig.judge, rig.push, rig.pendulum
     try:
         steps_at_plan: int | None = None

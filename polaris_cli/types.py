@@ -15,6 +15,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -64,6 +65,8 @@ class Observation:
     imu: ImuSample
     truth: SimTruth | None = None
     servo: ServoStatus | None = None
+    #: the tick's state estimate (estimation.Estimate) from the robot's own sensors
+    estimate: Any = None
 
     def without_truth(self) -> Observation:
         """The observation a strategy is allowed to see."""

@@ -10,6 +10,7 @@ from typing import Any
 
 import typer
 
+from polaris_cli.commands.push import GAIT_HELP, check_gait
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import console, print_json
 
@@ -208,6 +209,7 @@ def register(app: typer.Typer) -> None:
         push_model: str = typer.Option("force", "--push-model",
                                        help="force (eqs. 3.27-3.32) | pendulum (a real 2 kg "
                                             "body on the rope, pybullet)"),
+        gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Evaluate strategies on the thesis protocol (4 directions x 3 distances x N).
@@ -220,7 +222,10 @@ def register(app: typer.Typer) -> None:
             raise ParameterError(f"--latency-ms {latency_ms}: must be >= 0")
         if push_model not in ("force", "pendulum"):
             raise ParameterError(f"--push-model {push_model}: use force or pendulum")
+        check_gait(gait)
         options: dict[str, Any] = {"detector": detector}
+        if gait != "feedback":
+            options["gait"] = gait
         if push_model != "force":
             options["push_model"] = push_model
         if latency_ms:

@@ -10,8 +10,20 @@ from rich.table import Table
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import console, print_json
 
+GAIT_HELP = ("Walking engine: feedback (swing foot placed from the state estimate, plans "
+             "act at once; default) | thesis (the thesis's open-loop engine, plans at the "
+             "next step boundary).")
 DIR_HELP = ("Side of the torso that is hit: front, back, left, right, or degrees "
             "(0 = back, 90 = right, 180 = front, 270 = left).")
+
+
+def check_gait(gait: str) -> None:
+    """``--gait`` names one of the walking engine's modes (exit 2 otherwise)."""
+    from polaris_cli.errors import UnknownNameError
+    from polaris_cli.gait import GAIT_MODES
+
+    if gait not in GAIT_MODES:
+        raise UnknownNameError("gait mode", gait, list(GAIT_MODES))
 
 
 def register(app: typer.Typer) -> None:
@@ -38,6 +50,7 @@ def register(app: typer.Typer) -> None:
             "force", "--push-model", help="force: eqs. 3.27-3.32 (F = m·v/Δt for 0.1 s at "
             "the bottom of the torso); pendulum: a real 2 kg body on the 1.4 m rope hits "
             "the torso (pybullet), and the impulse it delivers is reported."),
+        gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
         seed: int = typer.Option(0, "--seed", help="Seed of the trial (sensor noise)."),
         gui: bool = typer.Option(False, "--gui", help="Open the pybullet window."),
         video: Path | None = typer.Option(None, "--video", help="Write a .gif of the trial."),
@@ -66,14 +79,16 @@ def register(app: typer.Typer) -> None:
             check_video_path(video)
         if push_model not in ("force", "pendulum"):
             raise ParameterError(f"--push-model {push_model}: use force or pendulum")
+        check_gait(gait)
         spec = TrialSpec(strategy=strategy, surface=surface, robot=robot, backend=backend,
                          direction=direction, distance_m=dist_m, impulse_ns=impulse, seed=seed,
                          policy=policy or default_policy(strategy, robot), push_phase=phase,
-                         options=(("push_model", push_model),))
+                         options=(("push_model", push_model), ("gait", gait)))
         res = run_trial(spec, gui=gui, video=video)
         doc = {
             "robot": robot, "backend": backend, "model": res.model_label, "surface": surface,
             "strategy": strategy, "policy": spec.policy, "seed": seed, "version": __version__,
+            "gait": gait,
             "push": {"direction": direction, "angle_deg": res.angle_deg,
                      "distance_cm": dist, "impulse_ns": res.impulse_ns, "force_n": res.force_n,
                      "model": push_model, "delivered_impulse_ns": res.delivered_impulse_ns},

@@ -1,0 +1,195 @@
+"""State estimation from the robot's own sensors: attitude, support foot, CoM, DCM.
+
+One estimator per control loop; the feedback gait, the strategies (``obs.estimate``) and
+the benchmarks read what it writes.  It never reads simulator truth: its inputs are the
+joint encoders (``obs.q``), the IMU samples of the tick and the support foot the walking
+engine commanded (the robot's own plan, not a measurement of contact).
+
+Per tick:
+
+* **Attitude** from gyro + accelerometer with x-io's Fusion AHRS (``imufusion``, a revised
+  Madgwick filter with acceleration rejection), fed every IMU sample, biases removed
+  with the IMU calibration when one is given.  Only roll and pitch are used: without a
+  magnetometer the heading drifts, and every quantity below is expressed in the
+  **level frame**: origin at the torso origin, z against gravity, x the torso's x axis
+  projected on the ground.  ``R`` turns torso-frame vectors into it.
+* **Soles and CoM** from Pinocchio FK of the measured joints, rotated into the level
+  frame.  The frame the strategies see is anchored at the **stance sole**: ``com`` is
+  the whole-body CoM relative to it.
+* **CoM velocity**: a complementary filter.  The kinematic velocity (finite difference of
+  the CoM relative to the stance sole) is right on average but noisy (12-bit encoders:
+  0.088 deg on a 0.4 m leg is 0.6 mm, 6 cm/s at 100 Hz); the IMU's linear acceleration in
+  the level frame (specific force rotated, gravity removed) is smooth but drifts.  The
+  filter integrates the acceleration and pulls toward the kinematic velocity with time
+  constant ``tau_vel``.  When the stance foot changes, the previous CoM is re-expressed
+  relative to the new stance sole, so the difference never sees the switch.
+* **DCM** ``ξ = x + ẋ/ω`` horizontally, ``ω = √(g/z)`` with ``z`` the CoM height above the
+  stance sole (Englsberger et al. 2015; the instantaneous capture point of Pratt 2006).
+
+Error against sim truth during pushes: ``benchmarks/estimation.py``.  The defaults were
+chosen with it (concrete, 2.5 N·s on 4 sides x 2 phases, p95 of the push window): Fusion
+gain 0.5 / 0.25 / 0.1 / 0.05 gave roll errors 1.5 / 1.1 / 0.9 / 0.85 deg (the walking sway
+leaks into the accelerometer's gravity at high gain; 0.1 keeps a margin against gyro
+bias); ``tau_vel`` 0.01 s (kinematics alone) / 0.02 / 0.03 / 0.05 / 0.1 s gave CoM
+velocity errors 7.7 / 4.8 / 4.1 / 4.2 / 5.6 cm/s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from polaris_cli.lipm import G
+
+if TYPE_CHECKING:
+    from polaris_cli.robot import RobotSpec
+
+SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One tick's estimated state (SI), level frame unless said otherwise."""
+
+    t: float
+    R: np.ndarray  # (3, 3) torso frame -> level frame (roll and pitch only)
+    roll: float  # rad, + = left side up (about +x)
+    pitch: float  # rad, + = forward (about +y)
+    stance: str  # the foot the frame is anchored at: "left" | "right"
+    soles: dict[str, np.ndarray]  # (3,) each sole relative to the torso origin
+    com: np.ndarray  # (3,) CoM relative to the stance sole
+    com_vel: np.ndarray  # (3,) CoM velocity
+    dcm: np.ndarray  # (2,) ξ relative to the stance sole
+    omega: float  # 1/s, √(g / CoM height)
+    contact: tuple[bool, bool]  # (left, right) sole near the ground, from FK + attitude
+
+    def sole_from_stance(self, side: str) -> np.ndarray:
+        """Sole ``side`` relative to the stance sole (level frame)."""
+        return self.soles[side] - self.soles[self.stance]
+
+
+def _rot_tilt(roll: float, pitch: float) -> np.ndarray:
+    """R = Ry(pitch) · Rx(roll): torso -> level for a torso with no heading."""
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    return np.array([[cp, sp * sr, sp * cr],
+                     [0.0, cr, -sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+class StateEstimator:
+    """Attitude (Fusion AHRS) + leg FK + IMU velocity fusion → CoM and DCM (see module)."""
+
+    def __init__(self, robot: RobotSpec, calibration: Any = None, gain: float = 0.1,
+                 acc_rejection_deg: float = 10.0, tau_vel: float = 0.03,
+                 contact_height: float = 0.01, kinematics: Any = None) -> None:
+        import imufusion
+
+        from polaris_cli.kinematics import Kinematics
+
+        self.robot = robot
+        self.kin = kinematics if kinematics is not None else Kinematics(robot)
+        self.cal = calibration
+        self.tau_vel = float(tau_vel)
+        self.contact_height = float(contact_height)
+        s = imufusion.AhrsSettings()
+        s.convention = imufusion.CONVENTION_NWU  # x forward, y left, z up (REP-103)
+        s.gain = float(gain)
+        s.gyroscope_range = 2000.0
+        s.acceleration_rejection = float(acc_rejection_deg)
+        s.magnetic_rejection = 0.0
+        s.rejection_timeout = 500
+        self._settings = s
+        self._imufusion = imufusion
+        imu_frame = robot.frames.get("imu")
+        r_ti = np.eye(3)
+        if imu_frame is not None:
+            r_ti = np.array(self.kin.frame_pose(robot.home_q, imu_frame).rotation)
+        self.R_torso_imu = r_ti  # IMU frame -> torso frame
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past: the next update starts from the accelerometer's attitude."""
+        self.ahrs = self._imufusion.Ahrs()
+        self.ahrs.set_settings(self._settings)
+        self._t_imu: float | None = None
+        self._period = 0.0
+        self._prev_com_t: np.ndarray | None = None  # last CoM, torso origin, level frame
+        self._prev_soles: dict[str, np.ndarray] | None = None
+        self._prev_t: float | None = None
+        self.vel = np.zeros(3)
+        self.last: Estimate | None = None
+        self._started = False
+
+    # ------------------------------------------------------------------ attitude
+    def _attitude(self, samples: Sequence[Any]) -> tuple[float, float]:
+        ahrs = self.ahrs
+        cal = self.cal
+        for smp in samples:
+            if cal is not None:
+                smp = cal.correct(smp)
+            if self._t_imu is None:
+                dt = 0.0
+                # start level with the accelerometer, not from identity
+                a = self.R_torso_imu @ np.asarray(smp.acc, dtype=float)
+                r0 = math.atan2(a[1], a[2])
+                p0 = math.atan2(-a[0], math.hypot(a[1], a[2]))
+                cr, sr, cp, sp = (math.cos(r0 / 2), math.sin(r0 / 2), math.cos(p0 / 2),
+                                  math.sin(p0 / 2))
+                ahrs.set_quaternion(np.array([cr * cp, sr * cp, cr * sp, -sr * sp]))
+                ahrs.skip_startup()
+            else:
+                dt = max(1e-6, smp.t - self._t_imu)
+            self._t_imu = smp.t
+            if dt > 0.0:
+                gyro = np.degrees(self.R_torso_imu @ np.asarray(smp.gyro, dtype=float))
+                acc = (self.R_torso_imu @ np.asarray(smp.acc, dtype=float)) / G
+                if abs(dt - self._period) > 1e-3 * self._period:
+                    ahrs.set_sample_period(dt)
+                    self._period = dt
+                ahrs.update_no_magnetometer(gyro, acc)
+        w, x, y, z = (float(v) for v in ahrs.get_quaternion())
+        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+        return roll, pitch
+
+    # ------------------------------------------------------------------ tick
+    def update(self, obs: Any, samples: Sequence[Any], stance: str) -> Estimate:
+        """Fold in one tick: ``obs`` (no truth needed), its IMU samples, and the stance foot
+        the gait commands now ("left" or "right")."""
+        roll, pitch = self._attitude(samples or (obs.imu,))
+        R = _rot_tilt(roll, pitch)
+        c_t = np.asarray(self.kin.fk_com_fast(np.asarray(obs.q, dtype=float)), dtype=float)
+        left, right = self.kin.sole_positions_fast()
+        soles = {"left": R @ np.asarray(left, dtype=float),
+                 "right": R @ np.asarray(right, dtype=float)}
+        com_l = R @ c_t
+        low = min(soles["left"][2], soles["right"][2])
+        contact = (bool(soles["left"][2] - low < self.contact_height),
+                   bool(soles["right"][2] - low < self.contact_height))
+        t = float(obs.t)
+        com = com_l - soles[stance]
+        # IMU linear acceleration in the level frame (the newest sample; torso ≈ CoM)
+        imu = (samples[-1] if samples else obs.imu)
+        if self.cal is not None:
+            imu = self.cal.correct(imu)
+        acc = R @ (self.R_torso_imu @ np.asarray(imu.acc, dtype=float))
+        acc[2] -= G
+        if self._prev_t is not None and t > self._prev_t:
+            dt = t - self._prev_t
+            # the previous CoM relative to *this* tick's stance sole: no jump at a switch
+            prev = self._prev_com_t - self._prev_soles[stance]
+            v_kin = (com - prev) / dt
+            k = min(1.0, dt / self.tau_vel)
+            self.vel = (1.0 - k) * (self.vel + acc * dt) + k * v_kin
+        self._prev_com_t, self._prev_soles, self._prev_t = com_l, soles, t
+        height = max(0.05, float(com[2]))
+        w = math.sqrt(G / height)
+        dcm = com[:2] + self.vel[:2] / w
+        est = Estimate(t, R, roll, pitch, stance, soles, com, self.vel.copy(), dcm, w,
+                       contact)
+        self.last = est
+        return est
