@@ -96,6 +96,13 @@ FOOT_CLEARANCE = 0.0  # m, least gap between the two soles' inner edges
 GAIT_MODES = ("feedback", "thesis")
 #: feedback mode: the least swing time left to a foot that is re-targeted in the air (s)
 MIN_SWING_LEFT = 0.04
+#: feedback mode: the swing sole's task-space loop on top of the servos (see _swing_leg):
+#: target + KP (want − measured) + KD (want velocity − measured velocity)
+FOOT_KP = 1.0
+FOOT_KD = 0.1  # s
+#: feedback mode: seconds over which a landed leg's closed-loop pose fades into the
+#: open-loop double-support solve (a hard switch kicked the landed foot forward)
+HANDOVER = 0.1
 
 
 def _other(side: str) -> str:
@@ -160,7 +167,7 @@ class SingleStepEngine:
             raise ParameterError(f"start_prep = {start_prep}; use 0..4 step paces")
         #: extra double support, in step paces, of the first step from standing
         self.start_prep = float(start_prep)
-        self.default = spec.check_params(default or spec.walk)
+        self.default = spec.check_step(default or spec.walk)
         self._first = first_foot
         self.queue: deque[WalkParams] = deque()
         self.walking = True
@@ -195,6 +202,12 @@ class SingleStepEngine:
         self.q = self.spec.home_q.copy()
         self.est = None  # the latest estimation.Estimate (feedback mode reads it)
         self._ref_vel = np.zeros(2)  # CoM reference velocity, last tick
+        # feedback mode: a landed leg's closed-loop pose fades into the open-loop solve
+        self._handover: tuple[str, np.ndarray] | None = None
+        self._blend: tuple[str, np.ndarray, float] | None = None
+        self._swing_meas_prev: tuple[str, np.ndarray] | None = None
+        self._swing_want_prev: np.ndarray | None = None
+        self._tick_dt = 0.01
         #: when the last plan took effect (engine time) and how: "now" (double support,
         #: its step begun at once), "swing" (took over the foot in the air), "boundary"
         self.plan_started_at: float | None = None
@@ -205,7 +218,7 @@ class SingleStepEngine:
 
     def push(self, params: WalkParams) -> None:
         """Queue one step (validated against the robot's ranges)."""
-        self.queue.append(self.spec.check_params(params))
+        self.queue.append(self.spec.check_step(params))
 
     def extend(self, params: Iterable[WalkParams]) -> None:
         for p in params:
@@ -221,7 +234,7 @@ class SingleStepEngine:
         if plan.first_foot not in SIDES:
             raise ParameterError(f"StepPlan.first_foot = '{plan.first_foot}'; use 'left' or "
                                  "'right'")
-        steps = [self.spec.check_params(p) for p in plan.steps]
+        steps = [self.spec.check_step(p) for p in plan.steps]
         self.queue.clear()
         self.queue.extend(steps)
         # _end_step would hand the next step to the other foot: the plan's foot wins
@@ -301,7 +314,7 @@ class SingleStepEngine:
 
     def set_default(self, params: WalkParams) -> None:
         """The parameters used whenever the queue is empty."""
-        self.default = self.spec.check_params(params)
+        self.default = self.spec.check_step(params)
 
     # ------------------------------------------------------------------ planning
     def _com_xy(self, q: np.ndarray, pitch: float) -> np.ndarray:
@@ -382,6 +395,7 @@ class SingleStepEngine:
     def tick(self, dt: float) -> np.ndarray:
         """Advance ``dt`` seconds; joint targets (robot order) for the new time."""
         self.t += dt
+        self._tick_dt = dt
         ref0 = self.com_ref.copy()
         if self.step is None and self.walking:
             self._begin_step()
@@ -486,7 +500,24 @@ class SingleStepEngine:
         for i in self._ankle_pitch_idx:
             q[i] += -pitch - post.ankle_pitch
         if swing is not None:
+            open_loop = q[self._leg_idx[swing[0]]].copy()
             self._swing_leg(q, *swing)
+            # if the swing ends now, its leg hands over from here to the open-loop solve
+            self._handover = (swing[0], q[self._leg_idx[swing[0]]] - open_loop)
+            self._blend = None
+        else:
+            self._swing_meas_prev = self._swing_want_prev = None
+        if swing is None and self._handover is not None:
+            side, off = self._handover
+            self._handover = None
+            self._blend = (side, off, self.t)
+        if self._blend is not None and (swing is None or swing[0] != self._blend[0]):
+            side, off, t0 = self._blend
+            u = (self.t - t0) / HANDOVER
+            if u >= 1.0:
+                self._blend = None
+            else:
+                q[self._leg_idx[side]] += off * (1.0 - u)
         q = self.spec.clamp(q)  # tilt and ankle pitch can push an ankle past its limit
         self.q_ik = q.copy()  # the pose the gait wants the joints at
         if self.sag is not None:
@@ -504,7 +535,18 @@ class SingleStepEngine:
         dims = self.spec.ik
         R = est.R  # type: ignore[attr-defined]
         stance = est.soles[_other(side)]  # type: ignore[attr-defined]
-        target = stance + np.array([rel[0], rel[1], height + dims.ankle_height])
+        want = np.array([rel[0], rel[1], height])
+        meas = est.soles[side] - stance  # type: ignore[attr-defined]
+        if self._swing_meas_prev is not None and self._swing_meas_prev[0] == side:
+            vel = (meas - self._swing_meas_prev[1]) / max(self._tick_dt, 1e-6)
+        else:
+            vel = np.zeros(3)
+        self._swing_meas_prev = (side, meas.copy())
+        want_v = (want - self._swing_want_prev) / max(self._tick_dt, 1e-6) if (
+            self._swing_want_prev is not None) else np.zeros(3)
+        self._swing_want_prev = want.copy()
+        corr = FOOT_KP * (want - meas) + FOOT_KD * (want_v - vel)
+        target = stance + want + corr + np.array([0.0, 0.0, dims.ankle_height])
         ankle = R.T @ target
         idx = self._leg_idx[side]
         try:
@@ -693,7 +735,7 @@ class StrideEngine:
         p = replace(self.spec.walk, hip_pitch=s.torso_tilt,
                     z_offset=s.hip_height + d.thdz + d.hthfz, step_x=s.step_length,
                     step_height=s.step_height, step_pace=0.5 * s.cycle_time)
-        return self.spec.check_params(p)
+        return self.spec.check_step(p)
 
     def set_stride(self, s: StrideParams) -> None:
         """Walk with ``s`` from the next step on (whole cycles, two steps each)."""

@@ -35,6 +35,8 @@ PARAM_UNITS = {
     "step_x": "m", "step_y": "m", "step_height": "m", "x_offset": "m", "y_offset": "m",
     "z_offset": "m", "step_pace": "s", "hip_pitch": "deg", "ankle_pitch": "deg",
 }
+#: the parameters a robot's [reach] may widen beyond its learning ranges
+REACH_KEYS = ("step_x", "step_y", "step_pace")
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,9 @@ class RobotSpec:
     home_q: np.ndarray
     joints: tuple[JointSpec, ...]
     servo_models: dict[str, ServoModel] = field(default_factory=dict)
+    #: what the leg and servos deliver (robot.toml [reach], SI), apart from the Table 3.4
+    #: learning ranges: the walking engine accepts steps inside these
+    reach: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     # ------------------------------------------------------------------ lookups
     @property
@@ -146,6 +151,34 @@ class RobotSpec:
                     f"[{lo * scale:.4g}, {hi * scale:.4g}] {unit} (robot.toml [ranges])"
                 )
         return p
+
+    def step_range(self, name: str) -> tuple[float, float]:
+        """The range the walking engine accepts for ``name``: Table 3.4's, widened to the
+        robot's ``[reach]`` where it declares one."""
+        lo, hi = self.ranges[name]
+        if name in self.reach:
+            rlo, rhi = self.reach[name]
+            lo, hi = min(lo, rlo), max(hi, rhi)
+        return lo, hi
+
+    def check_step(self, p: WalkParams) -> WalkParams:
+        """``p`` if the walking engine can take it (:meth:`step_range`), else an error."""
+        for name in WalkParams.names():
+            lo, hi = self.step_range(name)
+            v = getattr(p, name)
+            if not (lo - 1e-9 <= v <= hi + 1e-9) or not math.isfinite(v):
+                unit = PARAM_UNITS[name]
+                scale = 180 / math.pi if unit == "deg" else 1.0
+                raise ParameterError(
+                    f"{name} = {v * scale:.4g} {unit} is outside robot '{self.name}' reach "
+                    f"[{lo * scale:.4g}, {hi * scale:.4g}] {unit} (robot.toml [ranges] "
+                    "and [reach])")
+        return p
+
+    def clip_to_reach(self, p: WalkParams) -> WalkParams:
+        """``p`` with each parameter pulled into :meth:`step_range`."""
+        return WalkParams(**{n: float(np.clip(getattr(p, n), *self.step_range(n)))
+                             for n in WalkParams.names()})
 
     def clip_params(self, p: WalkParams) -> WalkParams:
         """``p`` with each parameter pulled into range (for learners' proposals)."""
@@ -243,14 +276,15 @@ def _read_urdf(path: Path, toml_path: Path) -> tuple[dict[str, dict[str, float]]
     return joints, links
 
 
-def _range(t: _Toml, tbl: dict[str, Any], key: str) -> tuple[float, float]:
+def _range(t: _Toml, tbl: dict[str, Any], key: str,
+           section: str = "ranges") -> tuple[float, float]:
     v = tbl.get(key)
     if (not isinstance(v, list) or len(v) != 2
             or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)):
-        raise t.err(f"ranges.{key}", f"{v!r} is not [min, max]", f"set {key} = [min, max]")
+        raise t.err(f"{section}.{key}", f"{v!r} is not [min, max]", f"set {key} = [min, max]")
     lo, hi = float(v[0]), float(v[1])
     if lo > hi:
-        raise t.err(f"ranges.{key}", f"min {lo} > max {hi}", "swap the two values")
+        raise t.err(f"{section}.{key}", f"min {lo} > max {hi}", "swap the two values")
     return lo, hi
 
 
@@ -307,6 +341,16 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
     imu = t.table("imu", required=False)
     fall = t.table("fall", required=False)
     ranges = _param_table(t, t.table("ranges"), "ranges", as_range=True)
+    reach: dict[str, tuple[float, float]] = {}
+    reach_tbl = t.table("reach", required=False) or {}
+    for name in REACH_KEYS:
+        key = f"{name}_{PARAM_UNITS[name]}"
+        if key in reach_tbl:
+            reach[name] = _range(t, reach_tbl, key, section="reach")
+    unknown = set(reach_tbl) - {f"{n}_{PARAM_UNITS[n]}" for n in REACH_KEYS} - {"source"}
+    if unknown:
+        raise t.err(f"reach.{sorted(unknown)[0]}", "is not a reach key",
+                    "use " + ", ".join(f"{n}_{PARAM_UNITS[n]}" for n in REACH_KEYS))
     walk = WalkParams(**_param_table(t, t.table("walk"), "walk", as_range=False))
 
     raw_joints = data.get("joints")
@@ -375,7 +419,7 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
         imu_model=str(imu.get("model", "phidget_spatial_precision")),
         imu_link=frames["imu"],
         fall_tilt=math.radians(t.number(fall, "fall", "tilt_deg", 50.0, positive=True)),
-        ranges=ranges, walk=walk, home_q=home, joints=tuple(joints),
+        ranges=ranges, reach=reach, walk=walk, home_q=home, joints=tuple(joints),
         servo_models={m: servo_model(m, voltage) for m in sorted(set(j.servo_model
                                                                      for j in joints))},
     )

@@ -78,7 +78,7 @@ def make_backend(name: str, options: dict[str, Any], gui: bool = False,
 
 #: TrialSpec options passed to the backend constructor (``torque_scale``: per servo
 #: factors on the torque envelope, for diagnostics such as benchmarks/torque_limit.py)
-BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz", "torque_scale")
+BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
 
 #: ranges of the randomised world (issue "harder, fairer pushes"): each trial draws
 #: its own from its seed, and the values drawn are stored with the result

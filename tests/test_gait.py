@@ -26,6 +26,12 @@ def engine(polaris_spec, polaris_kin):
     return SingleStepEngine(polaris_spec, kinematics=polaris_kin)
 
 
+@pytest.fixture
+def thesis_engine(polaris_spec, polaris_kin):
+    """The thesis's open-loop engine: a plan waits for the next step boundary."""
+    return SingleStepEngine(polaris_spec, kinematics=polaris_kin, mode="thesis")
+
+
 def _run_steps(eng, n):
     """Tick until ``n`` more steps have finished; the swing sides in order."""
     sides = []
@@ -39,7 +45,7 @@ def _run_steps(eng, n):
 
 def test_out_of_range_parameters_are_clear_errors(polaris_spec, engine):
     with pytest.raises(ParameterError, match="step_x"):
-        engine.push(replace(polaris_spec.walk, step_x=0.07))
+        engine.push(replace(polaris_spec.walk, step_x=0.30))
     with pytest.raises(ParameterError, match="hip_pitch"):
         engine.set_default(replace(polaris_spec.walk, hip_pitch=math.radians(20)))
     with pytest.raises(ParameterError, match="step_pace"):
@@ -81,7 +87,8 @@ def test_sideways_steps_never_cross_the_feet(polaris_spec, engine):
     assert engine.centre[1] < -0.1
 
 
-def test_step_plan_replaces_the_queue_and_picks_the_foot(polaris_spec, engine):
+def test_step_plan_replaces_the_queue_and_picks_the_foot(polaris_spec, thesis_engine):
+    engine = thesis_engine
     engine.extend([polaris_spec.walk] * 5)
     big = replace(polaris_spec.walk, step_y=-0.02, step_pace=0.25)
     _run_steps(engine, 1)  # the left foot stepped; the right would be next
@@ -223,9 +230,10 @@ def test_in_range_plans_never_raise_mid_walk(polaris_spec, engine):
     assert clamped > 0  # some of these plans do need it
 
 
-def test_a_plan_arriving_mid_step_keeps_its_first_foot(polaris_spec, engine):
+def test_a_plan_arriving_mid_step_keeps_its_first_foot(polaris_spec, thesis_engine):
     """The swing foot finishes its step, then the plan's first foot steps, even if it is
     the same foot (two steps in a row); the foot's end of step must not overrule it."""
+    engine = thesis_engine
     big = replace(polaris_spec.walk, step_y=-0.03)
     for foot in ("left", "right"):
         engine.reset()
@@ -238,3 +246,134 @@ def test_a_plan_arriving_mid_step_keeps_its_first_foot(polaris_spec, engine):
         while engine.step is st:
             engine.tick(DT)
         assert engine.step.swing == first and engine.step.params == big
+
+
+# ---------------------------------------------------------------- feedback mode
+
+
+def _tick_until(eng, cond, limit=400):
+    for _ in range(limit):
+        eng.tick(DT)
+        if cond():
+            return
+    raise AssertionError("condition never met")
+
+
+def test_a_plan_in_double_support_starts_its_step_now(polaris_spec, polaris_kin):
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin)
+    _run_steps(eng, 2)
+    _tick_until(eng, lambda: eng.step is not None and eng.t - eng.step.t0 < eng.step.t_ds / 2)
+    swing_now = eng.step.swing
+    other = "left" if swing_now == "right" else "right"
+    step = replace(polaris_spec.walk, step_x=0.04, step_pace=0.25)
+    t = eng.t
+    eng.set_plan(StepPlan((step,), first_foot=other))
+    assert eng.plan_start_kind == "now" and eng.plan_started_at == pytest.approx(t)
+    assert eng.step.swing == other and eng.step.t0 == pytest.approx(t)
+    assert eng.step.land[0] - eng.step.stance[0] == pytest.approx(0.04, abs=1e-9)
+
+
+def test_a_plan_mid_swing_takes_over_the_foot_in_the_air(polaris_spec, polaris_kin):
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin)
+    _run_steps(eng, 2)
+    _tick_until(eng, lambda: eng.step is not None and eng.t - eng.step.t0 > 0.15)
+    st = eng.step
+    step = replace(polaris_spec.walk, step_x=0.10, step_pace=0.3)
+    eng.set_plan(StepPlan((step, polaris_spec.walk), first_foot=st.swing))
+    assert eng.plan_start_kind == "swing" and eng.step is st
+    assert st.land[0] - st.stance[0] == pytest.approx(0.10, abs=1e-9)
+    before = st.cur.copy()
+    eng.tick(DT)
+    # the swing blends toward the new foothold: no jump, and it lands there
+    assert np.linalg.norm(st.cur - before) < 0.02
+    _tick_until(eng, lambda: eng.step is not st)
+    assert eng.feet[st.swing][0] - st.stance[0] == pytest.approx(0.10, abs=1e-9)
+    # the plan's second step is the other foot's
+    assert eng.step.swing != st.swing
+
+
+def test_the_thesis_mode_waits_for_the_step_boundary(polaris_spec, polaris_kin):
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin, mode="thesis")
+    _run_steps(eng, 2)
+    _tick_until(eng, lambda: eng.step is not None and eng.t - eng.step.t0 > 0.15)
+    st = eng.step
+    eng.set_plan(StepPlan((replace(polaris_spec.walk, step_x=0.04),), first_foot=st.swing))
+    assert eng.plan_started_at is None and eng.step is st
+    _tick_until(eng, lambda: eng.step is not st)
+    assert eng.plan_start_kind == "boundary" and eng.step.swing == st.swing
+
+
+def test_an_unknown_gait_mode_names_the_choices(polaris_spec):
+    from polaris_cli.errors import UnknownNameError
+
+    with pytest.raises(UnknownNameError, match="feedback, thesis"):
+        SingleStepEngine(polaris_spec, mode="closed")
+
+
+def test_a_retargeted_swing_lands_within_1cm_in_sim(polaris_spec):
+    """pybullet, walking in place: mid-swing, the foot in the air is told to land 8 cm
+    ahead; sim truth 50 ms after touchdown has it within 1 cm of that, relative to the
+    stance sole."""
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.trial import build_rig
+
+    spec = TrialSpec("open_loop", direction="back", impulse_ns=0.0, seed=2)
+    rig = build_rig(spec, polaris_spec, [])
+    gait, be = rig.gait, rig.backend
+    try:
+        while gait.steps_taken < 3 or gait.t - gait.step.t0 < 0.12:
+            rig.loop.tick()
+        st = gait.step
+        gait.set_plan(StepPlan((replace(polaris_spec.walk, step_x=0.08, step_pace=0.3),
+                                polaris_spec.walk), first_foot=st.swing))
+        while rig.loop.obs.t < st.t0 + st.dur + 0.05:
+            rig.loop.tick()
+        soles = be.sole_positions()
+        i, j = (0, 1) if st.swing == "left" else (1, 0)
+        got = soles[i, :2] - soles[j, :2]
+        want = st.land - st.stance
+    finally:
+        rig.close()
+    assert not rig.judge.fell
+    assert np.hypot(*(got - want)) < 0.01, (got, want)
+
+
+def test_a_plan_for_the_foot_on_the_ground_waits_for_the_swing_to_land(polaris_spec,
+                                                                        polaris_kin):
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin)
+    _run_steps(eng, 2)
+    _tick_until(eng, lambda: eng.step is not None and eng.t - eng.step.t0 > 0.15)
+    st = eng.step
+    grounded = "left" if st.swing == "right" else "right"
+    step = replace(polaris_spec.walk, step_x=0.05)
+    eng.set_plan(StepPlan((step,), first_foot=grounded))
+    assert eng.step is st and eng.plan_started_at is None
+    _tick_until(eng, lambda: eng.step is not st)
+    assert eng.step.swing == grounded and eng.step.params == step
+    assert eng.plan_start_kind == "boundary"
+
+
+def test_the_feedback_swing_sole_is_level_under_a_tilted_torso(polaris_spec, polaris_kin,
+                                                               monkeypatch):
+    """With the estimate saying the torso is pitched 10 deg and rolled 5 deg, the swing
+    leg's joints put its sole level in the world, at the asked offset from the stance
+    (the task-space loop off: it would aim past the target by the measured error)."""
+    import polaris_cli.gait as gait_mod
+    from polaris_cli.estimation import Estimate, _rot_tilt
+
+    monkeypatch.setattr(gait_mod, "FOOT_KP", 0.0)
+    monkeypatch.setattr(gait_mod, "FOOT_KD", 0.0)
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin, sag_compensation=None)
+    R = _rot_tilt(math.radians(5), math.radians(10))
+    polaris_kin.fk_com_fast(polaris_spec.home_q)
+    left, right = (np.array(v) for v in polaris_kin.sole_positions_fast())
+    soles = {"left": R @ left, "right": R @ right}
+    eng.est = Estimate(0.0, R, math.radians(5), math.radians(10), "right", soles,
+                       np.zeros(3), np.zeros(3), np.zeros(2), 4.85, (True, True))
+    q = polaris_spec.home_q.copy()
+    eng._swing_leg(q, "left", np.array([0.06, 0.12]), 0.02)
+    poses = polaris_kin.sole_poses(q)
+    sole_world = R @ np.array(poses["left"].rotation)
+    assert math.degrees(math.acos(min(1.0, sole_world[2, 2]))) < 0.5
+    got = R @ np.array(poses["left"].translation) - soles["right"]
+    np.testing.assert_allclose(got, [0.06, 0.12, 0.02], atol=2e-3)
