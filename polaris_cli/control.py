@@ -182,7 +182,8 @@ class ControlLoop:
             obs = replace(obs, imu=imu)
         est = None
         if self.estimator is not None:
-            est = self.estimator.update(obs.without_truth(), burst, self.gait.stance_foot)
+            est = self.estimator.update(obs.without_truth(), burst, self.gait.stance_foot,
+                                        self.gait.phase())
             self.gait.sense(est)
         if self.hooks:
             seen = replace(obs.without_truth(), estimate=est)

@@ -66,6 +66,11 @@ class Estimate:
     dcm: np.ndarray  # (2,) ξ relative to the stance sole
     omega: float  # 1/s, √(g / CoM height)
     contact: tuple[bool, bool]  # (left, right) sole near the ground, from FK + attitude
+    #: the gait's own plan (not a measurement): the foot of the step in progress (None
+    #: standing), seconds to its touchdown, and whether it is still in double support
+    swing: str | None = None
+    step_left: float = 0.0
+    double_support: bool = True
 
     def sole_from_stance(self, side: str) -> np.ndarray:
         """Sole ``side`` relative to the stance sole (level frame)."""
@@ -157,9 +162,10 @@ class StateEstimator:
         return roll, pitch
 
     # ------------------------------------------------------------------ tick
-    def update(self, obs: Any, samples: Sequence[Any], stance: str) -> Estimate:
-        """Fold in one tick: ``obs`` (no truth needed), its IMU samples, and the stance foot
-        the gait commands now ("left" or "right")."""
+    def update(self, obs: Any, samples: Sequence[Any], stance: str,
+               phase: tuple[str | None, float, bool] = (None, 0.0, True)) -> Estimate:
+        """Fold in one tick: ``obs`` (no truth needed), its IMU samples, the stance foot the
+        gait commands now ("left" or "right") and its step phase (``gait.phase()``)."""
         roll, pitch = self._attitude(samples or (obs.imu,))
         R = _rot_tilt(roll, pitch)
         c_t = np.asarray(self.kin.fk_com_fast(np.asarray(obs.q, dtype=float)), dtype=float)
@@ -190,6 +196,6 @@ class StateEstimator:
         w = math.sqrt(G / height)
         dcm = com[:2] + self.vel[:2] / w
         est = Estimate(t, R, roll, pitch, stance, soles, com, self.vel.copy(), dcm, w,
-                       contact)
+                       contact, *phase)
         self.last = est
         return est

@@ -96,13 +96,12 @@ FOOT_CLEARANCE = 0.0  # m, least gap between the two soles' inner edges
 GAIT_MODES = ("feedback", "thesis")
 #: feedback mode: the least swing time left to a foot that is re-targeted in the air (s)
 MIN_SWING_LEFT = 0.04
+#: feedback mode: the least single support of a step re-timed before its lift-off (s)
+MIN_SWING = 0.08
 #: feedback mode: the swing sole's task-space loop on top of the servos (see _swing_leg):
 #: target + KP (want − measured) + KD (want velocity − measured velocity)
 FOOT_KP = 1.0
 FOOT_KD = 0.1  # s
-#: feedback mode: seconds over which a landed leg's closed-loop pose fades into the
-#: open-loop double-support solve (a hard switch kicked the landed foot forward)
-HANDOVER = 0.1
 
 
 def _other(side: str) -> str:
@@ -202,9 +201,6 @@ class SingleStepEngine:
         self.q = self.spec.home_q.copy()
         self.est = None  # the latest estimation.Estimate (feedback mode reads it)
         self._ref_vel = np.zeros(2)  # CoM reference velocity, last tick
-        # feedback mode: a landed leg's closed-loop pose fades into the open-loop solve
-        self._handover: tuple[str, np.ndarray] | None = None
-        self._blend: tuple[str, np.ndarray, float] | None = None
         self._swing_meas_prev: tuple[str, np.ndarray] | None = None
         self._swing_want_prev: np.ndarray | None = None
         self._tick_dt = 0.01
@@ -225,11 +221,19 @@ class SingleStepEngine:
             self.push(p)
 
     def set_plan(self, plan: StepPlan) -> None:
-        """Replace the queue with ``plan``: from the next step boundary, ``first_foot``
-        takes ``plan.steps[0]`` and the feet alternate from there.
+        """Replace the queue with ``plan``: ``first_foot`` takes ``plan.steps[0]`` and the
+        feet alternate from there.
 
-        The step in progress finishes first (a foot in the air cannot be recalled); if
-        the foot now swinging is ``first_foot``, it steps again (two steps in a row).
+        Thesis mode: from the next step boundary; the step in progress finishes first (a
+        foot in the air cannot be recalled); if the foot now swinging is ``first_foot``,
+        it steps again (two steps in a row).  ``foothold`` and ``swing_time`` are ignored.
+
+        Feedback mode, at once: if ``first_foot`` is the step in progress's swing foot
+        (in the air, or about to lift in double support), that step is re-targeted
+        (:meth:`_retarget`); in double support with the other foot named, the step in
+        progress is dropped and the plan's foot steps now; in single support with the
+        other foot in the air, that foot lands first and the plan starts after it.
+        A strategy may call this every tick: re-targeting the same step is smooth.
         """
         if plan.first_foot not in SIDES:
             raise ParameterError(f"StepPlan.first_foot = '{plan.first_foot}'; use 'left' or "
@@ -243,18 +247,20 @@ class SingleStepEngine:
         st = self.step
         if self.mode != "feedback" or st is None or not steps:
             return
-        if self.t - st.t0 < st.t_ds - 1e-9:
-            # double support: both feet are down, so the plan's first foot steps now
+        in_ds = self.t - st.t0 < st.t_ds - 1e-9
+        if st.swing == plan.first_foot:
+            self._retarget(self.queue.popleft(), plan.foothold, plan.swing_time)
+            self._plan_foot = None
+            self._mark_plan("now" if in_ds else "swing")
+        elif in_ds:
+            # both feet are down: the plan's first foot steps now
             self.centre = st.centre0.copy()
             self.com_vel = self._ref_vel.copy()
             self.step = None
             self._begin_step()
+            if plan.foothold is not None or plan.swing_time is not None:
+                self._retarget(self.step.params, plan.foothold, plan.swing_time)
             self._mark_plan("now")
-        elif st.swing == plan.first_foot:
-            # the plan's foot is in the air: it takes the plan's first step from here
-            self._retarget(self.queue.popleft())
-            self._plan_foot = None
-            self._mark_plan("swing")
 
     def _mark_plan(self, kind: str) -> None:
         self.plan_started_at, self.plan_start_kind = self.t, kind
@@ -265,6 +271,14 @@ class SingleStepEngine:
         foot relative to the measured stance sole in the level frame with it."""
         self.est = estimate
 
+    def phase(self) -> tuple[str | None, float, bool]:
+        """The step in progress as the robot plans it: (swing foot or None when standing,
+        seconds to its touchdown, still in double support)."""
+        st = self.step
+        if st is None:
+            return None, 0.0, True
+        return st.swing, max(0.0, st.t0 + st.dur - self.t), self.t - st.t0 < st.t_ds - 1e-9
+
     @property
     def stance_foot(self) -> str:
         """The support foot of the step in progress (or of the next one)."""
@@ -272,34 +286,48 @@ class SingleStepEngine:
             return _other(self.step.swing)
         return _other(self._plan_foot or self.next_swing)
 
-    def _retarget(self, p: WalkParams) -> None:
-        """Feedback mode: the step in progress, in single support, lands per ``p`` instead.
+    def _retarget(self, p: WalkParams, foothold: tuple[float, float] | None = None,
+                  swing_time: float | None = None) -> None:
+        """Feedback mode: the step in progress lands per ``p`` (or at ``foothold``, x y
+        from the stance sole) instead, touching down ``swing_time`` s from now if given.
 
-        The foothold moves at once (the swing blends toward it over the time left); the
-        swing ends ``p.step_pace`` of single support after it began, but never sooner
-        than :data:`MIN_SWING_LEFT` from now; the CoM reference's single-support segment
-        is re-planned from where it is now to the new feet midpoint.
+        The foothold moves at once (the swing blends toward it over the time left; a
+        landing closer to the stance foot than the foot width is pushed out, as in
+        :meth:`_begin_step`); without ``swing_time`` the swing ends ``p.step_pace`` of
+        single support after it began; never sooner than :data:`MIN_SWING_LEFT` from
+        now, nor before a lift-off still to come has had :data:`MIN_SWING` of single
+        support.  The CoM reference's single-support segment is re-planned to the new
+        feet midpoint (from where it is now, if it has begun).
         """
         st = self.step
         assert st is not None and st.centre0 is not None
         s = _SIGN[st.swing]
-        centre = st.centre0 + np.array([p.step_x, p.step_y])
-        B = centre + np.array([0.0, s * p.y_offset])
+        if foothold is not None:
+            B = st.stance + np.asarray(foothold, dtype=float)
+        else:
+            B = st.centre0 + np.array([p.step_x, p.step_y + s * p.y_offset])
         min_gap = self.spec.foot.width + FOOT_CLEARANCE
         if s * (B[1] - st.stance[1]) < min_gap:
             B[1] = st.stance[1] + s * min_gap
-            centre[1] = B[1] - s * p.y_offset
             self.clamped_steps += 1
-        self.centre = centre
-        t_ss = (1.0 - self.double_support) * p.step_pace
-        end = max(st.t0 + st.t_ds + t_ss, self.t + MIN_SWING_LEFT)
+        self.centre = B - np.array([0.0, s * p.y_offset])
+        in_ds = self.t - st.t0 < st.t_ds - 1e-9
+        if swing_time is not None:
+            end = self.t + float(swing_time)
+        else:
+            end = st.t0 + st.t_ds + (1.0 - self.double_support) * p.step_pace
+        end = max(end, self.t + MIN_SWING_LEFT, st.t0 + st.t_ds + MIN_SWING if in_ds else 0.0)
         st.params, st.land, st.dur = p, B, end - st.t0
-        st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t
+        if not in_ds:
+            st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t
         M1 = 0.5 * (st.stance + B)
-        rho = self._rho(st.w, st.t_ds, end - self.t)
+        t_ss = end - st.ss_t0
+        rho = self._rho(st.w, self.double_support * p.step_pace, t_ss)
         st.com_ss1 = st.stance + rho * (M1 - st.stance)
-        _, st.v_ss1 = _lipm_between_vel(st.com_ss0 - st.stance, st.com_ss1 - st.stance, st.w,
-                                        end - self.t)
+        v0, st.v_ss1 = _lipm_between_vel(st.com_ss0 - st.stance, st.com_ss1 - st.stance, st.w,
+                                         t_ss)
+        if in_ds:
+            st.v_ss0 = v0
 
     @classmethod
     def for_backend(cls, spec: RobotSpec, backend: object,
@@ -500,24 +528,9 @@ class SingleStepEngine:
         for i in self._ankle_pitch_idx:
             q[i] += -pitch - post.ankle_pitch
         if swing is not None:
-            open_loop = q[self._leg_idx[swing[0]]].copy()
             self._swing_leg(q, *swing)
-            # if the swing ends now, its leg hands over from here to the open-loop solve
-            self._handover = (swing[0], q[self._leg_idx[swing[0]]] - open_loop)
-            self._blend = None
         else:
             self._swing_meas_prev = self._swing_want_prev = None
-        if swing is None and self._handover is not None:
-            side, off = self._handover
-            self._handover = None
-            self._blend = (side, off, self.t)
-        if self._blend is not None and (swing is None or swing[0] != self._blend[0]):
-            side, off, t0 = self._blend
-            u = (self.t - t0) / HANDOVER
-            if u >= 1.0:
-                self._blend = None
-            else:
-                q[self._leg_idx[side]] += off * (1.0 - u)
         q = self.spec.clamp(q)  # tilt and ankle pitch can push an ankle past its limit
         self.q_ik = q.copy()  # the pose the gait wants the joints at
         if self.sag is not None:
@@ -546,6 +559,7 @@ class SingleStepEngine:
             self._swing_want_prev is not None) else np.zeros(3)
         self._swing_want_prev = want.copy()
         corr = FOOT_KP * (want - meas) + FOOT_KD * (want_v - vel)
+        corr[2] = 0.0  # horizontal only: pressing the foot down made it stamp (see FOOT_KP)
         target = stance + want + corr + np.array([0.0, 0.0, dims.ankle_height])
         ankle = R.T @ target
         idx = self._leg_idx[side]

@@ -35,3 +35,10 @@ class Strategy(ABC):
     @abstractmethod
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
         """The step plan for ``event``, or None to keep walking unchanged."""
+
+    def replan(self, obs: Observation) -> StepPlan | None:
+        """Called every control tick after the first push event (``obs.estimate`` holds
+        the state estimate): a new plan re-targets the step in progress on the feedback
+        gait, None keeps the current one.  The default never re-plans (the thesis's
+        strategies act once)."""
+        return None

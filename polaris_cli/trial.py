@@ -131,6 +131,8 @@ class _Reactor:
     #: training hook (``run_trial(forced_plan=...)``): this plan at ``forced_at``, no detector
     forced: StepPlan | None = None
     forced_at: float = 0.0
+    replans: int = 0  # plans from Strategy.replan after the first event
+    last_plan: StepPlan | None = None
 
     def __call__(self, obs: Observation, samples: Sequence[ImuSample]) -> StepPlan | None:
         if self.forced is not None:
@@ -143,6 +145,16 @@ class _Reactor:
         if not self.strategy.uses_imu:
             return None
         self.strategy.observe(obs, samples)
+        if self.first is not None:
+            plan = self.strategy.replan(obs)
+            if plan is not None:
+                self.replans += 1
+                if self.plan is None:
+                    self.plan, self.plan_t = plan, obs.t
+                    self.timeline.append((obs.t, f"plan: {plan.note or 'steps'}, first foot "
+                                                 f"{plan.first_foot}"))
+                self.last_plan = plan
+            return plan
         for s in samples:
             ev = self.detector.update(s)
             if ev is None or self.first is not None:
@@ -297,6 +309,9 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         timeline = [(t_push, f"push {push.force:.1f} N for {push.duration:.2f} s on the "
                              f"{spec.direction} ({push.angle_deg:.0f}°)")]
     timeline += reactor.timeline
+    if reactor.replans and reactor.last_plan is not None:
+        timeline.append((reactor.plan_t or t_push, f"re-planned {reactor.replans} ticks; last: "
+                                                    f"{reactor.last_plan.note or 'steps'}"))
     timeline.append((judge.fell_at, "fell") if judge.fell else
                     (t_push + window, "survived"))
     if pendulum:

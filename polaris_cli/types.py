@@ -224,6 +224,10 @@ class StepPlan:
     steps: tuple[WalkParams, ...]
     first_foot: str = "right"  # "left" | "right"
     note: str = ""  # shown on the push timeline
+    #: feedback gait only: the first step's foothold (x, y) m from the stance sole in the
+    #: level frame, instead of its step_x / step_y; and its touchdown, s from now
+    foothold: tuple[float, float] | None = None
+    swing_time: float | None = None
 
 
 # --------------------------------------------------------------------------- world
