@@ -54,7 +54,7 @@ def run_one(side: str, phase: float, length: float, args: argparse.Namespace,
     spec = TrialSpec("cmp", surface=args.surface, direction=side, impulse_ns=args.impulse,
                      seed=seed, push_phase=phase, options=(("gait", args.gait),))
     cal = load_default_calibration(robot, None, warn=False, backend="pybullet",
-                                   surface=args.surface, gait=args.gait)
+                                   surface=args.surface)
     det = make_detector("accel", cal)
     (dx, dy), lateral_foot = TRAVEL[side]
     walk = robot.walk

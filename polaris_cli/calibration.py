@@ -111,41 +111,28 @@ def calibration_backend(cal: ImuCalibration) -> str:
     return cal.device.split(":", 1)[0] if cal.device else ""
 
 
-def gait_calibration_name(gait: str = "thesis", surface: str | None = None) -> str:
-    """The file name of a calibration for one walking-engine mode (and surface).
-
-    The walk template and the thresholds describe one gait's walk: the thesis's open-loop
-    engine keeps the original names (``imu_calibration[.<surface>].json``), every other
-    mode has its own (``imu_calibration.<gait>[.<surface>].json``).  Measured: the
-    feedback gait's flat, on-time touchdowns read up to 6 m/s² for a sample where the
-    thesis gait's rolling ones read 3.5, and with the thesis calibration the detector
-    fired at every left touchdown (15 times in 10 s of walking on concrete)."""
-    parts = [Path(CALIBRATION_FILE).stem]
-    if gait != "thesis":
-        parts.append(gait)
-    if surface:
-        parts.append(surface)
-    return ".".join(parts) + ".json"
+def surface_calibration_name(surface: str) -> str:
+    """The file name of a calibration made for one surface: ``imu_calibration.<surface>.json``
+    (the walk template and thresholds depend on the ground the robot walks on)."""
+    return f"{Path(CALIBRATION_FILE).stem}.{surface}.json"
 
 
-def calibration_candidates(robot_spec: RobotSpec, surface: str | None = None,
-                           gait: str = "thesis") -> list[Path]:
+def calibration_candidates(robot_spec: RobotSpec, surface: str | None = None) -> list[Path]:
     """The files :func:`load_default_calibration` looks at, in order (they may not exist)."""
     out = []
     for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
         if surface:
-            out.append(p.with_name(gait_calibration_name(gait, surface)))
-        out.append(p.with_name(gait_calibration_name(gait)))
+            out.append(p.with_name(surface_calibration_name(surface)))
+        out.append(p)
     return out
 
 
 def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None,
-                     surface: str | None = None, gait: str = "thesis") -> Path | None:
+                     surface: str | None = None) -> Path | None:
     """The first existing file :func:`load_default_calibration` would consider, or None."""
     if explicit is not None:
         return Path(explicit)
-    return next((p for p in calibration_candidates(robot_spec, surface, gait) if p.is_file()),
-                None)
+    return next((p for p in calibration_candidates(robot_spec, surface) if p.is_file()), None)
 
 
 def load_default_calibration(
@@ -154,16 +141,13 @@ def load_default_calibration(
     warn: bool = True,
     backend: str | None = None,
     surface: str | None = None,
-    gait: str = "thesis",
 ) -> ImuCalibration:
     """The calibration other commands use, in this order:
 
     1. ``explicit`` (a missing or broken file is a ConfigError, exit 2);
     2. ``$POLARIS_HOME/<robot>/`` (else ``~/.polaris/<robot>/``): with ``surface``,
        ``imu_calibration.<surface>.json`` first, then ``imu_calibration.json`` (what
-       ``polaris calibrate-imu`` writes by default); for a ``gait`` other than the
-       thesis's, the names carry it (:func:`gait_calibration_name`) and files of another
-       gait are never used;
+       ``polaris calibrate-imu`` writes by default);
     3. the robot folder's shipped files, in the same order;
     4. no correction and the default :class:`DetectorThresholds`, with a warning (the
        defaults false-fire on a walking robot: calibrate).
@@ -176,7 +160,7 @@ def load_default_calibration(
     if explicit is not None:
         return ImuCalibration.load(explicit)
     home, shipped = default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)
-    for p in calibration_candidates(robot_spec, surface, gait):
+    for p in calibration_candidates(robot_spec, surface):
         if not p.is_file():
             continue
         cal = ImuCalibration.load(p)
@@ -423,7 +407,6 @@ def run_walk(job: RunJob) -> RunRecord:
     """Walk in place for ``job.seconds`` (pushed at ``t_push`` if the job has a push),
     feeding every IMU sample to the detector; module-level so workers can run it."""
     from polaris_cli.control import ControlLoop
-    from polaris_cli.estimation import StateEstimator
     from polaris_cli.gait import SingleStepEngine
     from polaris_cli.push import make_push
     from polaris_cli.robot import load_robot
@@ -454,14 +437,13 @@ def run_walk(job: RunJob) -> RunRecord:
 
     try:
         be.reset(robot, surface, job.seed)
-        # the engine and estimator trial.py walks with (sag feed-forward where the
-        # backend's servos sag; the feedback gait's swing from the state estimate)
-        gait = SingleStepEngine.for_backend(robot, be,
-                                            mode=dict(job.options).get("gait", "feedback"))
+        # the engine trial.py walks with (sag feed-forward where the backend's servos sag)
+        make = getattr(SingleStepEngine, "for_backend", None)
+        gait = make(robot, be) if make is not None else SingleStepEngine(robot)
         if job.direction is not None:
             assert job.distance_m is not None and job.t_push is not None
             be.apply_push(make_push(job.direction, job.distance_m, job.t_push))
-        loop = ControlLoop(be, robot, gait, hooks=[hook], estimator=StateEstimator(robot))
+        loop = ControlLoop(be, robot, gait, hooks=[hook])
         steps: list[float] = []
         last = gait.steps_taken
         for _ in range(max(1, round(job.seconds / be.dt))):

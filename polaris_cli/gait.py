@@ -135,6 +135,7 @@ class _Step:
     # stance sole (horizontal), both advanced tick by tick so a new target blends in
     s: float = 0.0
     cur: np.ndarray | None = None
+    held: bool = False  # a commanded step: feedback mode places it closed loop
 
 
 class SingleStepEngine:
@@ -317,7 +318,11 @@ class SingleStepEngine:
         else:
             end = st.t0 + st.t_ds + (1.0 - self.double_support) * p.step_pace
         end = max(end, self.t + MIN_SWING_LEFT, st.t0 + st.t_ds + MIN_SWING if in_ds else 0.0)
-        st.params, st.land, st.dur = p, B, end - st.t0
+        if not st.held and not in_ds:  # an open-loop swing in the air: go on from here
+            phase = (self.t - st.t0 - st.t_ds) / max(st.dur - st.t_ds, 1e-6)
+            st.s = min(1.0, max(0.0, phase))
+            st.cur = st.start - st.stance + (st.land - st.start) * _smooth(st.s)
+        st.params, st.land, st.dur, st.held = p, B, end - st.t0, True
         if not in_ds:
             st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t
         M1 = 0.5 * (st.stance + B)
@@ -382,7 +387,7 @@ class SingleStepEngine:
         self.step = _Step(p, swing, self.t, pace, t_ds + prep, S, A, B, self.com_ref.copy(),
                           ss0, ss1, w, self.posture, pace + prep, self.com_vel.copy(),
                           v_ss0, v_ss1, centre0=self.centre.copy(),
-                          ss_t0=self.t + t_ds + prep)
+                          ss_t0=self.t + t_ds + prep, held=planned)
         self._from_rest = False
         self.centre = centre
         if self._plan_waiting and planned:
@@ -448,13 +453,14 @@ class SingleStepEngine:
                 self.com_ref = _hermite(st.com_ds0, st.v_ds0, st.com_ss0, st.v_ss0, st.t_ds,
                                         tau)
             else:
-                if self.mode == "feedback":  # the segment moves when a step is re-targeted
+                closed = self.mode == "feedback" and st.held
+                if closed:  # the segment moves when a step is re-targeted
                     t_ss, ts = st.t0 + st.dur - st.ss_t0, self.t - st.ss_t0
                 else:
                     t_ss, ts = st.dur - st.t_ds, tau - st.t_ds
                 self.com_ref = _lipm_between(st.com_ss0 - st.stance, st.com_ss1 - st.stance,
                                              st.w, t_ss, ts) + st.stance
-                if self.mode == "feedback":
+                if closed:
                     sp = self._swing_phase(st, dt)
                     feet[st.swing] = st.stance + st.cur
                 else:
@@ -474,7 +480,7 @@ class SingleStepEngine:
         self._ref_vel = (self.com_ref - ref0) / dt if dt > 0 else self._ref_vel
         swing = None
         if (self.mode == "feedback" and self.est is not None and st is not None
-                and self.t - st.t0 >= st.t_ds):
+                and st.held and self.t - st.t0 >= st.t_ds):
             swing = (st.swing, st.cur, feet_z[st.swing])
         self.q = self._solve(feet, feet_z, post, swing)
         return self.q

@@ -141,8 +141,7 @@ class PushRecoveryEnv(gym.Env):
                          options=tuple(sorted(self.options.items())))
         self._spec = spec
         cal = load_default_calibration(self.robot, self.options.get("calibration"),
-                                       warn=False, backend=self.backend_name, surface=surface,
-                                       gait=self.options.get("gait", "feedback"))
+                                       warn=False, backend=self.backend_name, surface=surface)
         self._hook = _Hook(make_detector(self.detector_name, cal), self.n_imu)
         rig = self._rig = build_rig(spec, self.robot, [self._hook])
         self.t_push = rig.t_push

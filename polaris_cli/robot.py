@@ -343,10 +343,10 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
     ranges = _param_table(t, t.table("ranges"), "ranges", as_range=True)
     reach: dict[str, tuple[float, float]] = {}
     reach_tbl = t.table("reach", required=False) or {}
-    for name in REACH_KEYS:
-        key = f"{name}_{PARAM_UNITS[name]}"
+    for param in REACH_KEYS:
+        key = f"{param}_{PARAM_UNITS[param]}"
         if key in reach_tbl:
-            reach[name] = _range(t, reach_tbl, key, section="reach")
+            reach[param] = _range(t, reach_tbl, key, section="reach")
     unknown = set(reach_tbl) - {f"{n}_{PARAM_UNITS[n]}" for n in REACH_KEYS} - {"source"}
     if unknown:
         raise t.err(f"reach.{sorted(unknown)[0]}", "is not a reach key",

@@ -132,6 +132,9 @@ class _Reactor:
     forced: StepPlan | None = None
     forced_at: float = 0.0
     replans: int = 0  # plans from Strategy.replan after the first event
+    #: control time of the tick whose samples raised the first event (with sensor
+    #: latency, later than the event's sample time)
+    first_seen: float | None = None
     last_plan: StepPlan | None = None
 
     def __call__(self, obs: Observation, samples: Sequence[ImuSample]) -> StepPlan | None:
@@ -159,8 +162,8 @@ class _Reactor:
             ev = self.detector.update(s)
             if ev is None or self.first is not None:
                 continue
-            self.first = ev
-            self.timeline.append((ev.t, f"detected {ev.state.name} "
+            self.first, self.first_seen = ev, obs.t
+            self.timeline.append((obs.t, f"detected {ev.state.name} "
                                         f"({ev.magnitude:.2f}, {ev.angle_deg:.0f}°)"))
             plan = self.strategy.react(ev, obs)
             if plan is not None:
@@ -268,8 +271,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     # explicit file, else what calibrate-imu wrote (for this surface first), else the
     # robot's shipped one(s)
     cal = load_default_calibration(robot, options.get("calibration"), backend=spec.backend,
-                                   surface=load_surface(spec.surface).name,
-                                   gait=options.get("gait", "feedback"))
+                                   surface=load_surface(spec.surface).name)
     detector = make_detector(options.get("detector", "accel"), cal)
     t_push = push_time(robot, spec)
     reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
@@ -324,7 +326,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     return TrialResult(
         spec=spec, success=success, survived=survived, acted=acted, fell_at=fell_at,
         detected=ev.state.name if ev else None,
-        detect_latency=(ev.t - t_push) if ev else None,
+        detect_latency=(reactor.first_seen - t_push) if reactor.first_seen is not None else None,
         impulse_ns=push.impulse, force_n=push.force, angle_deg=push.angle_deg,
         model_label=getattr(rig.backend, "model_label", spec.backend),
         plan=tuple({k: getattr(p, k) for k in p.names()} for p in plan.steps) if plan else (),

@@ -76,3 +76,13 @@ def test_the_strategy_is_told_the_declared_surface_before_reset() -> None:
     finally:
         plugins.unregister_plugin("ground_test_plugin")
     assert calls == [("surface", "turf"), ("reset", "polaris")]
+
+
+def test_sensor_latency_delays_detection_by_that_much() -> None:
+    """--latency-ms reaches the controller: the IMU samples arrive that late, so the
+    push is detected that much later (same push and noise)."""
+    pb = {"backend": "pybullet", "options": (("gait", "thesis"),)}  # calibrated walk
+    now = run_trial(_spec(**pb))
+    late = run_trial(_spec(backend="pybullet", options=(("gait", "thesis"), ("latency_ms", 50.0))))
+    assert now.detect_latency is not None and late.detect_latency is not None
+    assert late.detect_latency - now.detect_latency == pytest.approx(0.05, abs=0.011)

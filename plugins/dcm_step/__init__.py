@@ -115,24 +115,24 @@ class DcmStep(Strategy):
         b0 = 2.0 * self.y_off / (1.0 + math.exp(w * walk.step_pace))
         b_nom = np.array([0.0, -s * b0])
         lo_y, hi_y = (self.w_min, 2.0 * self.y_off + self.y_out)
-        best: tuple[float, np.ndarray, float] | None = None
+        best: tuple[float, np.ndarray, float] | None = None  # (cost, u, T)
         for k in range(self.grid):
             T = self.min_swing + (t_nom - self.min_swing) * k / max(1, self.grid - 1)
             xi_t = xi * math.exp(w * T)  # p is the origin of this frame
             u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
             u[0] = min(max(u[0], self.x_range[0]), self.x_range[1])
             u[1] = s * min(max(s * u[1], lo_y), hi_y)
-            if here is not None and float(np.hypot(*(u - here))) / self.speed > T + 1e-9:
-                continue  # the foot cannot get there in time
+            if here is not None:  # the foot in the air gets only so far in T
+                d = float(np.hypot(*(u - here)))
+                if d > self.speed * T:
+                    u = here + (u - here) * (self.speed * T / d)
             cost = (self.w_u * float(np.sum((u - u_nom) ** 2))
                     + self.w_b * float(np.sum((xi_t - u - b_nom) ** 2))
                     + self.w_t * (T - t_nom) ** 2)
             if best is None or cost < best[0]:
                 best = (cost, u, T)
-        if best is None:  # nothing reachable in time: land as planned, as fast as allowed
-            u, T = (here if here is not None else u_nom), self.min_swing
-        else:
-            _, u, T = best
+        assert best is not None
+        _, u, T = best
         # captured: a new step begins and its best foothold is the nominal one
         if est.swing != self._last_swing and self._last_swing is not None and \
                 float(np.hypot(*(u - u_nom))) < self.capture_tol:

@@ -15,7 +15,6 @@ from typing import Any
 
 import typer
 
-from polaris_cli.commands.push import GAIT_HELP, check_gait
 from polaris_cli.output import console, print_json
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
@@ -177,9 +176,7 @@ def register(app: typer.Typer) -> None:
                                     help="concrete | carpet | turf | a surface .toml"),
         out: str | None = typer.Option(None, "--out",
                                        help="Calibration file to write (default "
-                                            "$POLARIS_HOME/<robot>/imu_calibration"
-                                            "[.<gait>].<surface>.json, the file push and "
-                                            "eval read for that gait and surface; "
+                                            "$POLARIS_HOME/<robot>/imu_calibration.json, "
                                             "POLARIS_HOME defaulting to ~/.polaris)."),
         plot: str | None = typer.Option(None, "--plot", help="Write figures to this folder."),
         seed: int = typer.Option(0, "--seed", help="Seed of every run (trial seeds derive "
@@ -212,8 +209,6 @@ def register(app: typer.Typer) -> None:
         physics_hz: float | None = typer.Option(None, "--physics-hz",
                                                 help="pybullet physics rate (Hz)."),
         imu_rate: float | None = typer.Option(None, "--imu-rate", help="IMU samples/s."),
-        gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP + " The calibration "
-                                 "describes that gait's walk; each gait reads its own."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Calibrate the IMU and the push detector (thesis §3.2.1.5, §3.4.3.1).
@@ -224,16 +219,10 @@ def register(app: typer.Typer) -> None:
         and direction sectors fitted on half, confusion and accuracy on the other half.
         Then --fp-seconds of walking in which every detection is a false positive.
         """
-        from polaris_cli.calibration import (
-            CalibrationSettings,
-            calibrate,
-            default_calibration_path,
-            gait_calibration_name,
-        )
+        from polaris_cli.calibration import CalibrationSettings, calibrate, default_calibration_path
         from polaris_cli.errors import ParameterError
         from polaris_cli.imu import ImuCalibration
         from polaris_cli.robot import load_robot
-        from polaris_cli.surfaces import load_surface
 
         if workers < 1:
             raise ParameterError(f"--workers {workers} must be >= 1")
@@ -245,13 +234,11 @@ def register(app: typer.Typer) -> None:
             raise ParameterError(f"--onset-margin {onset_margin} must be >= 1")
         if not (math.isfinite(push_jitter) and push_jitter >= 0):
             raise ParameterError(f"--push-jitter {push_jitter} s must be >= 0")
-        check_gait(gait)
         spec = load_robot(robot)
         th_from = ImuCalibration.load(thresholds) if thresholds else None
         tm_from = ImuCalibration.load(template_from) if template_from else None
         options = tuple((k, v) for k, v in (("imu_model", imu), ("physics_hz", physics_hz),
-                                             ("imu_rate", imu_rate), ("gait", gait))
-                        if v is not None)
+                                             ("imu_rate", imu_rate)) if v is not None)
         command = "polaris " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
             if sys.argv and sys.argv[0].endswith("polaris") else \
             f"polaris calibrate-imu --backend {backend} --robot {robot} --surface {surface} " \
@@ -263,8 +250,7 @@ def register(app: typer.Typer) -> None:
             push_jitter=push_jitter, thresholds_from=th_from, template_from=tm_from,
             options=options, command=command)
         rep = calibrate(cs, progress=not json_out)
-        path = Path(out).expanduser() if out else default_calibration_path(spec.name).with_name(
-            gait_calibration_name(gait, load_surface(surface).name))
+        path = Path(out).expanduser() if out else default_calibration_path(spec.name)
         rep.calibration.save(path)
         result = dict(rep.result)
         result["out"] = str(path)
