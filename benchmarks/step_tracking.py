@@ -12,7 +12,8 @@ that is free now (the swing foot, from the gait's own plan), for side pushes the
 the side the robot is pushed toward.
 
 Per push, from sim truth: the landing error (the swing sole relative to the stance sole
-0.05 s after the commanded touchdown, against the commanded offset, heading frame), the
+at the first tick from the commanded touchdown on in which the foot touches the ground,
+0.05 s after it at the latest, against the commanded offset, heading frame), the
 time from the push's start to the moment the plan took effect in the gait, the detection
 latency, and whether the robot fell within 3 s.  Prints median and p95 per step length,
 for sagittal and lateral pushes.  ``--gait thesis`` measures the thesis's open-loop engine.
@@ -96,9 +97,11 @@ def run_one(side: str, phase: float, length: float, args: argparse.Namespace,
                 out["plan_kind"] = gait.plan_start_kind
             if plan_step is not None and gait.step is plan_step:
                 commanded = (plan_step.land - plan_step.stance).copy()
-                measure_at = plan_step.t0 + plan_step.dur + 0.05
+                measure_at = plan_step.t0 + plan_step.dur
                 swing = plan_step.swing
-            if measure_at is not None and out["error_cm"] is None and obs.t >= measure_at:
+            down = obs.truth.foot_contacts[0 if swing == "left" else 1] if measure_at else False
+            if (measure_at is not None and out["error_cm"] is None and obs.t >= measure_at
+                    and (down or obs.t >= measure_at + 0.05)):
                 soles = be.sole_positions()
                 i, j = (0, 1) if swing == "left" else (1, 0)
                 yaw = _yaw(obs.truth.base_quat)
@@ -151,20 +154,24 @@ def main() -> None:
           f"{args.impulse} N·s pushes, {args.phases} phases per side, recovery step "
           f"{args.pace} s, seed {args.seed}, polaris {__version__}")
     print(f"{'length':>6} {'pushes':>10} {'n':>3} {'err med':>7} {'err p95':>7} "
-          f"{'start med':>9} {'start p95':>9} {'det med':>7} {'falls':>5} {'false det':>9}")
+          f"{'start med':>9} {'start p95':>9} {'det med':>7} {'falls':>5} {'false det':>9}"
+          f"   {'up med':>7} {'up p95':>7}")
     for L in lengths:
         for group, members in (("sagittal", ("front", "back")), ("lateral", ("left", "right"))):
             rs = [r for r in rows if r["length_cm"] == 100 * L and r["side"] in members]
             if not rs:
                 continue
             err = [r["error_cm"] for r in rs if r["error_cm"] is not None]
+            err_up = [r["error_cm"] for r in rs if r["error_cm"] is not None and not r["fell"]]
             start = [1000 * r["plan_start_s"] for r in rs if r["plan_start_s"] is not None]
             det = [1000 * r["detected_s"] for r in rs if r["detected_s"] is not None]
             print(f"{100 * L:>4.0f}cm {group:>10} {len(rs):>3} {_stats(err)} "
                   f"{_stats(start).replace('  ', '    ', 1)} "
                   f"{(np.median(det) if det else float('nan')):>7.0f} "
-                  f"{sum(r['fell'] for r in rs):>5} {sum(r['false_detection'] for r in rs):>9}")
-    print("(errors in cm; start = push start -> plan in effect, ms; det = detection, ms)")
+                  f"{sum(r['fell'] for r in rs):>5} {sum(r['false_detection'] for r in rs):>9}"
+                  f"   {_stats(err_up)}")
+    print("(errors in cm, the last two columns over pushes survived; start = push start -> "
+          "plan in effect, ms; det = detection, ms)")
 
 
 if __name__ == "__main__":

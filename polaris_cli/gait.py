@@ -317,11 +317,15 @@ class SingleStepEngine:
             end = self.t + float(swing_time)
         else:
             end = st.t0 + st.t_ds + (1.0 - self.double_support) * p.step_pace
-        end = max(end, self.t + MIN_SWING_LEFT, st.t0 + st.t_ds + MIN_SWING if in_ds else 0.0)
         if not st.held and not in_ds:  # an open-loop swing in the air: go on from here
             phase = (self.t - st.t0 - st.t_ds) / max(st.dur - st.t_ds, 1e-6)
             st.s = min(1.0, max(0.0, phase))
             st.cur = st.start - st.stance + (st.land - st.start) * _smooth(st.s)
+        # the foot needs the time its leg takes to get there (robot [reach] swing speed)
+        here = st.start - st.stance if in_ds or st.cur is None else st.cur
+        travel = float(np.hypot(*(B - st.stance - here))) / self.spec.swing_speed
+        end = max(end, self.t + max(MIN_SWING_LEFT, travel),
+                  st.t0 + st.t_ds + MIN_SWING if in_ds else 0.0)
         st.params, st.land, st.dur, st.held = p, B, end - st.t0, True
         if not in_ds:
             st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t

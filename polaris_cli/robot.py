@@ -37,6 +37,7 @@ PARAM_UNITS = {
 }
 #: the parameters a robot's [reach] may widen beyond its learning ranges
 REACH_KEYS = ("step_x", "step_y", "step_pace")
+SWING_SPEED = 0.6  # m/s, the [reach] default
 
 
 @dataclass(frozen=True)
@@ -102,6 +103,9 @@ class RobotSpec:
     #: what the leg and servos deliver (robot.toml [reach], SI), apart from the Table 3.4
     #: learning ranges: the walking engine accepts steps inside these
     reach: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: m/s: the swing foot's average speed the leg delivers (the shortest swing over a
+    #: distance d is d / swing_speed), robot.toml [reach] swing_speed_m_s
+    swing_speed: float = 0.6
 
     # ------------------------------------------------------------------ lookups
     @property
@@ -347,7 +351,9 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
         key = f"{param}_{PARAM_UNITS[param]}"
         if key in reach_tbl:
             reach[param] = _range(t, reach_tbl, key, section="reach")
-    unknown = set(reach_tbl) - {f"{n}_{PARAM_UNITS[n]}" for n in REACH_KEYS} - {"source"}
+    swing_speed = t.number(reach_tbl, "reach", "swing_speed_m_s", SWING_SPEED, positive=True)
+    unknown = (set(reach_tbl) - {f"{n}_{PARAM_UNITS[n]}" for n in REACH_KEYS}
+               - {"source", "swing_speed_m_s"})
     if unknown:
         raise t.err(f"reach.{sorted(unknown)[0]}", "is not a reach key",
                     "use " + ", ".join(f"{n}_{PARAM_UNITS[n]}" for n in REACH_KEYS))
@@ -419,7 +425,8 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
         imu_model=str(imu.get("model", "phidget_spatial_precision")),
         imu_link=frames["imu"],
         fall_tilt=math.radians(t.number(fall, "fall", "tilt_deg", 50.0, positive=True)),
-        ranges=ranges, reach=reach, walk=walk, home_q=home, joints=tuple(joints),
+        ranges=ranges, reach=reach, swing_speed=swing_speed, walk=walk, home_q=home,
+        joints=tuple(joints),
         servo_models={m: servo_model(m, voltage) for m in sorted(set(j.servo_model
                                                                      for j in joints))},
     )
