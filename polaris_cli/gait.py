@@ -326,6 +326,8 @@ class SingleStepEngine:
         travel = float(np.hypot(*(B - st.stance - here))) / self.spec.swing_speed
         end = max(end, self.t + max(MIN_SWING_LEFT, travel),
                   st.t0 + st.t_ds + MIN_SWING if in_ds else 0.0)
+        if st.held and st.t0 + st.dur - self.t < MIN_SWING_LEFT:
+            end = st.t0 + st.dur  # about to land: a re-plan every tick must not defer it
         st.params, st.land, st.dur, st.held = p, B, end - st.t0, True
         if not in_ds:
             st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t

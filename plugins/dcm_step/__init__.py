@@ -18,8 +18,8 @@ and ``b_nom`` the steady DCM offset of walking in place: laterally
 capture first, stay near the nominal stance second.
 
 Which foot: the foot in the air steps (it is the only one that can this instant); in
-double support, the foot on the side the DCM has moved to (more than ``lateral_margin``
-from the feet's midpoint), else the gait's next foot.  A swing foot that would have to
+double support, the foot past whose sole the DCM has left the support laterally (by more
+than ``lateral_margin``), else the gait's next foot (walking alternates).  A swing foot that would have to
 cross the stance foot to reach ξ is held at the narrowest stance (the gait's foot-width
 rule) and, since then the clipped offset grows with ``T``, touches down as soon as it
 can, so that the other foot takes the next step: cross-over is never commanded.
@@ -87,11 +87,11 @@ class DcmStep(Strategy):
         if swing is not None and not est.double_support:  # type: ignore[attr-defined]
             return swing
         soles = est.soles  # type: ignore[attr-defined]
-        stance = soles[est.stance]  # type: ignore[attr-defined]
-        mid_y = 0.5 * (soles["left"][1] + soles["right"][1]) - stance[1]
-        d = float(est.dcm[1]) - mid_y  # type: ignore[attr-defined]
-        if abs(d) > self.lateral_margin:
-            return "left" if d > 0 else "right"
+        xi_y = float(est.dcm[1]) + soles[est.stance][1]  # type: ignore[attr-defined]
+        if xi_y - soles["left"][1] > self.lateral_margin:
+            return "left"  # the DCM left the support past the left foot: it steps out
+        if soles["right"][1] - xi_y > self.lateral_margin:
+            return "right"
         return swing or ("left" if est.stance == "right" else "right")  # type: ignore[attr-defined]
 
     def _plan(self, obs: Observation) -> StepPlan | None:
@@ -109,7 +109,7 @@ class DcmStep(Strategy):
         walk = robot.walk
         in_air = est.swing == foot and not est.double_support
         t_nom = est.step_left if est.swing == foot else walk.step_pace
-        t_nom = max(t_nom, self.min_swing)
+        t_lo = min(self.min_swing, t_nom)  # never defer a touchdown that is due sooner
         here = (soles[foot][:2] - p) if in_air else None
         u_nom = np.array([0.0, s * 2.0 * self.y_off])
         b0 = 2.0 * self.y_off / (1.0 + math.exp(w * walk.step_pace))
@@ -117,7 +117,7 @@ class DcmStep(Strategy):
         lo_y, hi_y = (self.w_min, 2.0 * self.y_off + self.y_out)
         best: tuple[float, np.ndarray, float] | None = None  # (cost, u, T)
         for k in range(self.grid):
-            T = self.min_swing + (t_nom - self.min_swing) * k / max(1, self.grid - 1)
+            T = t_lo + (t_nom - t_lo) * k / max(1, self.grid - 1)
             xi_t = xi * math.exp(w * T)  # p is the origin of this frame
             u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
             u[0] = min(max(u[0], self.x_range[0]), self.x_range[1])

@@ -49,8 +49,11 @@ def test_no_cross_over_the_swing_foot_lands_narrow_and_soon(polaris_spec, dcm):
 
 def test_in_double_support_the_foot_on_the_dcm_side_steps(polaris_spec, dcm):
     plan = dcm.replan(_obs(polaris_spec, [0.0, -0.12], swing="left", ds=True))
-    assert plan.first_foot == "right"  # the DCM went right: the right foot steps out
+    assert plan.first_foot == "right"  # the DCM left past the right foot: it steps out
     assert plan.foothold[1] < -polaris_spec.foot.width
+    # between the feet, walking alternates: the gait's next foot steps
+    plan = dcm.replan(_obs(polaris_spec, [0.0, 0.05], swing="left", ds=True))
+    assert plan.first_foot == "left"
 
 
 def test_without_an_estimate_it_does_nothing(polaris_spec, dcm):
