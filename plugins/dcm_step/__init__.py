@@ -18,11 +18,12 @@ and ``b_nom`` the steady DCM offset of walking in place: laterally
 capture first, stay near the nominal stance second.
 
 Which foot: the foot in the air steps (it is the only one that can this instant); in
-double support, the foot past whose sole the DCM has left the support laterally (by more
-than ``lateral_margin``), else the gait's next foot (walking alternates).  A swing foot that would have to
-cross the stance foot to reach ξ is held at the narrowest stance (the gait's foot-width
-rule) and, since then the clipped offset grows with ``T``, touches down as soon as it
-can, so that the other foot takes the next step: cross-over is never commanded.
+double support the feet alternate, unless the DCM has left the support sideways (past a
+sole by ``lateral_margin``): then both feet are planned and the one whose step costs less
+goes (step out, or first close in with the inner foot).  A swing foot that would have to cross the stance foot to
+reach ξ is held at the narrowest stance (the gait's foot-width rule) and, since the
+clipped offset then grows with ``T``, touches down as soon as it can, so that the other
+foot takes the next step: cross-over is never commanded.
 
 Reach (robot.toml ``[reach]``): fore/aft ``step_x_m``, outward ``step_y_m`` beyond the
 walk's stance width, and ``swing_speed_m_s`` for the shortest swing over a distance.
@@ -31,18 +32,18 @@ Captured: at a touchdown, the planned foothold within ``capture_tol`` of the nom
 
 from __future__ import annotations
 
-import math
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from polaris_cli.plugins import Registry, hookimpl
 from polaris_cli.robot import RobotSpec
+from polaris_cli.stepping import capture_foothold, clip_foothold, dcm_at, nominal_offset
 from polaris_cli.strategy import Strategy
 from polaris_cli.types import Observation, PushEvent, StepPlan
 
-#: least and default swing speed (m/s) when the robot's [reach] does not say
-SWING_SPEED = 0.6
+#: share of a step planned from double support that the foot spends in the air
+DS_SHARE = 0.8
 
 
 class DcmStep(Strategy):
@@ -53,8 +54,8 @@ class DcmStep(Strategy):
                                   "estimated DCM (needs --gait feedback)")
 
     def __init__(self, w_u: float = 1.0, w_b: float = 50.0, w_t: float = 2.0,
-                 grid: int = 16, lateral_margin: float = 0.02,
-                 capture_tol: float = 0.01, min_swing: float = 0.06) -> None:
+                 grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
+                 min_swing: float = 0.06) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
         self.grid, self.lateral_margin = int(grid), lateral_margin
         self.capture_tol, self.min_swing = capture_tol, min_swing
@@ -68,7 +69,7 @@ class DcmStep(Strategy):
         lo, hi = robot.step_range("step_y")
         self.y_out = max(abs(lo), abs(hi))  # outward reach beyond the stance width
         self.w_min = robot.foot.width
-        self.speed = float(getattr(robot, "swing_speed", 0.0) or SWING_SPEED)
+        self.speed = robot.swing_speed
         self.done = False
         self._last_swing: str | None = None
         self.last: tuple[np.ndarray, float] | None = None
@@ -82,63 +83,71 @@ class DcmStep(Strategy):
         return None if self.done else self._plan(obs)
 
     # ------------------------------------------------------------------ the step
-    def _foot(self, est: object) -> str:
-        swing = est.swing  # type: ignore[attr-defined]
-        if swing is not None and not est.double_support:  # type: ignore[attr-defined]
-            return swing
-        soles = est.soles  # type: ignore[attr-defined]
-        xi_y = float(est.dcm[1]) + soles[est.stance][1]  # type: ignore[attr-defined]
-        if xi_y - soles["left"][1] > self.lateral_margin:
-            return "left"  # the DCM left the support past the left foot: it steps out
-        if soles["right"][1] - xi_y > self.lateral_margin:
-            return "right"
-        return swing or ("left" if est.stance == "right" else "right")  # type: ignore[attr-defined]
-
-    def _plan(self, obs: Observation) -> StepPlan | None:
-        robot, est = self.robot, obs.estimate
-        if robot is None or est is None:
-            return None
-        foot = self._foot(est)
-        s = 1.0 if foot == "left" else -1.0
+    def _best_step(self, est: Any, foot: str) -> tuple[float, np.ndarray, float]:
+        """(cost, foothold from the other sole, touchdown in s) of the best step by
+        ``foot``: the grid over T, the closed-form foothold, reach and travel clipped."""
+        robot = self.robot
+        assert robot is not None
+        walk = robot.walk
         stance_side = "right" if foot == "left" else "left"
         soles = est.soles
-        # the frame: the sole the robot stands on while this foot swings
-        p = soles[stance_side][:2]
+        p = soles[stance_side][:2]  # the frame: the sole the robot stands on meanwhile
         xi = np.asarray(est.dcm, dtype=float) + soles[est.stance][:2] - p
         w = est.omega
-        walk = robot.walk
         in_air = est.swing == foot and not est.double_support
         t_nom = est.step_left if est.swing == foot else walk.step_pace
         t_lo = min(self.min_swing, t_nom)  # never defer a touchdown that is due sooner
-        here = (soles[foot][:2] - p) if in_air else None
-        u_nom = np.array([0.0, s * 2.0 * self.y_off])
-        b0 = 2.0 * self.y_off / (1.0 + math.exp(w * walk.step_pace))
-        b_nom = np.array([0.0, -s * b0])
-        lo_y, hi_y = (self.w_min, 2.0 * self.y_off + self.y_out)
-        best: tuple[float, np.ndarray, float] | None = None  # (cost, u, T)
+        # the stepping foot, in the air or on the ground, covers at most swing_speed x T
+        # (from double support, DS_SHARE of T is spent in the air)
+        here = soles[foot][:2] - p
+        reach = self.speed * (1.0 if in_air else DS_SHARE)
+        u_nom = np.array([0.0, (1.0 if foot == "left" else -1.0) * 2.0 * self.y_off])
+        b_nom = nominal_offset(self.y_off, w, walk.step_pace, foot)
+        best: tuple[float, np.ndarray, float] | None = None
         for k in range(self.grid):
             T = t_lo + (t_nom - t_lo) * k / max(1, self.grid - 1)
-            xi_t = xi * math.exp(w * T)  # p is the origin of this frame
-            u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
-            u[0] = min(max(u[0], self.x_range[0]), self.x_range[1])
-            u[1] = s * min(max(s * u[1], lo_y), hi_y)
-            if here is not None:  # the foot in the air gets only so far in T
-                d = float(np.hypot(*(u - here)))
-                if d > self.speed * T:
-                    u = here + (u - here) * (self.speed * T / d)
+            xi_t = dcm_at(xi, w, T)
+            u = clip_foothold(capture_foothold(xi_t, u_nom, b_nom, self.w_u, self.w_b), foot,
+                              self.x_range, self.w_min, 2.0 * self.y_off + self.y_out)
+            d = float(np.hypot(*(u - here)))
+            if d > reach * T:
+                u = here + (u - here) * (reach * T / d)
             cost = (self.w_u * float(np.sum((u - u_nom) ** 2))
                     + self.w_b * float(np.sum((xi_t - u - b_nom) ** 2))
                     + self.w_t * (T - t_nom) ** 2)
             if best is None or cost < best[0]:
                 best = (cost, u, T)
         assert best is not None
-        _, u, T = best
+        return best
+
+    def _outside(self, est: Any) -> bool:
+        """The DCM is laterally outside both soles by more than ``lateral_margin``."""
+        y = float(est.dcm[1]) + est.soles[est.stance][1]
+        return (y - est.soles["left"][1] > self.lateral_margin
+                or est.soles["right"][1] - y > self.lateral_margin)
+
+    def _plan(self, obs: Observation) -> StepPlan | None:
+        robot, est = self.robot, obs.estimate
+        if robot is None or est is None:
+            return None
+        if est.swing is not None and not est.double_support:
+            foot = est.swing  # only the foot in the air can step this instant
+            _, u, T = self._best_step(est, foot)
+        elif self._outside(est):  # both feet down, the DCM out of the support sideways:
+            # the foot whose step captures better (step out, or close in first)
+            foot, (_, u, T) = min(((f, self._best_step(est, f)) for f in ("left", "right")),
+                                  key=lambda c: c[1][0])
+        else:  # walking: feet alternate
+            foot = est.swing or ("left" if est.stance == "right" else "right")
+            _, u, T = self._best_step(est, foot)
+        u_nom = np.array([0.0, (1.0 if foot == "left" else -1.0) * 2.0 * self.y_off])
         # captured: a new step begins and its best foothold is the nominal one
         if est.swing != self._last_swing and self._last_swing is not None and \
                 float(np.hypot(*(u - u_nom))) < self.capture_tol:
             self.done = True
         self._last_swing = est.swing
         self.last = (u, T)
+        walk = robot.walk
         return StepPlan((walk, walk), foot, note=f"dcm step {foot} to ({u[0]:+.3f}, "
                                                  f"{u[1]:+.3f}) m in {T:.2f} s",
                         foothold=(float(u[0]), float(u[1])), swing_time=float(T))
