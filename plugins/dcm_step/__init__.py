@@ -20,10 +20,14 @@ capture first, stay near the nominal stance second.
 Which foot: the foot in the air steps (it is the only one that can this instant); in
 double support the feet alternate, unless the DCM has left the support sideways (past a
 sole by ``lateral_margin``): then both feet are planned and the one whose step costs less
-goes (step out, or first close in with the inner foot).  A swing foot that would have to cross the stance foot to
-reach ξ is held at the narrowest stance (the gait's foot-width rule) and, since the
-clipped offset then grows with ``T``, touches down as soon as it can, so that the other
-foot takes the next step: cross-over is never commanded.
+goes (step out, or first close in with the inner foot).  A swing foot that would have
+to cross the stance foot to reach ξ is held at the narrowest stance (the gait's
+foot-width rule) and, since the clipped offset then grows with ``T``, touches down as
+soon as it can, so that the other foot takes the next step: cross-over is never
+commanded.  Measured (pybullet, concrete, 4 gait phases x 2.0 / 2.5 / 3.0 N·s): back,
+front and right pushes 12/12 each, left pushes 4/12; the left-push failures are at
+phases 0 and 0.25, where open loop fell too at 2.0 N·s.  The survival sweep against open
+loop and the bounds: README.
 
 Reach (robot.toml ``[reach]``): fore/aft ``step_x_m``, outward ``step_y_m`` beyond the
 walk's stance width, and ``swing_speed_m_s`` for the shortest swing over a distance.
