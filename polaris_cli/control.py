@@ -76,6 +76,7 @@ class Timing:
     control: float = 0.0
     backend: float = 0.0
     ticks: int = 0
+    last_control: float = 0.0  # s, the last tick's share (for per-tick statistics)
 
     @property
     def control_share(self) -> float:
@@ -198,6 +199,7 @@ class ControlLoop:
         t3 = clock()
         self.timing.backend += (t1 - t0) + (t3 - t2)
         self.timing.control += t2 - t1
+        self.timing.last_control = t2 - t1
         self.timing.ticks += 1
         for j in self.judges:
             j.update(obs, be)

@@ -42,7 +42,7 @@ import numpy as np
 
 from polaris_cli.plugins import Registry, hookimpl
 from polaris_cli.robot import RobotSpec
-from polaris_cli.stepping import capture_foothold, clip_foothold, dcm_at, nominal_offset
+from polaris_cli.stepping import nominal_offset
 from polaris_cli.strategy import Strategy
 from polaris_cli.types import Observation, PushEvent, StepPlan
 
@@ -107,22 +107,21 @@ class DcmStep(Strategy):
         reach = self.speed * (1.0 if in_air else DS_SHARE)
         u_nom = np.array([0.0, (1.0 if foot == "left" else -1.0) * 2.0 * self.y_off])
         b_nom = nominal_offset(self.y_off, w, walk.step_pace, foot)
-        best: tuple[float, np.ndarray, float] | None = None
-        for k in range(self.grid):
-            T = t_lo + (t_nom - t_lo) * k / max(1, self.grid - 1)
-            xi_t = dcm_at(xi, w, T)
-            u = clip_foothold(capture_foothold(xi_t, u_nom, b_nom, self.w_u, self.w_b), foot,
-                              self.x_range, self.w_min, 2.0 * self.y_off + self.y_out)
-            d = float(np.hypot(*(u - here)))
-            if d > reach * T:
-                u = here + (u - here) * (reach * T / d)
-            cost = (self.w_u * float(np.sum((u - u_nom) ** 2))
-                    + self.w_b * float(np.sum((xi_t - u - b_nom) ** 2))
-                    + self.w_t * (T - t_nom) ** 2)
-            if best is None or cost < best[0]:
-                best = (cost, u, T)
-        assert best is not None
-        return best
+        # every candidate touchdown at once (a Python loop over them cost ~0.3 ms a tick)
+        T = np.linspace(t_lo, t_nom, self.grid)
+        xi_t = np.outer(np.exp(w * T), xi)
+        u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
+        s = 1.0 if foot == "left" else -1.0
+        u[:, 0] = np.clip(u[:, 0], *self.x_range)
+        u[:, 1] = s * np.clip(s * u[:, 1], self.w_min, 2.0 * self.y_off + self.y_out)
+        d = np.hypot(u[:, 0] - here[0], u[:, 1] - here[1])
+        scale = np.minimum(1.0, reach * T / np.maximum(d, 1e-9))
+        u = here + (u - here) * scale[:, None]
+        cost = (self.w_u * np.sum((u - u_nom) ** 2, axis=1)
+                + self.w_b * np.sum((xi_t - u - b_nom) ** 2, axis=1)
+                + self.w_t * (T - t_nom) ** 2)
+        k = int(np.argmin(cost))
+        return float(cost[k]), u[k].copy(), float(T[k])
 
     def _outside(self, est: Any) -> bool:
         """The DCM is laterally outside both soles by more than ``lateral_margin``."""
