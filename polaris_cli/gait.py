@@ -1,7 +1,33 @@
 """Walking engines: the single-step engine (Table 3.4) and the stride engine (Table 3.3).
 
-Both are open loop (thesis §3.4.1): they turn walking parameters into joint targets
-through the analytic leg IK (kinematics.py) and never read a sensor.
+Two modes (``mode``, ``--gait`` on push and eval):
+
+* ``"thesis"``: open loop (thesis §3.4.1): walking parameters become joint targets
+  through the analytic leg IK (kinematics.py); no sensor is read; a plan starts at the
+  next step boundary.  Kept so the thesis's figures can be reproduced.
+* ``"feedback"`` (default): the same walk, but *commanded* steps (a plan's, or queued
+  ones) land where they are told and plans act at once:
+
+  - a plan in double support starts its step now; one naming the foot in the air
+    re-targets it (blending from where the swing is, over the time left); one naming
+    the foot on the ground waits for the swing to land (``set_plan``);
+  - a commanded step's swing leg is re-solved every tick from the state estimate
+    (estimation.py, ``sense``): the foothold is relative to the *measured* stance sole in
+    the level (gravity-aligned) frame and the sole is levelled against the measured
+    attitude; a task-space loop on the measured swing sole (``FOOT_KP``, ``FOOT_KD``,
+    horizontal) takes out the servos' lag;
+  - a plan may give the foothold directly (``StepPlan.foothold``, from the stance sole)
+    and the touchdown time (``swing_time``); a swing never gets less time than its leg
+    needs (robot.toml ``[reach] swing_speed_m_s``).
+
+  Measured (``benchmarks/step_tracking.py``: 2.5 N·s pushes, 4 sides x 8 phases, steps
+  of 5/10/15 cm): landing error median 0.4-1.0 cm (thesis mode 3.3-4.2 cm); push to
+  plan-in-effect median 54 ms, the tick after detection (thesis mode 231 ms).  The
+  default walk (no plan) keeps the thesis's torso-frame placement and is bit-identical
+  to thesis mode: with every foothold fixed in the level frame a walk in place drifted
+  and fell after 18 s (torso tilt 1.4 -> 10.6 deg over its last 5 s), because a foot
+  placed in the torso frame lands further along whichever way the torso leans, which
+  is the open-loop walk's own balance.  So one IMU calibration serves both modes.
 
 Single-step engine (:class:`SingleStepEngine`, the one strategies drive)
 -----------------------------------------------------------------------
