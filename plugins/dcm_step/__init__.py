@@ -31,7 +31,8 @@ loop and the bounds: README.
 
 Reach (robot.toml ``[reach]``): fore/aft ``step_x_m``, outward ``step_y_m`` beyond the
 walk's stance width, and ``swing_speed_m_s`` for the shortest swing over a distance.
-Captured: at a touchdown, the planned foothold within ``capture_tol`` of the nominal one.
+Captured: at ``CAPTURE_STEPS`` step starts in a row, the planned foothold within
+``capture_tol`` of the nominal one and the torso within ``capture_tilt`` rad of upright.
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ from polaris_cli.types import Observation, PushEvent, StepPlan
 
 #: share of a step planned from double support that the foot spends in the air
 DS_SHARE = 0.8
+#: calm step starts in a row before the robot counts as captured
+CAPTURE_STEPS = 3
 
 
 class DcmStep(Strategy):
@@ -59,10 +62,11 @@ class DcmStep(Strategy):
 
     def __init__(self, w_u: float = 1.0, w_b: float = 50.0, w_t: float = 2.0,
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
-                 min_swing: float = 0.06) -> None:
+                 capture_tilt: float = 0.05, min_swing: float = 0.06) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
         self.grid, self.lateral_margin = int(grid), lateral_margin
-        self.capture_tol, self.min_swing = capture_tol, min_swing
+        self.capture_tol, self.capture_tilt = capture_tol, capture_tilt
+        self.min_swing = min_swing
         self.robot: RobotSpec | None = None
 
     def reset(self, robot: RobotSpec, seed: int = 0) -> None:
@@ -76,6 +80,7 @@ class DcmStep(Strategy):
         self.speed = robot.swing_speed
         self.done = False
         self._last_swing: str | None = None
+        self._calm = 0
         self.last: tuple[np.ndarray, float] | None = None
 
     # ------------------------------------------------------------------ strategy
@@ -144,10 +149,14 @@ class DcmStep(Strategy):
             foot = est.swing or ("left" if est.stance == "right" else "right")
             _, u, T = self._best_step(est, foot)
         u_nom = np.array([0.0, (1.0 if foot == "left" else -1.0) * 2.0 * self.y_off])
-        # captured: a new step begins and its best foothold is the nominal one
-        if est.swing != self._last_swing and self._last_swing is not None and \
-                float(np.hypot(*(u - u_nom))) < self.capture_tol:
-            self.done = True
+        # captured: at CAPTURE_STEPS step starts in a row the best foothold is the nominal
+        # one and the torso is upright (one was not enough: measured, a robot pushed right
+        # at 3 N·s was let go at a nominal-looking step while still tipping, and fell)
+        if est.swing != self._last_swing and self._last_swing is not None:
+            calm = (float(np.hypot(*(u - u_nom))) < self.capture_tol
+                    and max(abs(est.roll), abs(est.pitch)) < self.capture_tilt)
+            self._calm = self._calm + 1 if calm else 0
+            self.done = self._calm >= CAPTURE_STEPS
         self._last_swing = est.swing
         self.last = (u, T)
         walk = robot.walk
