@@ -144,17 +144,7 @@ class RobotSpec:
 
     def check_params(self, p: WalkParams) -> WalkParams:
         """``p`` if every Table 3.4 parameter lies in this robot's range, else an error."""
-        for name in WalkParams.names():
-            lo, hi = self.ranges[name]
-            v = getattr(p, name)
-            if not (lo - 1e-9 <= v <= hi + 1e-9) or not math.isfinite(v):
-                unit = PARAM_UNITS[name]
-                scale = 180 / math.pi if unit == "deg" else 1.0
-                raise ParameterError(
-                    f"{name} = {v * scale:.4g} {unit} is outside robot '{self.name}' range "
-                    f"[{lo * scale:.4g}, {hi * scale:.4g}] {unit} (robot.toml [ranges])"
-                )
-        return p
+        return self._check(p, lambda n: self.ranges[n], "range", "[ranges]")
 
     def step_range(self, name: str) -> tuple[float, float]:
         """The range the walking engine accepts for ``name``: Table 3.4's, widened to the
@@ -167,22 +157,19 @@ class RobotSpec:
 
     def check_step(self, p: WalkParams) -> WalkParams:
         """``p`` if the walking engine can take it (:meth:`step_range`), else an error."""
+        return self._check(p, self.step_range, "reach", "[ranges] and [reach]")
+
+    def _check(self, p: WalkParams, range_of: Any, what: str, where: str) -> WalkParams:
         for name in WalkParams.names():
-            lo, hi = self.step_range(name)
+            lo, hi = range_of(name)
             v = getattr(p, name)
             if not (lo - 1e-9 <= v <= hi + 1e-9) or not math.isfinite(v):
                 unit = PARAM_UNITS[name]
                 scale = 180 / math.pi if unit == "deg" else 1.0
                 raise ParameterError(
-                    f"{name} = {v * scale:.4g} {unit} is outside robot '{self.name}' reach "
-                    f"[{lo * scale:.4g}, {hi * scale:.4g}] {unit} (robot.toml [ranges] "
-                    "and [reach])")
+                    f"{name} = {v * scale:.4g} {unit} is outside robot '{self.name}' {what} "
+                    f"[{lo * scale:.4g}, {hi * scale:.4g}] {unit} (robot.toml {where})")
         return p
-
-    def clip_to_reach(self, p: WalkParams) -> WalkParams:
-        """``p`` with each parameter pulled into :meth:`step_range`."""
-        return WalkParams(**{n: float(np.clip(getattr(p, n), *self.step_range(n)))
-                             for n in WalkParams.names()})
 
     def clip_params(self, p: WalkParams) -> WalkParams:
         """``p`` with each parameter pulled into range (for learners' proposals)."""
