@@ -22,6 +22,8 @@ def _polaris(*args: str) -> subprocess.CompletedProcess[str]:
     (["eval", "--strategy", "cmp,nope", "--pushes", "1"], "unknown strategy 'nope'"),
     (["eval", "--surface", "concrete,ice", "--pushes", "1"], "unknown surface 'ice'"),
     (["eval", "--pushes", "0", "--strategy", "cmp"], "--pushes 0"),
+    (["push", "--gait", "closed"], "unknown gait mode 'closed' (choose one of: feedback"),
+    (["eval", "--gait", "closed", "--pushes", "1"], "unknown gait mode 'closed'"),
 ])
 def test_bad_values_exit_2_with_one_line(args: list[str], needle: str) -> None:
     out = _polaris(*args)
