@@ -329,13 +329,23 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         detect_latency=(reactor.first_seen - t_push) if reactor.first_seen is not None else None,
         impulse_ns=push.impulse, force_n=push.force, angle_deg=push.angle_deg,
         model_label=getattr(rig.backend, "model_label", spec.backend),
-        plan=tuple({k: getattr(p, k) for k in p.names()} for p in plan.steps) if plan else (),
+        plan=_plan_record(reactor.last_plan or plan) if plan else (),
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
         world=tuple(sorted(rig.world.items())),
         delivered_impulse_ns=delivered,
     )
 
 
+
+
+def _plan_record(plan: StepPlan) -> tuple[dict[str, float], ...]:
+    """The plan's steps as dicts; a foothold / touchdown time rides on the first step."""
+    steps = [{k: getattr(p, k) for k in p.names()} for p in plan.steps]
+    if steps and plan.foothold is not None:
+        steps[0]["foothold_x"], steps[0]["foothold_y"] = plan.foothold
+    if steps and plan.swing_time is not None:
+        steps[0]["swing_time"] = plan.swing_time
+    return tuple(steps)
 
 
 def default_policy(strategy: str, robot: str) -> str | None:

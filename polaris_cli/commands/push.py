@@ -35,8 +35,8 @@ def register(app: typer.Typer) -> None:
                                  "medium/strong; 2 kg on a 1.4 m rope, eqs. 3.27-3.32)."),
         impulse: float | None = typer.Option(
             None, "--impulse", help="Instead of --dist: the push impulse, N·s (over 0.1 s)."),
-        strategy: str = typer.Option("cmp", "--strategy", help="Recovery strategy "
-                                     "(see `polaris plugins`)."),
+        strategy: str = typer.Option("dcm_step", "--strategy", help="Recovery strategy "
+                                     "(see `polaris plugins`; the thesis's: cmp, rl, drl)."),
         policy: str | None = typer.Option(None, "--policy",
                                           help="Trained policy file for rl/drl."),
         backend: str = typer.Option("pybullet", "--backend", help="pybullet | fake | ..."),
