@@ -231,6 +231,36 @@ def max_recoverable_impulse(
     return mass * w * capture_bound(n_steps, w, r_max, l_max, dt_step)
 
 
+def max_recoverable_push(
+    n_steps: int | float,
+    mass: float,
+    z0: float,
+    r_max: float,
+    l_max: float,
+    dt_step: float,
+    duration: float,
+    g: float = G,
+) -> float:
+    """Largest impulse ``J = F·Δ`` of a constant force held ``duration`` s that a standing
+    robot stops in N steps, with its CoP at the best edge ``r_max`` while the force lasts.
+
+    With ``ξ̇ = ω (ξ − p) + F/(mω)``, ``p = r_max`` and ``ξ(0) = 0`` the DCM after the push
+    is ``ξ(Δ) = (F/(mω²) − r_max)(e^{ωΔ} − 1)``; N-step capturable while ``ξ(Δ) ≤ d_N``
+    (:func:`capture_bound`, steps counted from the push's end), so
+    ``J ≤ Δ m ω² (d_N / (e^{ωΔ} − 1) + r_max)``.  For N = 0 that is the instantaneous
+    bound times ``ωΔ e^{ωΔ} / (e^{ωΔ} − 1)`` (1.26 for Polaris's 0.1 s); Δ → 0 gives
+    :func:`max_recoverable_impulse`.  A step taken during the push is not counted, so the
+    N ≥ 1 values are conservative on that count.
+    """
+    mass = _positive("robot mass", mass, "kg")
+    dur = _positive("push duration", duration, "s")
+    w = omega(z0, g)
+    d_n = capture_bound(n_steps, w, r_max, l_max, dt_step)
+    if d_n == math.inf:
+        return math.inf
+    return dur * mass * w * w * (d_n / math.expm1(w * dur) + r_max)
+
+
 def min_steps_to_capture(
     icp_distance: float,
     w: float,
@@ -384,21 +414,30 @@ class RobotBounds:
     z0: float  # m, CoM height above the soles in the walking stance
     omega: float  # 1/s
     dt_step: float  # s, the shortest step_pace in robot.toml
-    by_direction: dict[str, dict[str, float]]  # side hit -> r_max, l_max, J0, J1, J2, Jinf
+    #: side hit -> r_max, l_max, J0, J1, J2, J_inf (instantaneous), finite_r_max,
+    #: finite_l_max, F0, F1, F2, F_inf (a force held push_duration)
+    by_direction: dict[str, dict[str, float]]
+    push_duration: float = 0.1  # s
 
     def impulse(self, direction: str, n_steps: int | float) -> float:
         key = "J_inf" if n_steps == math.inf else f"J{int(n_steps)}"
         return self.by_direction[direction][key]
 
 
-def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2)) -> RobotBounds:
+def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
+                 push_duration: float = 0.1) -> RobotBounds:
     """Largest impulse (N·s) Polaris-like ``spec`` survives with 0, 1, 2, ∞ steps, per side hit.
 
-    Values: mass and the CoM from Pinocchio at the home pose; ``r_max`` = distance from
-    the CoM's ground point to the edge of the home support polygon (both feet) along the
-    push; ``l_max`` = how far the step ranges (step_x, step_y of robot.toml) reach along
-    the push; ``dt_step`` = the shortest step_pace.  Standing start, instantaneous
-    impulse, point-mass LIPM at constant height: an upper bound, not a promise.
+    ``J*`` (instantaneous impulse): mass and the CoM from Pinocchio at the home pose;
+    ``r_max`` = distance from the CoM's ground point to the edge of the home support
+    polygon (both feet) along the push; ``l_max`` = how far the Table 3.4 step ranges
+    (step_x, step_y) reach along the push; ``dt_step`` = the shortest step_pace.
+    ``F*`` (the push we deliver: a force held ``push_duration`` s, CoP at the best edge
+    while it lasts, :func:`max_recoverable_push`): the step reach is the robot's
+    ``[reach]``; for side pushes the robot stands on one foot (walking), so ``r_max`` is
+    half the foot's width and the free foot steps out from the stance foot
+    (``2 y_offset`` + the lateral reach): the favourable case, the free foot on the
+    pushed side.  Standing start, point-mass LIPM at constant height: upper bounds.
     """
     from polaris_cli.kinematics import Kinematics
     from polaris_cli.types import Direction, push_unit_vector
@@ -414,6 +453,10 @@ def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2)) -> RobotBoun
     dt_step = spec.ranges["step_pace"][0]
     sx = max(abs(v) for v in spec.ranges["step_x"])
     sy = max(abs(v) for v in spec.ranges["step_y"])
+    # the finite push: the robot's reach, and one foot under it for side pushes (walking)
+    rx = max(abs(v) for v in spec.step_range("step_x"))
+    ry = 2.0 * spec.walk.y_offset + max(abs(v) for v in spec.step_range("step_y"))
+    half_width = 0.5 * spec.foot.width
     out: dict[str, dict[str, float]] = {}
     for d in Direction:
         u = push_unit_vector(d.value)[:2]
@@ -424,5 +467,12 @@ def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2)) -> RobotBoun
         for n in (*steps, math.inf):
             key = "J_inf" if n == math.inf else f"J{n}"
             row[key] = max_recoverable_impulse(n, mass, z0, r_max, l_max, dt_step)
+        lateral = abs(u[1]) > abs(u[0])
+        fr = half_width if lateral else r_max
+        fl = ry if lateral else rx
+        row.update({"finite_r_max_m": fr, "finite_l_max_m": fl})
+        for n in (*steps, math.inf):
+            key = "F_inf" if n == math.inf else f"F{n}"
+            row[key] = max_recoverable_push(n, mass, z0, fr, fl, dt_step, push_duration)
         out[d.label] = row
-    return RobotBounds(spec.name, mass, z0, w, dt_step, out)
+    return RobotBounds(spec.name, mass, z0, w, dt_step, out, push_duration)

@@ -28,7 +28,8 @@ def register(app: typer.Typer) -> None:
         b = robot_bounds(load_robot(robot))
         thesis = {f"{d}cm": pendulum_impulse(d / 100) for d in (30, 40, 50)}
         doc = {"robot": b.robot, "version": __version__, "mass_kg": b.mass, "z0_m": b.z0,
-               "omega_1_s": b.omega, "dt_step_s": b.dt_step, "directions": b.by_direction,
+               "omega_1_s": b.omega, "dt_step_s": b.dt_step,
+               "push_duration_s": b.push_duration, "directions": b.by_direction,
                "thesis_push_impulses_ns": thesis}
         if json_out:
             print_json(doc)
@@ -41,6 +42,16 @@ def register(app: typer.Typer) -> None:
         for d, row in b.by_direction.items():
             t.add_row(d, f"{row['r_max_m']:.3f}", f"{row['l_max_m']:.3f}", f"{row['J0']:.2f}",
                       f"{row['J1']:.2f}", f"{row['J2']:.2f}", f"{row['J_inf']:.2f}")
+        console.print(t)
+        t = Table(title=f"the push we deliver: a force held {b.push_duration:g} s, CoP at "
+                        "the best edge, the robot's \\[reach], one foot under it for side "
+                        "pushes, N·s")
+        for c in ("side hit", "r_max m", "l_max m", "0 steps", "1 step", "2 steps", "∞ steps"):
+            t.add_column(c)
+        for d, row in b.by_direction.items():
+            t.add_row(d, f"{row['finite_r_max_m']:.3f}", f"{row['finite_l_max_m']:.3f}",
+                      f"{row['F0']:.2f}", f"{row['F1']:.2f}", f"{row['F2']:.2f}",
+                      f"{row['F_inf']:.2f}")
         console.print(t)
         console.print("thesis pendulum pushes (m·v): " + ", ".join(
             f"{k} {v:.2f} N·s" for k, v in thesis.items()))
