@@ -225,18 +225,18 @@ def test_a_finite_push_at_the_zero_step_bound_leaves_the_dcm_on_the_edge():
 def test_the_finite_push_bounds_by_hand():
     from polaris_cli.lipm import max_recoverable_impulse, max_recoverable_push
 
-    m, z0, r, l, dt, dur = 6.9, 0.417, 0.10, 0.05, 0.125, 0.1
+    m, z0, r, reach, dt, dur = 6.9, 0.417, 0.10, 0.05, 0.125, 0.1
     w = omega(z0)
     wd = w * dur
-    j0 = max_recoverable_impulse(0, m, z0, r, l, dt)
+    j0 = max_recoverable_impulse(0, m, z0, r, reach, dt)
     # 0 steps: the instantaneous bound times ωΔ e^{ωΔ} / (e^{ωΔ} − 1) (1.26 at ωΔ = 0.485)
-    assert max_recoverable_push(0, m, z0, r, l, dt, dur) == pytest.approx(
+    assert max_recoverable_push(0, m, z0, r, reach, dt, dur) == pytest.approx(
         j0 * wd * math.exp(wd) / math.expm1(wd))
     assert wd * math.exp(wd) / math.expm1(wd) == pytest.approx(1.26, abs=0.01)
     # 1 step: ξ(Δ) = (F/(mω²) − r)(e^{ωΔ} − 1) must not pass d_1 = r + l e^{−ω dt}
-    d1 = r + l * math.exp(-w * dt)
-    j1 = max_recoverable_push(1, m, z0, r, l, dt, dur)
+    d1 = r + reach * math.exp(-w * dt)
+    j1 = max_recoverable_push(1, m, z0, r, reach, dt, dur)
     assert (j1 / dur / (m * w * w) - r) * math.expm1(wd) == pytest.approx(d1)
     # a short push tends to the instantaneous impulse
-    assert max_recoverable_push(1, m, z0, r, l, dt, 1e-6) == pytest.approx(
-        max_recoverable_impulse(1, m, z0, r, l, dt), rel=1e-4)
+    assert max_recoverable_push(1, m, z0, r, reach, dt, 1e-6) == pytest.approx(
+        max_recoverable_impulse(1, m, z0, r, reach, dt), rel=1e-4)
