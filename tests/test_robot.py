@@ -46,7 +46,18 @@ DEFECTS = {
                       "[joints[12].servo]", r"unknown servo model 'MX-65'.*MX-106"),
     "unknown_role": (_edit('role = "neck_yaw"', 'role = "neck_twist"'), "robot.toml",
                      "[joints[18].role]", r"unknown role 'neck_twist'"),
+    "reach_min_gt_max": (_edit("step_y_m = [-0.15, 0.15]", "step_y_m = [0.15, -0.15]"),
+                         "robot.toml", "[reach.step_y_m]", r"min 0.15 > max -0.15"),
+    "reach_unknown_key": (_edit("swing_speed_m_s = 0.6", "swing_speed = 0.6"), "robot.toml",
+                          "[reach.swing_speed]", r"not a reach key"),
 }
+
+
+def test_reach_widens_the_engine_range_not_the_learning_range(polaris_spec) -> None:
+    assert polaris_spec.ranges["step_x"] == pytest.approx((-0.05, 0.05))  # Table 3.4
+    assert polaris_spec.step_range("step_x") == pytest.approx((-0.15, 0.20))
+    assert polaris_spec.step_range("step_height") == polaris_spec.ranges["step_height"]
+    assert polaris_spec.swing_speed == pytest.approx(0.6)
 
 
 @pytest.mark.parametrize("defect", sorted(DEFECTS))
