@@ -1,7 +1,7 @@
 """The whole control tick on one core: estimator + detector + strategy + gait + IK.
 
     python benchmarks/tick_cost.py [--strategy dcm_step] [--impulse 2.5] [--pushes 8]
-        [--gait feedback] [--seed 1]
+        [--gait feedback] [--seed 1] [--json]
 
 Runs ``--pushes`` pushed trials (pybullet, concrete, back pushes of ``--impulse`` N·s at
 evenly spaced gait phases) and times, every control tick, the wall time spent in our
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -38,6 +39,7 @@ def main() -> None:
     ap.add_argument("--pushes", type=int, default=8)
     ap.add_argument("--gait", default="feedback")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     with contextlib.suppress(AttributeError, OSError):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
@@ -65,15 +67,23 @@ def main() -> None:
                     break
         finally:
             rig.close()
+    rows = {name: {"n": len(v), "median_us": float(np.median(v)),
+                   "p99_us": float(np.percentile(v, 99)), "max_us": float(np.max(v))}
+            for name, v in (("all ticks", every), ("after the push", after))}
+    if args.json:
+        print(json.dumps({"benchmark": "tick_cost", "strategy": args.strategy,
+                          "gait": args.gait, "impulse_ns": args.impulse,
+                          "pushes": args.pushes, "seed": args.seed, "backend": "pybullet",
+                          "surface": "concrete", "robot": "polaris",
+                          "version": __version__, "ticks": rows}, indent=2))
+        return
     print(f"control tick cost, one core: {args.strategy} on the {args.gait} gait, pybullet, "
           f"concrete, polaris, {args.pushes} back pushes of {args.impulse} N·s, seed "
           f"{args.seed}, polaris {__version__}")
-    for name, v in (("all ticks", every), ("after the push", after)):
-        a = np.array(v)
-        print(f"{name:>15}: n {a.size:>5}  median {np.median(a):6.0f} µs  p99 "
-              f"{np.percentile(a, 99):6.0f} µs  max {a.max():6.0f} µs")
+    for name, r in rows.items():
+        print(f"{name:>15}: n {r['n']:>5}  median {r['median_us']:6.0f} µs  p99 "
+              f"{r['p99_us']:6.0f} µs  max {r['max_us']:6.0f} µs")
     print("goal: p99 <= 200 µs (1 kHz on the robot's mini-PC)")
-
 
 if __name__ == "__main__":
     main()

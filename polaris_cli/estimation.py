@@ -48,9 +48,6 @@ from polaris_cli.lipm import G
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
 
-SIDES = ("left", "right")
-
-
 @dataclass(frozen=True)
 class Estimate:
     """One tick's estimated state (SI), level frame unless said otherwise."""
@@ -71,10 +68,6 @@ class Estimate:
     swing: str | None = None
     step_left: float = 0.0
     double_support: bool = True
-
-    def sole_from_stance(self, side: str) -> np.ndarray:
-        """Sole ``side`` relative to the stance sole (level frame)."""
-        return self.soles[side] - self.soles[self.stance]
 
 
 def _rot_tilt(roll: float, pitch: float) -> np.ndarray:
@@ -127,7 +120,6 @@ class StateEstimator:
         self._prev_t: float | None = None
         self.vel = np.zeros(3)
         self.last: Estimate | None = None
-        self._started = False
 
     # ------------------------------------------------------------------ attitude
     def _attitude(self, samples: Sequence[Any]) -> tuple[float, float]:

@@ -575,7 +575,6 @@ class SingleStepEngine:
             q = q + self.sag.offsets(q, pitch, self.load)
         return q
 
-
     def _swing_leg(self, q: np.ndarray, side: str, rel: np.ndarray, height: float) -> None:
         """Feedback mode: the swing leg's joints that put its sole at ``rel`` (x, y) from
         the *measured* stance sole and ``height`` above it, in the level frame, with the

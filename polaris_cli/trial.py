@@ -77,7 +77,8 @@ def make_backend(name: str, options: dict[str, Any], gui: bool = False,
 
 
 #: TrialSpec options passed to the backend constructor (``torque_scale``: per servo
-#: factors on the torque envelope, for diagnostics such as benchmarks/torque_limit.py)
+#: factors on the torque envelope, for diagnostics such as benchmarks/torque_limit.py;
+#: ``p_gain`` / ``d_gain``: the servos' position-loop registers, for gain experiments)
 BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
 
 #: ranges of the randomised world (issue "harder, fairer pushes"): each trial draws

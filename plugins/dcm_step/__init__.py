@@ -81,7 +81,6 @@ class DcmStep(Strategy):
         self.done = False
         self._last_swing: str | None = None
         self._calm = 0
-        self.last: tuple[np.ndarray, float] | None = None
 
     # ------------------------------------------------------------------ strategy
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
@@ -158,7 +157,6 @@ class DcmStep(Strategy):
             self._calm = self._calm + 1 if calm else 0
             self.done = self._calm >= CAPTURE_STEPS
         self._last_swing = est.swing
-        self.last = (u, T)
         walk = robot.walk
         return StepPlan((walk, walk), foot, note=f"dcm step {foot} to ({u[0]:+.3f}, "
                                                  f"{u[1]:+.3f}) m in {T:.2f} s",
