@@ -142,7 +142,18 @@ def load_default_calibration(
     backend: str | None = None,
     surface: str | None = None,
 ) -> ImuCalibration:
-    """The calibration other commands use, in this order:
+    """The calibration other commands use (:func:`resolve_calibration` without the path)."""
+    return resolve_calibration(robot_spec, explicit, warn, backend, surface)[0]
+
+
+def resolve_calibration(
+    robot_spec: RobotSpec,
+    explicit: Path | str | None = None,
+    warn: bool = True,
+    backend: str | None = None,
+    surface: str | None = None,
+) -> tuple[ImuCalibration, Path | None]:
+    """The calibration other commands use and the file it came from, in this order:
 
     1. ``explicit`` (a missing or broken file is a ConfigError, exit 2);
     2. ``$POLARIS_HOME/<robot>/`` (else ``~/.polaris/<robot>/``): with ``surface``,
@@ -158,7 +169,7 @@ def load_default_calibration(
     pushes).  An explicit file is always used.
     """
     if explicit is not None:
-        return ImuCalibration.load(explicit)
+        return ImuCalibration.load(explicit), Path(explicit)
     home, shipped = default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)
     for p in calibration_candidates(robot_spec, surface):
         if not p.is_file():
@@ -171,7 +182,7 @@ def load_default_calibration(
                               f"{backend}; not using it (run `polaris calibrate-imu "
                               f"--backend {backend}`)", stacklevel=2)
             continue
-        return cal
+        return cal, p
     if warn:
         warnings.warn(
             f"no IMU calibration for robot '{robot_spec.name}'"
@@ -180,7 +191,7 @@ def load_default_calibration(
             "which fire while the robot walks; run `polaris calibrate-imu`",
             stacklevel=2,
         )
-    return ImuCalibration.identity()
+    return ImuCalibration.identity(), None
 
 
 # --------------------------------------------------------------------------- stationary

@@ -13,7 +13,7 @@ import sys
 import typer
 
 from polaris_cli import __version__
-from polaris_cli.errors import PolarisError
+from polaris_cli.errors import EvalInterrupted, PolarisError
 
 #: command modules, in the order ``polaris --help`` lists them
 COMMAND_MODULES = [
@@ -61,6 +61,9 @@ def main() -> None:
     """Entry point: user errors become one line and exit 2, never a traceback."""
     try:
         app(standalone_mode=False)
+    except EvalInterrupted as exc:
+        print(f"polaris: {exc}", file=sys.stderr)
+        sys.exit(exc.exit_code)
     except PolarisError as exc:
         print(f"polaris: error: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)

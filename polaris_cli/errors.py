@@ -37,6 +37,12 @@ class RobotSpecError(ConfigError):
     """robot.toml or its URDF cannot be used."""
 
 
+class EvalInterrupted(PolarisError):
+    """Ctrl-C stopped a long run after it saved what finished; exit 130 like a shell."""
+
+    exit_code = 130
+
+
 class ParameterError(PolarisError):
     """A value given on the command line or in code is outside what is allowed."""
 

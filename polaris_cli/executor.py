@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Protocol, TypeVar
@@ -39,6 +40,9 @@ class SerialExecutor:
 
 
 def _init_worker() -> None:
+    # Ctrl-C reaches the whole process group: the parent handles it (keeps what
+    # finished, cancels the rest); workers ignore it rather than die mid-trial.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     # One BLAS/torch thread per process: workers, not threads, use the cores.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     try:
@@ -58,7 +62,8 @@ class ProcessExecutor:
     def imap(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
         method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
         ctx = mp.get_context(method)
-        with ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker) as pool:
+        pool = ProcessPoolExecutor(self.workers, mp_context=ctx, initializer=_init_worker)
+        try:
             pending: dict[Future[R], int] = {}
             it = iter(enumerate(items))
             # keep a bounded number in flight so Ctrl-C stops quickly
@@ -74,6 +79,8 @@ class ProcessExecutor:
                     nxt = next(it, None)
                     if nxt is not None:
                         pending[pool.submit(fn, nxt[1])] = nxt[0]
+        finally:  # also on Ctrl-C: queued work is dropped, running trials finish
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 def make_executor(workers: int) -> Executor:

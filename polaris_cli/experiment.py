@@ -15,7 +15,7 @@ import io
 import json
 import math
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +45,31 @@ class TrialSpec:
     policy: str | None = None  # a trained policy file for learned strategies
     push_phase: float | None = None  # None: thesis timing (after two steps); else gait phase
     options: tuple[tuple[str, Any], ...] = ()  # backend/world options, recorded
+    #: an operator's release: the rope let go this far from the nominal ``distance_m``
+    #: (the table cell stays the nominal one), and the ball meets the torso this much
+    #: higher than the usual contact point (m)
+    release_offset_m: float = 0.0
+    push_height_m: float = 0.0
 
     def option(self, key: str, default: Any = None) -> Any:
         return dict(self.options).get(key, default)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready; :meth:`from_dict` gives the same spec back."""
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["options"] = dict(self.options)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrialSpec:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown or "strategy" not in d:
+            what = f"unknown keys {', '.join(unknown)}" if unknown else "no strategy"
+            raise ParameterError(f"not a trial record: {what}")
+        kw = dict(d)
+        kw["options"] = tuple(sorted((kw.get("options") or {}).items()))
+        return cls(**kw)
 
 
 @dataclass(frozen=True)
@@ -69,6 +91,7 @@ class TrialResult:
     timeline: tuple[tuple[float, str], ...] = ()
     world: tuple[tuple[str, float], ...] = ()  # the randomised world actually used
     delivered_impulse_ns: float | None = None  # push model "pendulum": what the body gave
+    calibration: str | None = None  # the IMU calibration file the detector used
 
     def row(self) -> dict[str, Any]:
         """A flat CSV row."""
@@ -81,9 +104,32 @@ class TrialResult:
             "survived": int(self.survived), "acted": int(self.acted),
             "fell_at_s": self.fell_at, "detected": self.detected,
             "detect_latency_s": self.detect_latency, "push_phase": self.spec.push_phase,
+            "release_offset_m": self.spec.release_offset_m,
+            "push_height_m": self.spec.push_height_m,
             "delivered_impulse_ns": self.delivered_impulse_ns,
             **{f"world_{k}": v for k, v in self.world},
         }
+
+    def to_record(self) -> dict[str, Any]:
+        """Everything about the push, JSON-ready; :meth:`from_record` inverts it."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "spec"}
+        d["timeline"] = [list(e) for e in self.timeline]
+        d["world"] = dict(self.world)
+        d["plan"] = [dict(p) for p in self.plan]
+        return {"spec": self.spec.to_dict(), **d}
+
+    @classmethod
+    def from_record(cls, rec: dict[str, Any]) -> TrialResult:
+        kw = {k: v for k, v in rec.items() if k in {f.name for f in fields(cls)}}
+        if not isinstance(kw.get("spec"), dict) or "success" not in kw:
+            raise ParameterError("not a trial record: it needs 'spec' and 'success'")
+        kw["spec"] = TrialSpec.from_dict(kw["spec"])
+        kw["timeline"] = tuple((float(t), str(e)) for t, e in kw.get("timeline", ()))
+        kw["world"] = tuple(sorted((kw.get("world") or {}).items()))
+        kw["plan"] = tuple(kw.get("plan", ()))
+        for k in ("fell_at", "detect_latency"):  # JSON has no NaN: None stays None
+            kw.setdefault(k, None)
+        return cls(**kw)
 
 
 # ------------------------------------------------------------------------ protocols
@@ -96,22 +142,62 @@ def trial_seed(seed: int, surface: str, index: int) -> int:
     return int(ss.generate_state(1)[0])
 
 
+#: how pushes are timed and released: ``random`` (default) as an operator releases a
+#: pendulum, ``fixed`` the thesis-exact single moment right after two steps
+PHASES = ("random", "fixed")
+#: an operator's spread (uniform, ±): release distance and contact height, m
+RELEASE_SPREAD_M = 0.01
+HEIGHT_SPREAD_M = 0.02
+
+
+def check_phase(phase: str) -> str:
+    """``--phase`` names one of :data:`PHASES` (exit 2 otherwise)."""
+    from polaris_cli.errors import UnknownNameError
+
+    if phase not in PHASES:
+        raise UnknownNameError("push phase mode", phase, PHASES)
+    return phase
+
+
+def operator_release(seed: int, by_distance: bool) -> tuple[float, float, float]:
+    """(gait phase in [0, 1), release offset m, contact height m) of one push, from its
+    trial seed, so a record re-runs alone.  A person cannot time a pendulum to the
+    millisecond nor aim it to the centimetre: the push arrives at a uniformly random
+    phase of the two-step cycle that follows the first two steps, released within
+    ±1 cm of the nominal distance (pushes given as an impulse have none) and hitting
+    within ±2 cm of the usual height."""
+    rng = np.random.default_rng([seed, 0x0BE7])
+    phase = float(rng.uniform(0.0, 1.0))
+    offset = float(rng.uniform(-RELEASE_SPREAD_M, RELEASE_SPREAD_M))
+    height = float(rng.uniform(-HEIGHT_SPREAD_M, HEIGHT_SPREAD_M))
+    return phase, offset if by_distance else 0.0, height
+
+
+def _released(spec: TrialSpec, phase: str) -> TrialSpec:
+    """``spec`` as the ``phase`` mode releases it (``fixed``: unchanged)."""
+    if check_phase(phase) == "fixed":
+        return spec
+    ph, off, h = operator_release(spec.seed, spec.distance_m is not None)
+    return replace(spec, push_phase=ph, release_offset_m=off, push_height_m=h)
+
+
 def thesis_protocol(strategies: Sequence[str], surfaces: Sequence[str], n: int, seed: int,
                     robot: str = "polaris", backend: str = "pybullet",
                     directions: Sequence[str] = THESIS_DIRECTIONS,
                     distances: Sequence[float] = THESIS_DISTANCES,
                     policy: dict[str, str] | None = None,
                     options: tuple[tuple[str, Any], ...] = (),
-                    any_angle: bool = False, random_phase: bool = False) -> list[TrialSpec]:
+                    any_angle: bool = False, phase: str = "random") -> list[TrialSpec]:
     """The thesis grid, shuffled per surface with ``seed``; the same pushes per strategy.
 
-    Harder variants (each recorded in the spec): ``any_angle`` draws each push's side
-    uniformly on the circle (the cell is the nearest named side), ``random_phase``
-    pushes at a uniformly random phase of the gait cycle instead of right after two
-    steps.
+    ``phase`` ``random`` (default) releases each push as an operator would
+    (:func:`operator_release`), ``fixed`` at the thesis's one moment.  ``any_angle``
+    draws each push's side uniformly on the circle (the cell is the nearest named
+    side).  Everything drawn is in the spec, so it is recorded.
     """
     if n < 1:
         raise ParameterError(f"--pushes {n} must be >= 1")
+    check_phase(phase)
     specs: list[TrialSpec] = []
     for surface in surfaces:
         cells = [(d, x) for d in directions for x in distances for _ in range(n)]
@@ -120,15 +206,14 @@ def thesis_protocol(strategies: Sequence[str], surfaces: Sequence[str], n: int, 
         for idx, k in enumerate(order):
             d, x = cells[k]
             angle = rng.uniform(0.0, 360.0)
-            phase = rng.uniform(0.0, 1.0)
             if any_angle:
                 d = f"{angle:.1f}"
-            for s in strategies:
-                specs.append(TrialSpec(
-                    strategy=s, surface=surface, robot=robot, backend=backend, direction=d,
-                    distance_m=x, seed=trial_seed(seed, surface, idx),
-                    policy=(policy or {}).get(s), push_phase=phase if random_phase else None,
-                    options=options))
+            base = _released(TrialSpec(strategy="", surface=surface, robot=robot,
+                                        backend=backend, direction=d, distance_m=x,
+                                        seed=trial_seed(seed, surface, idx),
+                                        options=options), phase)
+            specs += [replace(base, strategy=s, policy=(policy or {}).get(s))
+                      for s in strategies]
     return specs
 
 
@@ -137,41 +222,59 @@ def sweep_protocol(strategies: Sequence[str], surface: str, impulses: Sequence[f
                    directions: Sequence[str] = THESIS_DIRECTIONS,
                    policy: dict[str, str] | None = None,
                    options: tuple[tuple[str, Any], ...] = (),
-                   random_phase: bool = False) -> list[TrialSpec]:
+                   phase: str = "random") -> list[TrialSpec]:
     """Pushes from harmless to hopeless: ``n`` per (direction, impulse level).
 
-    With ``random_phase`` each push comes at a uniformly random phase of the gait
-    cycle, so a level's success rate is a probability over the gait, not one outcome
-    repeated (the simulator is deterministic but for sensor noise).
+    With ``phase`` ``random`` (default) each push comes at a uniformly random phase of
+    the gait cycle and height (:func:`operator_release`), so a level's success rate is
+    a probability over the gait, not one outcome repeated (the simulator is
+    deterministic but for sensor noise).
     """
+    if n < 1:
+        raise ParameterError(f"--pushes {n} must be >= 1")
+    check_phase(phase)
     specs: list[TrialSpec] = []
     idx = 0
-    rng = np.random.default_rng(trial_seed(seed, f"{surface}:phase", -1))
     for d in directions:
         for j in impulses:
             for _ in range(n):
-                s_seed = trial_seed(seed, surface, 10_000_000 + idx)
+                base = _released(TrialSpec(
+                    strategy="", surface=surface, robot=robot, backend=backend, direction=d,
+                    distance_m=None, impulse_ns=float(j),
+                    seed=trial_seed(seed, surface, 10_000_000 + idx), options=options), phase)
                 idx += 1
-                phase = float(rng.uniform(0.0, 1.0))
-                specs += [TrialSpec(strategy=s, surface=surface, robot=robot, backend=backend,
-                                    direction=d, distance_m=None, impulse_ns=float(j),
-                                    seed=s_seed, policy=(policy or {}).get(s),
-                                    push_phase=phase if random_phase else None,
-                                    options=options)
+                specs += [replace(base, strategy=s, policy=(policy or {}).get(s))
                           for s in strategies]
     return specs
 
 
+class Interrupted(Exception):
+    """Ctrl-C during :func:`run_specs`: the results that finished, by protocol index."""
+
+    def __init__(self, done: dict[int, TrialResult]) -> None:
+        super().__init__(f"interrupted after {len(done)} trials")
+        self.done = done
+
+
 def run_specs(specs: Sequence[TrialSpec], fn: Callable[[TrialSpec], TrialResult],
               executor: Executor,
-              on_result: Callable[[TrialResult], None] | None = None) -> list[TrialResult]:
-    """Run every trial; results come back in ``specs`` order whatever the executor."""
-    out: list[TrialResult | None] = [None] * len(specs)
-    for i, res in executor.imap(fn, specs):
-        out[i] = res
-        if on_result:
-            on_result(res)
-    return [r for r in out if r is not None]
+              on_result: Callable[[TrialResult], None] | None = None,
+              done: dict[int, TrialResult] | None = None) -> list[TrialResult]:
+    """Run every trial; results come back in ``specs`` order whatever the executor.
+
+    ``done``: results already at hand by index (``--resume``), not run again.  On
+    Ctrl-C, :class:`Interrupted` carries every finished result (``done`` included).
+    """
+    out: dict[int, TrialResult] = dict(done or {})
+    todo = [i for i in range(len(specs)) if i not in out]
+    try:
+        for j, res in executor.imap(fn, [specs[i] for i in todo]):
+            out[todo[j]] = res
+            if on_result:
+                on_result(res)
+    except KeyboardInterrupt:
+        raise Interrupted(out) from None
+    return [out[i] for i in range(len(specs))]
 
 
 # ------------------------------------------------------------------------ summaries
@@ -285,6 +388,88 @@ def survival_curves(results: Iterable[TrialResult]) -> list[SurvivalCurve]:
     return curves
 
 
+@dataclass(frozen=True)
+class PairedComparison:
+    """Two strategies over the pushes both saw on one surface (McNemar's table)."""
+
+    surface: str
+    a: str
+    b: str
+    n: int
+    both: int  # both recovered
+    a_only: int  # a recovered, b did not
+    b_only: int
+    neither: int
+    p_value: float  # exact McNemar, two-sided
+
+    @property
+    def verdict(self) -> str:
+        """"A beats B" only where p < 0.05; otherwise no difference shown."""
+        if self.p_value >= 0.05:
+            return "no difference shown"
+        return f"{self.a} beats {self.b}" if self.a_only > self.b_only else \
+            f"{self.b} beats {self.a}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"surface": self.surface, "a": self.a, "b": self.b, "n_pairs": self.n,
+                "both": self.both, "a_only": self.a_only, "b_only": self.b_only,
+                "neither": self.neither, "p_value": self.p_value, "verdict": self.verdict}
+
+
+def push_key(spec: TrialSpec) -> tuple[Any, ...]:
+    """What makes two trials the same push whatever the strategy."""
+    return (spec.surface, spec.seed, spec.direction, spec.distance_m, spec.impulse_ns)
+
+
+def paired_comparisons(results: Iterable[TrialResult]) -> list[PairedComparison]:
+    """Every pair of strategies on every surface, over the pushes both saw.
+
+    The protocols give every strategy the same pushes (seeds, phases, releases), so
+    the comparison is paired: only discordant pushes (one recovered, the other not)
+    carry evidence, and the exact McNemar test turns them into a p-value.
+    """
+    from itertools import combinations
+
+    from polaris_cli.stats import mcnemar_exact
+
+    outcome: dict[tuple[str, str], dict[tuple[Any, ...], bool]] = {}
+    for r in results:
+        outcome.setdefault((r.spec.surface, r.spec.strategy), {})[push_key(r.spec)] = r.success
+    out = []
+    surfaces = list(dict.fromkeys(s for s, _ in outcome))
+    for surf in surfaces:
+        strategies = [st for s, st in outcome if s == surf]
+        for a, b in combinations(strategies, 2):
+            oa, ob = outcome[(surf, a)], outcome[(surf, b)]
+            keys = [k for k in oa if k in ob]
+            both = sum(oa[k] and ob[k] for k in keys)
+            a_only = sum(oa[k] and not ob[k] for k in keys)
+            b_only = sum(ob[k] and not oa[k] for k in keys)
+            out.append(PairedComparison(surf, a, b, len(keys), both, a_only, b_only,
+                                        len(keys) - both - a_only - b_only,
+                                        mcnemar_exact(a_only, b_only)))
+    return out
+
+
+def push_sizes(impulses_ns: Iterable[float], mass: float, omega: float) -> list[dict[str, float]]:
+    """A push as another robot can compare it: Δv = J / m (m/s) and the capture point's
+    jump Δv / ω (m); ``mass`` kg and ``omega`` 1/s are the robot's (lipm.robot_bounds)."""
+    return [{"impulse_ns": j, "dv_m_s": j / mass, "cp_offset_m": j / mass / omega}
+            for j in impulses_ns]
+
+
+def mixed_cells(results: Iterable[TrialResult]) -> int:
+    """Cells (strategy, surface, side, distance) whose pushes neither all succeeded nor
+    all failed: how many cells carry more than one outcome's information."""
+    cells: dict[tuple[Any, ...], set[bool]] = {}
+    for r in results:
+        key = (r.spec.strategy, r.spec.surface, side_label(r.spec.direction),
+               dist_label(r.spec.distance_m) if r.spec.distance_m is not None else
+               r.spec.impulse_ns)
+        cells.setdefault(key, set()).add(r.success)
+    return sum(len(v) == 2 for v in cells.values())
+
+
 # ------------------------------------------------------------------------ files
 
 
@@ -296,18 +481,58 @@ def provenance(**extra: Any) -> dict[str, Any]:
 
 
 def write_results(out_dir: Path, name: str, results: Sequence[TrialResult],
-                  summary: dict[str, Any]) -> dict[str, Path]:
-    """``<name>.json`` (summary + provenance) and ``<name>.csv`` (one row per trial)."""
+                  summary: dict[str, Any], indices: Sequence[int] | None = None,
+                  scale: tuple[float, float] | None = None) -> dict[str, Path]:
+    """``<name>.json`` (summary + provenance), ``<name>.csv`` (one row per trial) and
+    ``<name>.jsonl`` (one full record per trial: :func:`load_records` reads it back,
+    ``polaris push --replay <name>.jsonl:INDEX`` re-runs one).
+
+    ``indices``: each result's position in the protocol (default 0, 1, ...);
+    ``scale``: the robot's (mass kg, ω 1/s), to add Δv and the capture-point jump.
+    """
+    idx = list(range(len(results))) if indices is None else list(indices)
     buf = io.StringIO()
     rows = [r.row() for r in results]
     if rows:
-        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
         w.writeheader()
         w.writerows(rows)
+    jsonl = out_dir / f"{name}.jsonl"
+    lines = []
+    for i, r in zip(idx, results, strict=True):
+        rec: dict[str, Any] = {"index": i, **r.to_record()}
+        if scale is not None:
+            size = push_sizes([r.impulse_ns], *scale)[0]
+            rec["dv_m_s"], rec["cp_offset_m"] = size["dv_m_s"], size["cp_offset_m"]
+        rec["replay"] = f"polaris push --replay {jsonl}:{i}"
+        lines.append(json.dumps(to_jsonable(rec)))
     paths = {
         "json": write_atomic(out_dir / f"{name}.json",
                              json.dumps(to_jsonable(summary), indent=2) + "\n"),
         "csv": write_atomic(out_dir / f"{name}.csv", buf.getvalue()),
+        "records": write_atomic(jsonl, "".join(line + "\n" for line in lines)),
     }
     return paths
 
+
+def load_records(path: Path | str) -> dict[int, TrialResult]:
+    """The records of an eval's ``.jsonl`` by protocol index (exit 2 on a bad file)."""
+    from polaris_cli.errors import ConfigError
+
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(path, None, f"cannot read it ({exc.strerror})",
+                          "give the .jsonl an eval wrote") from None
+    out: dict[int, TrialResult] = {}
+    for n, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+            out[int(rec["index"])] = TrialResult.from_record(rec)
+        except (ValueError, KeyError, TypeError, ParameterError) as exc:
+            raise ConfigError(path, f"line {n}", f"not a trial record ({exc})",
+                              "give the .jsonl an eval wrote") from None
+    return out

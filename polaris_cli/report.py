@@ -15,17 +15,22 @@ from typing import Any
 
 from rich.table import Table
 
-from polaris_cli.experiment import CellTable, SurvivalCurve
+from polaris_cli.experiment import CellTable, PairedComparison, SurvivalCurve
 from polaris_cli.output import write_atomic
 
 
-def thesis_table(t: CellTable) -> Table:
-    """The thesis's table: directions x distances, successes out of N, totals."""
+def thesis_table(t: CellTable, sizes: dict[str, dict[str, float]] | None = None) -> Table:
+    """The thesis's table: directions x distances, successes out of N, totals; with
+    ``sizes`` (distance label -> push_sizes entry) each column names J, Δv and the
+    capture point's jump, so another robot's table can be read against it."""
     dists = sorted({x for row in t.cells.values() for x in row})
     table = Table(title=f"{t.strategy} on {t.surface}: successes / pushes")
     table.add_column("side hit")
     for x in dists:
-        table.add_column(x, justify="right")
+        z = (sizes or {}).get(x)
+        head = x if z is None else (f"{x}\n{z['impulse_ns']:.2f} N·s\nΔv {z['dv_m_s']:.2f} m/s"
+                                    f"\nΔξ {100 * z['cp_offset_m']:.1f} cm")
+        table.add_column(head, justify="right")
     table.add_column("total", justify="right")
     table.add_column("rate [95% CI]", justify="right")
     for d, row in t.cells.items():
@@ -54,14 +59,33 @@ def comparison_table(tables: Sequence[CellTable]) -> Table:
     return out
 
 
-def sweep_table(curves: Sequence[SurvivalCurve], bounds: dict[str, dict[str, float]]) -> Table:
+def sweep_table(curves: Sequence[SurvivalCurve], bounds: dict[str, dict[str, float]],
+                mass: float | None = None) -> Table:
+    """J50 / J90 beside the LIPM bounds; with ``mass`` (kg) also as Δv = J / m."""
     out = Table(title="survival sweep: impulse survived 50% / 90% of the time (N·s)")
-    for c in ("strategy", "side hit", "J50", "J90", "bound 0 steps", "1 step", "2 steps"):
+    cols = ["strategy", "side hit", "J50", "J90"]
+    if mass:
+        cols += ["Δv50 m/s", "Δv90 m/s"]
+    for c in (*cols, "bound 0 steps", "1 step", "2 steps"):
         out.add_column(c, justify="right")
     for c in curves:
         b = bounds.get(c.direction, {})
-        out.add_row(c.strategy, c.direction, _num(c.j50), _num(c.j90), _num(b.get("J0")),
+        dv = [_num(c.j50 / mass), _num(c.j90 / mass)] if mass else []
+        out.add_row(c.strategy, c.direction, _num(c.j50), _num(c.j90), *dv, _num(b.get("J0")),
                     _num(b.get("J1")), _num(b.get("J2")))
+    return out
+
+
+def paired_table(pairs: Sequence[PairedComparison]) -> Table:
+    """Per pair of strategies: the discordant pushes and the exact McNemar p-value."""
+    out = Table(title="paired over the same pushes: A only / B only = pushes only A / only B "
+                      "recovered; exact McNemar p; 'better' only where p < 0.05")
+    for c in ("surface", "A vs B", "A only", "B only", "pairs", "p", "better"):
+        out.add_column(c, justify="left" if c in ("surface", "A vs B", "better") else "right")
+    for p in pairs:
+        better = "-" if p.p_value >= 0.05 else (p.a if p.a_only > p.b_only else p.b)
+        out.add_row(p.surface, f"{p.a} vs {p.b}", str(p.a_only), str(p.b_only), str(p.n),
+                    f"{p.p_value:.2g}", better)
     return out
 
 

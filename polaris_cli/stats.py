@@ -95,3 +95,21 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, ridge: float = 1e-6,
     b = w[1] / scale
     a = w[0] - b * x.mean()
     return LogisticFit(float(a), float(b), int(x.size))
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """Two-sided exact McNemar p-value for ``b`` and ``c`` discordant pairs.
+
+    Why exact: with the same pushes for two strategies only the pushes where they
+    disagree carry information; under "no difference" each is a fair coin, so the
+    p-value is the two-sided binomial tail of min(b, c) in b + c tosses (the
+    chi-square form is wrong for the handfuls of discordant pairs we see).
+    """
+    if b < 0 or c < 0:
+        raise ValueError(f"discordant counts must be >= 0, got {b}, {c}")
+    n = b + c
+    if n == 0:
+        return 1.0
+    k = min(b, c)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n  # exact ints: no overflow
+    return min(1.0, 2.0 * tail)

@@ -36,7 +36,8 @@ PUSH_DURATION = 0.1
 
 
 def make_push(spec: TrialSpec, t_start: float) -> Push:
-    """The spec's push: pendulum force model from a distance, or a given impulse."""
+    """The spec's push: pendulum force model from the release distance (nominal plus
+    the operator's offset), or a given impulse; at the spec's contact height."""
     from polaris_cli.push import make_push as pendulum_push
     from polaris_cli.push import parse_direction
 
@@ -46,9 +47,17 @@ def make_push(spec: TrialSpec, t_start: float) -> Push:
             from polaris_cli.errors import ParameterError
 
             raise ParameterError(f"impulse {spec.impulse_ns} N·s must be >= 0")
-        return Push(angle, spec.impulse_ns / PUSH_DURATION, PUSH_DURATION, t_start)
+        return Push(angle, spec.impulse_ns / PUSH_DURATION, PUSH_DURATION, t_start,
+                    height=spec.push_height_m)
     assert spec.distance_m is not None
-    return pendulum_push(angle, spec.distance_m, t_start)
+    return replace(pendulum_push(angle, release_distance(spec), t_start),
+                   height=spec.push_height_m)
+
+
+def release_distance(spec: TrialSpec) -> float:
+    """Where the rope was let go, m: the nominal distance plus the operator's offset."""
+    assert spec.distance_m is not None
+    return spec.distance_m + spec.release_offset_m
 
 
 def make_strategy(name: str, policy: str | None = None) -> Strategy:
@@ -234,7 +243,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
             if spec.distance_m is None or not hasattr(be, "apply_pendulum"):
                 raise ParameterError("--push-model pendulum needs a release distance (--dist) "
                                      "and the pybullet backend")
-            be.apply_pendulum(push, spec.distance_m)
+            be.apply_pendulum(push, release_distance(spec))
         else:
             be.apply_push(push)
         judge = WalkJudge(robot.fall_tilt)
@@ -259,7 +268,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     ``polaris train`` uses it so that what is learned does not depend on a detector
     being calibrated; evaluation never passes it.
     """
-    from polaris_cli.calibration import load_default_calibration
+    from polaris_cli.calibration import resolve_calibration
     from polaris_cli.imu import make_detector
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
@@ -271,8 +280,9 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     strategy.reset(robot, spec.seed)
     # explicit file, else what calibrate-imu wrote (for this surface first), else the
     # robot's shipped one(s)
-    cal = load_default_calibration(robot, options.get("calibration"), backend=spec.backend,
-                                   surface=load_surface(spec.surface).name)
+    cal, cal_path = resolve_calibration(robot, options.get("calibration"),
+                                        backend=spec.backend,
+                                        surface=load_surface(spec.surface).name)
     detector = make_detector(options.get("detector", "accel"), cal)
     t_push = push_time(robot, spec)
     reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
@@ -306,7 +316,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         gait.steps_taken > steps_at_plan or gait.step is not None)
     success = survived and (acted or (not strategy.uses_imu and forced_plan is None))
     if pendulum:
-        timeline = [(t_push, f"pendulum (2 kg, 1.4 m rope) released {spec.distance_m:.2f} m "
+        timeline = [(t_push, f"pendulum (2 kg, 1.4 m rope) released {release_distance(spec):.3f} m "
                              f"away hits the {spec.direction} ({push.angle_deg:.0f}°)")]
     else:
         timeline = [(t_push, f"push {push.force:.1f} N for {push.duration:.2f} s on the "
@@ -334,6 +344,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
         world=tuple(sorted(rig.world.items())),
         delivered_impulse_ns=delivered,
+        calibration=None if cal_path is None else str(cal_path),
     )
 
 

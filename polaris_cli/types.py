@@ -128,6 +128,9 @@ class Push:
     force: float  # N, magnitude
     duration: float = 0.1  # s
     t_start: float = 0.0  # s, simulation time
+    #: m above the backend's usual contact point (an operator's aim varies a few cm);
+    #: backends without a torso (the fake LIPM) have no lever arm and ignore it
+    height: float = 0.0
 
     @property
     def impulse(self) -> float:

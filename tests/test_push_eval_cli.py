@@ -87,12 +87,12 @@ def test_eval_sweep_on_fake(tmp_path: Path) -> None:
 
 def test_harder_protocol_flags_are_recorded(tmp_path: Path) -> None:
     out = _polaris("eval", "--backend", "fake", "--strategy", "open_loop", "--surface",
-                   "concrete", "--pushes", "1", "--any-angle", "--random-phase",
+                   "concrete", "--pushes", "1", "--any-angle", "--phase", "random",
                    "--latency-ms", "15", "--randomize-world", "--workers", "1", "--out",
                    str(tmp_path), "--json")
     assert out.returncode == 0, out.stderr
     prov = json.loads(out.stdout)["provenance"]
-    assert prov["any_angle"] and prov["random_phase"]
+    assert prov["any_angle"] and prov["phase"] == "random"
     assert prov["options"] == {"detector": "accel", "latency_ms": 15.0, "world": "random"}
     rows = (tmp_path / "eval.csv").read_text().splitlines()
     header = rows[0].split(",")
@@ -100,3 +100,163 @@ def test_harder_protocol_flags_are_recorded(tmp_path: Path) -> None:
     assert all(0.5 <= f <= 1.25 for f in friction) and len(set(friction)) > 1
     angles = [float(r.split(",")[header.index("angle_deg")]) for r in rows[1:]]
     assert len(set(angles)) == len(angles)  # drawn on the circle, not the four sides
+
+
+def _eval(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    return _polaris("eval", "--backend", "fake", "--strategy", "open_loop,cmp", "--surface",
+                    "concrete", "--pushes", "2", "--seed", "9", "--out", str(out), "--json",
+                    *extra)
+
+
+def _records(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_records_carry_every_push_and_recompute_the_tables(tmp_path: Path) -> None:
+    from polaris_cli.experiment import load_records, tabulate
+
+    out = _eval(tmp_path, "--workers", "2")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    recs = _records(tmp_path / "eval.jsonl")
+    assert len(recs) == 48 and [r["index"] for r in recs] == list(range(48))
+    phases = {r["spec"]["push_phase"] for r in recs if r["spec"]["strategy"] == "cmp"}
+    assert len(phases) == 24  # every push at its own phase, by default
+    assert all(abs(r["spec"]["release_offset_m"]) <= 0.01 for r in recs)
+    assert all(abs(r["spec"]["push_height_m"]) <= 0.02 for r in recs)
+    one = recs[0]
+    for key in ("detected", "detect_latency", "plan", "success", "fell_at", "impulse_ns",
+                "dv_m_s", "cp_offset_m", "replay"):
+        assert key in one
+    assert one["dv_m_s"] == pytest.approx(one["impulse_ns"] / doc["provenance"]["robot_mass_kg"])
+    loaded = load_records(tmp_path / "eval.jsonl")
+    assert [t.to_dict() for t in tabulate(loaded.values())] == doc["tables"]
+    # the same pushes for both strategies: paired
+    (pair,) = doc["paired"]
+    assert pair["n_pairs"] == 24
+    assert pair["both"] + pair["a_only"] + pair["b_only"] + pair["neither"] == 24
+
+
+def test_phase_fixed_is_the_thesis_moment(tmp_path: Path) -> None:
+    out = _eval(tmp_path, "--workers", "1", "--phase", "fixed")
+    assert out.returncode == 0, out.stderr
+    recs = _records(tmp_path / "eval.jsonl")
+    assert {r["spec"]["push_phase"] for r in recs} == {None}
+    assert {r["spec"]["push_height_m"] for r in recs} == {0.0}
+    bad = _eval(tmp_path, "--phase", "sometimes")
+    assert bad.returncode == 2 and "unknown push phase mode 'sometimes'" in bad.stderr
+
+
+def test_a_record_replays_to_the_same_outcome(tmp_path: Path) -> None:
+    out = _eval(tmp_path, "--workers", "2")
+    assert out.returncode == 0, out.stderr
+    recs = _records(tmp_path / "eval.jsonl")
+    picks = [next(r for r in recs if r["success"]), next(r for r in recs if not r["success"])]
+    for rec in picks:
+        ref = rec["replay"].removeprefix("polaris push --replay ")
+        rerun = _polaris("push", "--replay", ref, "--json")
+        assert rerun.returncode == 0, rerun.stderr
+        doc = json.loads(rerun.stdout)
+        assert doc["replay"]["same_outcome"]
+        assert doc["success"] == rec["success"] and doc["fell_after_s"] == rec["fell_at"]
+        assert doc["detect_latency_s"] == rec["detect_latency"]
+
+
+@pytest.mark.parametrize(("ref", "needle"), [
+    ("nofile.jsonl:3", "nofile.jsonl: cannot read it"),
+    ("eval.jsonl", "write FILE.jsonl:INDEX"),
+    ("eval.jsonl:999", "has no record 999"),
+])
+def test_bad_replay_exits_2(tmp_path: Path, ref: str, needle: str) -> None:
+    (tmp_path / "eval.jsonl").write_text("")
+    out = run_cli("push", "--replay", ref, cwd=tmp_path)
+    assert out.returncode == 2 and needle in out.stderr, out.stderr
+    (tmp_path / "eval.jsonl").write_text("{not json\n")
+    broken = run_cli("push", "--replay", "eval.jsonl:0", cwd=tmp_path)
+    assert broken.returncode == 2 and "[line 1]: not a trial record" in broken.stderr
+
+
+def test_ctrl_c_keeps_a_valid_partial_result_and_resume_completes_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Ctrl-C arrives as KeyboardInterrupt inside the 20th trial (in-process, one worker);
+    the partial files are valid, and --resume ends with what one uninterrupted run gives."""
+    import polaris_cli.trial as trial
+    from polaris_cli.cli import main
+
+    whole = _eval(tmp_path / "whole", "--workers", "2")
+    assert whole.returncode == 0, whole.stderr
+    real = trial.run_trial
+    calls = {"n": 0}
+
+    def interrupted(spec, *a, **k):  # noqa: ANN001, ANN002, ANN003, ANN202
+        calls["n"] += 1
+        if calls["n"] == 20:
+            raise KeyboardInterrupt
+        return real(spec, *a, **k)
+
+    args = ["polaris", "eval", "--backend", "fake", "--strategy", "open_loop,cmp", "--surface",
+            "concrete", "--pushes", "2", "--seed", "9", "--out", str(tmp_path / "cut"),
+            "--workers", "1", "--json"]
+    monkeypatch.setattr(trial, "run_trial", interrupted)
+    monkeypatch.setattr("sys.argv", args)
+    with pytest.raises(SystemExit) as stop:
+        main()
+    assert stop.value.code == 130
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("polaris:")]
+    assert lines == [lines[0]] and "interrupted after 19 of 48 pushes" in lines[0]
+    part = json.loads((tmp_path / "cut" / "eval.json").read_text())
+    assert part["provenance"]["partial"] and part["provenance"]["n_trials"] == 19
+    assert len(_records(tmp_path / "cut" / "eval.jsonl")) == 19
+    monkeypatch.setattr(trial, "run_trial", real)
+    done = _eval(tmp_path / "cut", "--workers", "2", "--resume")
+    assert done.returncode == 0, done.stderr
+    doc, ref = json.loads(done.stdout), json.loads(whole.stdout)
+    assert doc["provenance"]["resumed"] == 19 and not doc["provenance"]["partial"]
+    assert doc["tables"] == ref["tables"] and doc["paired"] == ref["paired"]
+    strip = [{k: v for k, v in r.items() if k != "replay"}
+             for r in _records(tmp_path / "cut" / "eval.jsonl")]
+    assert strip == [{k: v for k, v in r.items() if k != "replay"}
+                     for r in _records(tmp_path / "whole" / "eval.jsonl")]
+
+
+def test_resume_refuses_another_evaluation(tmp_path: Path) -> None:
+    assert _eval(tmp_path, "--workers", "1").returncode == 0
+    other = _polaris("eval", "--backend", "fake", "--strategy", "open_loop,cmp", "--surface",
+                     "concrete", "--pushes", "2", "--seed", "10", "--out", str(tmp_path),
+                     "--resume")
+    assert other.returncode == 2 and "holds a different evaluation" in other.stderr
+    none = _eval(tmp_path / "empty", "--resume")
+    assert none.returncode == 2 and "no " in none.stderr and "to resume from" in none.stderr
+
+
+def test_sigint_to_a_pooled_eval_exits_130_with_one_line(tmp_path: Path) -> None:
+    """A real SIGINT to the whole process group, as a terminal sends it, mid-eval."""
+    import os
+    import signal
+    import sys
+    import time
+
+    children = Path("/proc/self/task")
+    if not children.exists():
+        pytest.skip("needs Linux /proc to see the worker processes")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "polaris_cli.cli", "eval", "--backend", "fake", "--strategy",
+         "open_loop,cmp", "--surface", "concrete", "--pushes", "20", "--workers", "2",
+         "--out", str(tmp_path), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, start_new_session=True)
+    kids = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 60 and not (kids.exists() and kids.read_text().split()):
+        time.sleep(0.1)
+    time.sleep(1.5)  # workers started: let some pushes finish
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.startswith("polaris:")]
+    assert len(lines) == 1 and lines[0].startswith("polaris: interrupted after"), err
+    part = json.loads((tmp_path / "eval.json").read_text())
+    assert part["provenance"]["partial"]
+    assert 0 < part["provenance"]["n_trials"] < part["provenance"]["n_planned"] == 480

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from polaris_cli.stats import Rate, fit_logistic, wilson
+from polaris_cli.stats import Rate, fit_logistic, mcnemar_exact, wilson
 
 
 @pytest.mark.parametrize(
@@ -46,3 +46,24 @@ def test_logistic_separated_data_stays_finite() -> None:
     fit = fit_logistic(x, y)
     assert np.isfinite(fit.a) and np.isfinite(fit.b) and fit.b < 0
     assert 3.5 < fit.impulse_at(0.5) < 5.5
+
+
+@pytest.mark.parametrize(
+    ("b", "c", "p"),
+    [  # two-sided binomial tails by hand: 2 * sum_{i<=k} C(n, i) / 2^n
+        (0, 0, 1.0),
+        (0, 6, 2 / 64),
+        (1, 5, 2 * 7 / 64),
+        (5, 1, 2 * 7 / 64),
+        (3, 3, 1.0),
+        (0, 5, 2 / 32),  # the smallest n where all-one-way is significant at 5%
+        (0, 4, 2 / 16),  # ... and the largest where it is not
+    ],
+)
+def test_mcnemar_exact_by_hand(b: int, c: int, p: float) -> None:
+    assert mcnemar_exact(b, c) == pytest.approx(p)
+
+
+def test_mcnemar_large_counts_do_not_overflow() -> None:
+    assert mcnemar_exact(600, 600) == pytest.approx(1.0)
+    assert 0.0 <= mcnemar_exact(500, 700) < 1e-7

@@ -99,7 +99,8 @@ Pushes
     :meth:`apply_push` queues a :class:`~polaris_cli.types.Push`; it acts from its
     absolute ``t_start`` for ``duration`` (a window that already passed does nothing).
     Within a sub-step the force is its mean over the sub-step, so the impulse delivered
-    is exact whatever the alignment with the ticks.
+    is exact whatever the alignment with the ticks.  A point mass has no lever arm:
+    ``push.height`` changes nothing here.
 
 Determinism and speed
     Same seed, same calls → bit-identical observations (one ``numpy`` Generator seeded

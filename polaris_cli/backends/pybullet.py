@@ -78,9 +78,10 @@ the Observation the newest.
 
 Pushes: :meth:`apply_push` queues a :class:`Push`; from ``t_start`` for ``duration``
 the force (torso frame, rotated by the torso's yaw into the world, kept horizontal)
-acts on the torso at the torso origin (the bottom centre of the torso), every physics
-sub-step.  Deep surfaces (``pile_drag_ns_per_m`` in the surface's [extra]) drag a foot
-that is below the top of the pile, every sub-step (surfaces.py).
+acts on the torso at the torso origin (the bottom centre of the torso) raised by
+``push.height``, every physics sub-step.  Deep surfaces (``pile_drag_ns_per_m`` in the
+surface's [extra]) drag a foot that is below the top of the pile, every sub-step
+(surfaces.py).
 """
 
 from __future__ import annotations
@@ -627,7 +628,8 @@ class PybulletBackend(Backend):
 
     # ------------------------------------------------------------------ pushes
     def apply_push(self, push: Push) -> None:
-        """Queue a push: force (torso frame) at the torso origin from ``t_start``."""
+        """Queue a push: force (torso frame) at the torso origin (+ ``height``, world z)
+        from ``t_start``."""
         self._require()
         if push.duration <= 0 or push.force < 0:
             raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
@@ -643,8 +645,8 @@ class PybulletBackend(Backend):
         The rope is a rigid point-to-point constraint (taut); the swing time is the exact
         pendulum quarter period, ``√(l/g)·K(sin(θ₀/2))``.  The ball hits the side
         ``push.angle_deg`` at ``hit_height`` above the torso origin (default: the torso's
-        mid-height, our reading of the RoboCup rule "the torso").  The impulse it
-        actually delivers (sum of contact normal forces × time) is kept in
+        mid-height, our reading of the RoboCup rule "the torso", plus ``push.height``).
+        The impulse it actually delivers (sum of contact normal forces × time) is kept in
         :attr:`pendulum_impulse`; after the first contact ends the ball is removed so it
         cannot hit twice.
         """
@@ -661,7 +663,7 @@ class PybulletBackend(Backend):
         depth = 0.5 * (0.12 if abs(math.cos(math.radians(push.angle_deg))) > 0.7 else 0.20)
         self._pendulum = {"push": push, "theta": theta, "rope": rope, "mass": mass,
                           "radius": radius, "release": push.t_start - quarter,
-                          "hit_height": 0.13 if hit_height is None else hit_height,
+                          "hit_height": (0.13 + push.height) if hit_height is None else hit_height,
                           "standoff": depth + radius, "ball": None, "impulse": 0.0,
                           "touching": False, "touched": False, "apart": 0}
 
@@ -722,7 +724,8 @@ class PybulletBackend(Backend):
             f = push.force_vector()
             c, s = math.cos(yaw), math.sin(yaw)
             fw = [c * f[0] - s * f[1], s * f[0] + c * f[1], 0.0]
-            self.p.applyExternalForce(self.body, -1, fw, pos.tolist(), self.p.WORLD_FRAME,
+            at = [float(pos[0]), float(pos[1]), float(pos[2]) + push.height]
+            self.p.applyExternalForce(self.body, -1, fw, at, self.p.WORLD_FRAME,
                                       physicsClientId=self.cid)
         self._pushes = live
 

@@ -32,8 +32,8 @@ def parse_policies(text: str | None) -> dict[str, str]:
     return out
 
 
-def parse_impulses(text: str) -> list[float]:
-    """``lo:hi:n`` (evenly spaced) or a comma list of impulses in N·s."""
+def parse_impulses(text: str, flag: str = "--impulses", unit: str = "N·s") -> list[float]:
+    """``lo:hi:n`` (evenly spaced) or a comma list of levels (impulses in N·s)."""
     from polaris_cli.errors import ParameterError
 
     try:
@@ -43,42 +43,52 @@ def parse_impulses(text: str) -> list[float]:
         else:
             vals = [float(v) for v in _split(text)]
     except ValueError:
-        raise ParameterError(f"--impulses '{text}': write LO:HI:N or a comma list (N·s)") from None
+        raise ParameterError(f"{flag} '{text}': write LO:HI:N or a comma list ({unit})") from None
     if not vals or any(not math.isfinite(v) or v < 0 for v in vals):
-        raise ParameterError(f"--impulses '{text}': impulses must be >= 0 N·s")
+        raise ParameterError(f"{flag} '{text}': levels must be >= 0 {unit}")
     return vals
+
+
+def dv_to_impulses(dvs: list[float], robot: str) -> list[float]:
+    """Velocity changes (m/s) as the impulses (N·s) that give them to this robot, J = m Δv."""
+    from polaris_cli.lipm import robot_bounds
+    from polaris_cli.robot import load_robot
+
+    mass = robot_bounds(load_robot(robot)).mass
+    return [dv * mass for dv in dvs]
+
+
+PHASE_HELP = ("random: each push at a uniformly random phase of the gait cycle after two "
+              "steps, released within ±1 cm of its distance and ±2 cm of its height, all "
+              "drawn from the trial seed and recorded (as a person releases a pendulum; "
+              "default) | fixed: the thesis's one moment, right after two steps.")
 
 
 def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int, workers: int,
              out: Path, backend: str = "pybullet", robot: str = "polaris",
              policies: dict[str, str] | None = None, sweep: bool = False,
              impulses: list[float] | None = None, options: dict[str, Any] | None = None,
-             any_angle: bool = False, random_phase: bool = False,
+             any_angle: bool = False, phase: str = "random", resume: bool = False,
              quiet: bool = False) -> dict[str, Any]:
-    """Run the protocol, write JSON, CSV and figures into ``out``; the summary dict."""
+    """Run the protocol, write JSON, CSV, records and figures into ``out``; the summary.
+
+    ``resume``: reuse the records an interrupted run with the same arguments left in
+    ``out`` and run only the rest.  Ctrl-C writes what finished (marked partial) and
+    raises :class:`~polaris_cli.errors.EvalInterrupted` (exit 130).
+    """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from polaris_cli import __version__
-    from polaris_cli.errors import ParameterError
+    from polaris_cli.errors import EvalInterrupted, ParameterError
     from polaris_cli.executor import make_executor
     from polaris_cli.experiment import (
-        provenance,
+        Interrupted,
+        check_phase,
         run_specs,
-        survival_curves,
         sweep_protocol,
-        tabulate,
         thesis_protocol,
-        write_results,
     )
+    from polaris_cli.lipm import robot_bounds
     from polaris_cli.plugins import get_registry
-    from polaris_cli.report import (
-        bar_chart,
-        comparison_chart,
-        comparison_table,
-        survival_chart,
-        sweep_table,
-        thesis_table,
-    )
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
     from polaris_cli.trial import default_policy, run_trial
@@ -90,7 +100,9 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
         reg.get("strategy", s)  # unknown names fail here, before any work
     surf_names = [load_surface(s).name for s in surfaces]
     reg.get("backend", backend)
+    check_phase(phase)
     spec = load_robot(robot)
+    bounds = robot_bounds(spec)
     pol = {s: default_policy(s, robot) for s in strategies}
     pol.update(policies or {})
     pol = {k: v for k, v in pol.items() if v}
@@ -99,74 +111,159 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
         levels = impulses or parse_impulses("0.5:6.0:12")
         specs = [s for surf in surfaces for s in sweep_protocol(
             strategies, surf, levels, pushes, seed, robot, backend, policy=pol, options=opts,
-            random_phase=random_phase)]
+            phase=phase)]
     else:
         specs = thesis_protocol(strategies, surfaces, pushes, seed, robot, backend,
-                                policy=pol, options=opts, any_angle=any_angle,
-                                random_phase=random_phase)
+                                policy=pol, options=opts, any_angle=any_angle, phase=phase)
+    name = "sweep" if sweep else "eval"
+    done = _resumable(out / f"{name}.jsonl", specs) if resume else {}
     executor = make_executor(workers)
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TextColumn("{task.fields[rate]}"),
                   console=console, transient=True, disable=quiet) as bar:
-        task = bar.add_task("pushes", total=len(specs), rate="")
-        done = {"n": 0, "ok": 0}
+        task = bar.add_task("pushes", total=len(specs), completed=len(done), rate="")
+        tally = {"n": 0, "ok": 0}
 
         def tick(r: Any) -> None:
-            done["n"] += 1
-            done["ok"] += int(r.success)
+            tally["n"] += 1
+            tally["ok"] += int(r.success)
             el = time.perf_counter() - t0
-            bar.update(task, advance=1, rate=f"{done['n'] / el:.1f} pushes/s, "
-                                              f"{100 * done['ok'] / done['n']:.0f}% ok so far")
+            bar.update(task, advance=1, rate=f"{tally['n'] / el:.1f} pushes/s, "
+                                              f"{100 * tally['ok'] / tally['n']:.0f}% ok so far")
 
-        results = run_specs(specs, run_trial, executor, on_result=tick)
+        try:
+            results = run_specs(specs, run_trial, executor, on_result=tick, done=done)
+        except Interrupted as stop:
+            idx = sorted(stop.done)
+            ctx = dict(strategies=strategies, surf_names=surf_names, pushes=pushes,
+                       seed=seed, workers=workers, backend=backend, spec=spec,
+                       bounds=bounds, pol=pol, opts=opts, any_angle=any_angle,
+                       phase=phase, n_planned=len(specs), resumed=len(done))
+            _summarise(out, name, [stop.done[i] for i in idx], idx, time.perf_counter() - t0,
+                       partial=True, figures=False, quiet=True, **ctx)
+            raise EvalInterrupted(
+                f"interrupted after {len(idx)} of {len(specs)} pushes; those are in {out} "
+                "(marked partial); repeat the command with --resume to finish") from None
     wall = time.perf_counter() - t0
+    summary = _summarise(out, name, results, list(range(len(results))), wall, partial=False,
+                         figures=True, quiet=quiet, strategies=strategies,
+                         surf_names=surf_names, pushes=pushes, seed=seed, workers=workers,
+                         backend=backend, spec=spec, bounds=bounds, pol=pol, opts=opts,
+                         any_angle=any_angle, phase=phase, n_planned=len(specs),
+                         resumed=len(done))
+    if not quiet:
+        ran = len(results) - len(done)
+        console.print(f"{ran} pushes in {wall:.1f} s ({ran / max(wall, 1e-9):.1f} pushes/s on "
+                      f"{workers} worker(s))" + (f", {len(done)} resumed" if done else "")
+                      + f"; results in {out}")
+    return summary
+
+
+def _resumable(records: Path, specs: list[Any]) -> dict[int, Any]:
+    """The finished trials an earlier run of this same evaluation left in ``records``."""
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.experiment import load_records
+
+    if not records.is_file():
+        raise ParameterError(f"--resume: there is no {records} to resume from; run without "
+                             "--resume (or give the --out of the interrupted run)")
+    saved = load_records(records)
+    for i, r in saved.items():
+        if i >= len(specs) or specs[i] != r.spec:
+            raise ParameterError(f"--resume: {records} holds a different evaluation (push {i} "
+                                 "differs); repeat the interrupted command exactly, with "
+                                 "--resume, or choose another --out")
+    return saved
+
+
+def _summarise(out: Path, name: str, results: list[Any], indices: list[int], wall: float, *,
+               partial: bool, figures: bool, quiet: bool, strategies: list[str],
+               surf_names: list[str], pushes: int, seed: int, workers: int, backend: str,
+               spec: Any, bounds: Any, pol: dict[str, str], opts: tuple[Any, ...],
+               any_angle: bool, phase: str, n_planned: int, resumed: int) -> dict[str, Any]:
+    """Tables (or curves), paired comparisons, push sizes, files; the summary dict."""
+    from polaris_cli import __version__
+    from polaris_cli.experiment import (
+        THESIS_DISTANCES,
+        mixed_cells,
+        paired_comparisons,
+        provenance,
+        push_sizes,
+        survival_curves,
+        tabulate,
+        write_results,
+    )
+    from polaris_cli.push import pendulum_impulse
+    from polaris_cli.report import (
+        bar_chart,
+        comparison_chart,
+        comparison_table,
+        paired_table,
+        survival_chart,
+        sweep_table,
+        thesis_table,
+    )
+
+    scale = (bounds.mass, bounds.omega)
     labels = sorted({r.model_label for r in results})
     prov = provenance(robot=spec.name, backend=backend, model=labels, surfaces=surf_names,
                       seed=seed, pushes_per_cell=pushes, strategies=strategies,
-                      policies=pol, options=dict(opts), any_angle=any_angle,
-                      random_phase=random_phase, workers=workers,
-                      wall_s=round(wall, 2), n_trials=len(results))
-    caption_base = (f"seed {seed}, backend {backend}, robot {spec.name}, polaris {__version__}")
+                      policies=pol, options=dict(opts), any_angle=any_angle, phase=phase,
+                      workers=workers, wall_s=round(wall, 2), n_trials=len(results),
+                      n_planned=n_planned, resumed=resumed, partial=partial,
+                      robot_mass_kg=bounds.mass, omega_1_s=bounds.omega)
+    caption_base = (f"seed {seed}, backend {backend}, robot {spec.name}, phase {phase}, "
+                    f"polaris {__version__}")
     out.mkdir(parents=True, exist_ok=True)
-    figures: list[str] = []
-    summary: dict[str, Any] = {"provenance": prov}
-    if sweep:
-        from polaris_cli.lipm import robot_bounds
-
-        bounds = robot_bounds(spec).by_direction
+    figs: list[str] = []
+    paired = paired_comparisons(results)
+    summary: dict[str, Any] = {"provenance": prov, "mixed_cells": mixed_cells(results),
+                               "paired": [p.to_dict() for p in paired]}
+    if name == "sweep":
+        by_d = bounds.by_direction
         by_surface = []
         for surf in surf_names:
             curves = survival_curves([r for r in results if r.spec.surface == surf])
-            by_surface.append({"surface": surf, "curves": [c.to_dict() for c in curves]})
-            for d in sorted({c.direction for c in curves}):
-                n = sum(r.n for c in curves if c.direction == d for r in c.rates)
-                figures.append(str(survival_chart(
-                    curves, d, bounds[d], out / f"sweep_{surf}_{d}.png",
-                    f"n={n}, surface {surf}, {caption_base}")))
+            by_surface.append({"surface": surf, "curves": [
+                c.to_dict() | {"sizes": push_sizes(c.impulses, *scale),
+                               "dv50_m_s": c.j50 / bounds.mass, "dv90_m_s": c.j90 / bounds.mass}
+                for c in curves]})
+            if figures:
+                for d in sorted({c.direction for c in curves}):
+                    n = sum(r.n for c in curves if c.direction == d for r in c.rates)
+                    figs.append(str(survival_chart(
+                        curves, d, by_d[d], out / f"sweep_{surf}_{d}.png",
+                        f"n={n}, surface {surf}, {caption_base}")))
             if not quiet:
                 console.print(f"[bold]{surf}[/bold]")
-                console.print(sweep_table(curves, bounds))
-        summary.update({"kind": "sweep", "bounds": bounds, "sweeps": by_surface})
-        paths = write_results(out, "sweep", results, summary)
+                console.print(sweep_table(curves, by_d, bounds.mass))
+        summary.update({"kind": "sweep", "bounds": by_d, "sweeps": by_surface})
     else:
+        dists = sorted({r.spec.distance_m for r in results if r.spec.distance_m is not None}
+                       or THESIS_DISTANCES)
+        sizes = {f"{round(d * 100):d}cm": push_sizes([pendulum_impulse(d)], *scale)[0]
+                 | {"distance_m": d} for d in dists}
         tables = tabulate(results)
         for t in tables:
-            figures.append(str(bar_chart(t, out / f"bars_{t.strategy}_{t.surface}.png",
-                                         f"n={t.overall.n}, surface {t.surface}, {caption_base}")))
+            if figures:
+                figs.append(str(bar_chart(t, out / f"bars_{t.strategy}_{t.surface}.png",
+                                          f"n={t.overall.n}, surface {t.surface}, "
+                                          f"{caption_base}")))
             if not quiet:
-                console.print(thesis_table(t))
-        figures.append(str(comparison_chart(tables, out / "comparison.png",
-                                            f"n={pushes} per cell, {caption_base}")))
+                console.print(thesis_table(t, sizes))
+        if figures:
+            figs.append(str(comparison_chart(tables, out / "comparison.png",
+                                             f"n={pushes} per cell, {caption_base}")))
         if not quiet:
             console.print(comparison_table(tables))
-        summary.update({"kind": "thesis_protocol", "tables": [t.to_dict() for t in tables]})
-        paths = write_results(out, "eval", results, summary)
-    summary["files"] = {k: str(v) for k, v in paths.items()} | {"figures": figures}
-    if not quiet:
-        console.print(f"{len(results)} pushes in {wall:.1f} s "
-                      f"({len(results) / wall:.1f} pushes/s on {workers} worker(s)); "
-                      f"results in {out}")
+        summary.update({"kind": "thesis_protocol", "push_sizes": sizes,
+                        "tables": [t.to_dict() for t in tables]})
+    if not quiet and paired:
+        console.print(paired_table(paired))
+        console.print(f"cells with both outcomes: {summary['mixed_cells']}")
+    paths = write_results(out, name, results, summary, indices=indices, scale=scale)
+    summary["files"] = {k: str(v) for k, v in paths.items()} | {"figures": figs}
     return summary
 
 
@@ -197,8 +294,13 @@ def register(app: typer.Typer) -> None:
         any_angle: bool = typer.Option(False, "--any-angle",
                                        help="Push from a uniformly random side (the table "
                                             "cell is the nearest named side)."),
-        random_phase: bool = typer.Option(False, "--random-phase",
-                                          help="Push at a random phase of the gait cycle."),
+        phase: str = typer.Option("random", "--phase", help=PHASE_HELP),
+        resume: bool = typer.Option(False, "--resume",
+                                    help="Finish an interrupted eval: the same command, "
+                                         "the same --out; the pushes done are kept."),
+        dvs: str | None = typer.Option(None, "--dvs",
+                                       help="Sweep levels as velocity changes Δv = J/m, m/s "
+                                            "(LO:HI:N or a list), instead of --impulses."),
         latency_ms: float = typer.Option(0.0, "--latency-ms",
                                          help="Sensor latency added before the detector, ms."),
         randomize_world: bool = typer.Option(
@@ -232,9 +334,15 @@ def register(app: typer.Typer) -> None:
             options["latency_ms"] = latency_ms
         if randomize_world:
             options["world"] = "random"
+        levels = None
+        if sweep:
+            levels = parse_impulses(impulses)
+            if dvs is not None:
+                levels = dv_to_impulses(parse_impulses(dvs, "--dvs", "m/s"), robot)
+        elif dvs is not None:
+            raise ParameterError("--dvs sets sweep levels: add --sweep")
         doc = run_eval(_split(strategy), _split(surface), pushes, seed, workers, out,
-                       backend, robot, parse_policies(policy), sweep,
-                       parse_impulses(impulses) if sweep else None, options=options,
-                       any_angle=any_angle, random_phase=random_phase, quiet=json_out)
+                       backend, robot, parse_policies(policy), sweep, levels, options=options,
+                       any_angle=any_angle, phase=phase, resume=resume, quiet=json_out)
         if json_out:
             print_json(doc)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import typer
 from rich.table import Table
@@ -26,6 +28,106 @@ def check_gait(gait: str) -> None:
         raise UnknownNameError("gait mode", gait, list(GAIT_MODES))
 
 
+def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
+                     dv: float | None, strategy: str, policy: str | None, backend: str,
+                     surface: str, robot: str, phase: str, push_model: str, gait: str,
+                     seed: int) -> Any:
+    """The TrialSpec the push flags describe (exit 2 on a bad value)."""
+    import math
+
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.experiment import TrialSpec, operator_release
+    from polaris_cli.push import parse_direction
+    from polaris_cli.trial import default_policy
+
+    parse_direction(direction)
+    if impulse is not None and dv is not None:
+        raise ParameterError("--impulse and --dv both set the push: give one")
+    if dv is not None:
+        if not (math.isfinite(dv) and dv >= 0):
+            raise ParameterError(f"--dv {dv}: use a velocity change >= 0 m/s")
+        from polaris_cli.lipm import robot_bounds
+        from polaris_cli.robot import load_robot
+
+        impulse = dv * robot_bounds(load_robot(robot)).mass
+    if impulse is not None:
+        dist_m = None
+    elif dist is None or not 0 < dist < 140:
+        raise ParameterError(f"--dist {dist} cm: use a release distance in (0, 140) cm "
+                             "(the rope is 140 cm long)")
+    else:
+        dist_m = dist / 100.0
+    if push_model not in ("force", "pendulum"):
+        raise ParameterError(f"--push-model {push_model}: use force or pendulum")
+    check_gait(gait)
+    spec = TrialSpec(strategy=strategy, surface=surface, robot=robot, backend=backend,
+                     direction=direction, distance_m=dist_m, impulse_ns=impulse, seed=seed,
+                     policy=policy or default_policy(strategy, robot),
+                     options=(("gait", gait), ("push_model", push_model)))
+    if phase == "fixed":
+        return spec
+    if phase == "random":
+        ph, off, h = operator_release(seed, dist_m is not None)
+        return replace(spec, push_phase=ph, release_offset_m=off, push_height_m=h)
+    try:
+        value = float(phase)
+    except ValueError:
+        value = math.nan
+    if not 0 <= value < 1:
+        raise ParameterError(f"--phase {phase}: use fixed, random or a fraction in [0, 1)")
+    return replace(spec, push_phase=value)
+
+
+def replay_spec(ref: str) -> tuple[Any, Any]:
+    """``FILE.jsonl:INDEX`` -> (the spec to re-run, the recorded result)."""
+    from pathlib import Path
+
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.experiment import load_records
+
+    path, sep, index = ref.rpartition(":")
+    if not sep or not index.isdigit():
+        raise ParameterError(f"--replay {ref}: write FILE.jsonl:INDEX, as the 'replay' field "
+                             "of a record says")
+    records = load_records(Path(path))
+    if int(index) not in records:
+        raise ParameterError(f"--replay {ref}: {path} has no record {index} (it has "
+                             f"{len(records)}: {min(records, default=0)}-"
+                             f"{max(records, default=0)})")
+    rec = records[int(index)]
+    spec = rec.spec
+    # the detector must read the calibration the eval used, not today's default
+    if rec.calibration and "calibration" not in dict(spec.options) \
+            and Path(rec.calibration).is_file():
+        spec = replace(spec, options=tuple(sorted(
+            (*spec.options, ("calibration", rec.calibration)))))
+    return spec, rec
+
+
+def push_document(spec: Any, res: Any) -> dict[str, Any]:
+    """The ``--json`` document of one push trial."""
+    from polaris_cli import __version__
+
+    opts = dict(spec.options)
+    return {
+        "robot": spec.robot, "backend": spec.backend, "model": res.model_label,
+        "surface": spec.surface, "strategy": spec.strategy, "policy": spec.policy,
+        "seed": spec.seed, "version": __version__, "gait": opts.get("gait", "feedback"),
+        "calibration": res.calibration,
+        "push": {"direction": spec.direction, "angle_deg": res.angle_deg,
+                 "distance_cm": None if spec.distance_m is None else 100 * spec.distance_m,
+                 "release_offset_cm": 100 * spec.release_offset_m,
+                 "height_offset_cm": 100 * spec.push_height_m, "phase": spec.push_phase,
+                 "impulse_ns": res.impulse_ns, "force_n": res.force_n,
+                 "model": opts.get("push_model", "force"),
+                 "delivered_impulse_ns": res.delivered_impulse_ns},
+        "detected": res.detected, "detect_latency_s": res.detect_latency,
+        "plan": list(res.plan), "acted": res.acted, "survived": res.survived,
+        "success": res.success, "fell_after_s": res.fell_at,
+        "timeline": [{"t": t, "event": e} for t, e in res.timeline],
+    }
+
+
 def register(app: typer.Typer) -> None:
     @app.command("push")
     def push_cmd(
@@ -35,6 +137,10 @@ def register(app: typer.Typer) -> None:
                                  "medium/strong; 2 kg on a 1.4 m rope, eqs. 3.27-3.32)."),
         impulse: float | None = typer.Option(
             None, "--impulse", help="Instead of --dist: the push impulse, N·s (over 0.1 s)."),
+        dv: float | None = typer.Option(
+            None, "--dv", help="Instead of --dist: the velocity change the push gives the "
+                               "whole robot, m/s (impulse = mass x dv; comparable across "
+                               "robots)."),
         strategy: str = typer.Option("dcm_step", "--strategy", help="Recovery strategy "
                                      "(see `polaris plugins`; the thesis's: cmp, rl, drl)."),
         policy: str | None = typer.Option(None, "--policy",
@@ -43,9 +149,15 @@ def register(app: typer.Typer) -> None:
         surface: str = typer.Option("concrete", "--surface",
                                     help="concrete | carpet | turf | path to a .toml"),
         robot: str = typer.Option("polaris", "--robot", help=ROBOT_HELP),
-        phase: float | None = typer.Option(
-            None, "--phase", help="Push at this fraction [0, 1) of the gait cycle after the "
-                                  "first two steps (default: right after them)."),
+        phase: str = typer.Option(
+            "fixed", "--phase", help="fixed: right after the first two steps (default) | "
+                                     "random: as `polaris eval` releases it, drawn from "
+                                     "--seed | a fraction in [0, 1) of the gait cycle after "
+                                     "the first two steps."),
+        replay: str | None = typer.Option(
+            None, "--replay", help="Re-run one push an eval recorded: FILE.jsonl:INDEX (the "
+                                   "'replay' field of each record); other push options are "
+                                   "ignored."),
         push_model: str = typer.Option(
             "force", "--push-model", help="force: eqs. 3.27-3.32 (F = m·v/Δt for 0.1 s at "
             "the bottom of the torso); pendulum: a real 2 kg body on the 1.4 m rope hits "
@@ -57,50 +169,30 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Walk two steps, get pushed, detect, react: the timeline and the outcome."""
-        from polaris_cli import __version__
-        from polaris_cli.errors import ParameterError
-        from polaris_cli.experiment import TrialSpec
-        from polaris_cli.push import parse_direction
-        from polaris_cli.trial import default_policy, run_trial
+        from polaris_cli.trial import run_trial
 
-        parse_direction(direction)
-        if impulse is not None:
-            dist_m = None
-        elif dist is None or not 0 < dist < 140:
-            raise ParameterError(f"--dist {dist} cm: use a release distance in (0, 140) cm "
-                                 "(the rope is 140 cm long)")
-        else:
-            dist_m = dist / 100.0
-        if phase is not None and not 0 <= phase < 1:
-            raise ParameterError(f"--phase {phase}: use a fraction in [0, 1)")
         if video is not None:
             from polaris_cli.video import check_video_path
 
             check_video_path(video)
-        if push_model not in ("force", "pendulum"):
-            raise ParameterError(f"--push-model {push_model}: use force or pendulum")
-        check_gait(gait)
-        spec = TrialSpec(strategy=strategy, surface=surface, robot=robot, backend=backend,
-                         direction=direction, distance_m=dist_m, impulse_ns=impulse, seed=seed,
-                         policy=policy or default_policy(strategy, robot), push_phase=phase,
-                         options=(("push_model", push_model), ("gait", gait)))
+        recorded = None
+        if replay is not None:
+            spec, recorded = replay_spec(replay)
+        else:
+            spec = _spec_from_flags(direction, dist, impulse, dv, strategy, policy, backend,
+                                    surface, robot, phase, push_model, gait, seed)
         res = run_trial(spec, gui=gui, video=video)
-        doc = {
-            "robot": robot, "backend": backend, "model": res.model_label, "surface": surface,
-            "strategy": strategy, "policy": spec.policy, "seed": seed, "version": __version__,
-            "gait": gait,
-            "push": {"direction": direction, "angle_deg": res.angle_deg,
-                     "distance_cm": dist, "impulse_ns": res.impulse_ns, "force_n": res.force_n,
-                     "model": push_model, "delivered_impulse_ns": res.delivered_impulse_ns},
-            "detected": res.detected, "detect_latency_s": res.detect_latency,
-            "plan": list(res.plan), "acted": res.acted, "survived": res.survived,
-            "success": res.success, "fell_after_s": res.fell_at,
-            "timeline": [{"t": t, "event": e} for t, e in res.timeline],
-        }
+        doc = push_document(spec, res)
+        if recorded is not None:
+            doc["replay"] = {"record": replay, "recorded_success": recorded.success,
+                             "recorded_fell_after_s": recorded.fell_at,
+                             "same_outcome": recorded.success == res.success
+                             and recorded.survived == res.survived}
         if json_out:
             print_json(doc)
             return
-        t = Table(title=f"{strategy} on {surface}, {backend} ({res.model_label}), seed {seed}")
+        t = Table(title=f"{spec.strategy} on {spec.surface}, {spec.backend} "
+                        f"({res.model_label}), seed {spec.seed}")
         t.add_column("t (s)", justify="right")
         t.add_column("event")
         for when, what in res.timeline:
@@ -111,3 +203,9 @@ def register(app: typer.Typer) -> None:
         verdict = "[green]recovered[/green]" if res.success else (
             "[yellow]survived without acting[/yellow]" if res.survived else "[red]fell[/red]")
         console.print(f"outcome: {verdict}")
+        if recorded is not None:
+            same = doc["replay"]["same_outcome"]
+            console.print(f"recorded outcome: {'recovered' if recorded.success else 'failed'}; "
+                          + ("[green]same outcome[/green]" if same else
+                             "[red]a different outcome[/red] (a changed calibration, policy "
+                             "or polaris version?)"))
