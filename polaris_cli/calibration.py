@@ -391,6 +391,8 @@ class RunJob:
     t_push: float | None = None
     keep_samples: bool = False
     index: int = 0
+    release_offset_m: float = 0.0  # an operator's release (experiment.operator_release)
+    push_height_m: float = 0.0
 
 
 @dataclass
@@ -453,7 +455,8 @@ def run_walk(job: RunJob) -> RunRecord:
         gait = make(robot, be) if make is not None else SingleStepEngine(robot)
         if job.direction is not None:
             assert job.distance_m is not None and job.t_push is not None
-            be.apply_push(make_push(job.direction, job.distance_m, job.t_push))
+            push = make_push(job.direction, job.distance_m + job.release_offset_m, job.t_push)
+            be.apply_push(replace(push, height=job.push_height_m))
         loop = ControlLoop(be, robot, gait, hooks=[hook])
         steps: list[float] = []
         last = gait.steps_taken
@@ -601,7 +604,9 @@ class CalibrationSettings:
     onset_walk_s: float = 60.0
     onset_margin: float = ONSET_MARGIN
     fp_seconds: float = 60.0
-    push_jitter: float = 0.0  # s: push time uniform in [t, t + jitter) (0: as trial.py)
+    #: "random": each push released as an operator does (experiment.operator_release:
+    #: a random phase of the stride after two steps, ±1 cm, ±2 cm); "fixed": after two steps
+    phase: str = "random"
     thresholds_from: ImuCalibration | None = None  # evaluate these instead of fitting
     template_from: ImuCalibration | None = None  # use this walk template, record none
     options: tuple[tuple[str, Any], ...] = ()
@@ -662,7 +667,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
     """Stationary, walk template and onset, pushes (fit half / test half), false
     positives; everything the report and the calibration file need."""
     from polaris_cli import __version__
-    from polaris_cli.experiment import trial_seed
+    from polaris_cli.experiment import check_phase, operator_release, trial_seed
     from polaris_cli.robot import load_robot
     from polaris_cli.stats import Rate
     from polaris_cli.surfaces import load_surface
@@ -753,12 +758,12 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
             for x in DISTANCES:
                 for _k in range(cs.pushes):
                     seed = trial_seed(cs.seed, surface.name, idx)
-                    tp = cycle
-                    if cs.push_jitter > 0:
-                        tp += float(np.random.default_rng([seed, 7]).uniform(0, cs.push_jitter))
+                    phase, off, height = (operator_release(seed, True)
+                                          if check_phase(cs.phase) == "random" else (0, 0, 0))
+                    tp = cycle * (1.0 + phase)  # as trial.push_time
                     jobs.append(RunJob(cs.robot, cs.backend, surface.name, seed,
                                        tp + AFTER_PUSH, cs.options, cal_text, d, x, tp,
-                                       index=idx))
+                                       index=idx, release_offset_m=off, push_height_m=height))
                     idx += 1
         recs = _run_all(jobs, cs.workers, f"pushes on {surface.name}", progress)
         records = [push_record(r) for r in recs]
@@ -791,7 +796,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         det = [p for p in test if p.detected]
         result["pushes"] = {
             "n_total": len(records), "n_test": n, "n_fit": len(records) - n, "split": split,
-            "push_time_s": cycle, "push_jitter_s": cs.push_jitter,
+            "push_time_s": cycle, "phase": cs.phase,
             "detected": Rate(len(det), n).to_dict(),
             "direction_accuracy": Rate(ok_dir, n).to_dict(),
             "strength_accuracy": Rate(ok_str, n).to_dict(),

@@ -95,3 +95,62 @@ def test_no_transition_gives_no_fit() -> None:
     (curve,) = survival_curves(run_specs(specs, lambda s: _fake_result(s, True, s.impulse_ns),
                                          SerialExecutor()))
     assert np.isnan(curve.j50)
+
+
+def test_pushes_are_released_as_an_operator_does_by_default() -> None:
+    from polaris_cli.experiment import HEIGHT_SPREAD_M, RELEASE_SPREAD_M, operator_release
+
+    specs = thesis_protocol(["a", "b"], ["concrete"], n=10, seed=4)
+    a = [s for s in specs if s.strategy == "a"]
+    phases = [s.push_phase for s in a]
+    assert len(set(phases)) == len(a) and all(0 <= p < 1 for p in phases)
+    assert np.mean(phases) == pytest.approx(0.5, abs=0.1)  # uniform over the cycle
+    assert all(abs(s.release_offset_m) <= RELEASE_SPREAD_M for s in a)
+    assert all(abs(s.push_height_m) <= HEIGHT_SPREAD_M for s in a)
+    assert max(s.push_height_m for s in a) > HEIGHT_SPREAD_M / 2  # it does spread
+    # drawn from the trial seed alone: one record re-creates its push
+    s = a[7]
+    assert operator_release(s.seed, True) == (s.push_phase, s.release_offset_m, s.push_height_m)
+    b = [s for s in specs if s.strategy == "b"]
+    assert [(s.seed, s.push_phase, s.push_height_m) for s in b] == \
+        [(s.seed, s.push_phase, s.push_height_m) for s in a]
+    fixed = thesis_protocol(["a"], ["concrete"], n=10, seed=4, phase="fixed")
+    assert {(s.push_phase, s.release_offset_m, s.push_height_m) for s in fixed} == {(None, 0, 0)}
+    sweep = sweep_protocol(["a"], "concrete", [1.0, 2.0], n=3, seed=4)
+    assert all(s.release_offset_m == 0 and s.push_phase is not None for s in sweep)
+
+
+def test_specs_and_results_survive_a_record_round_trip() -> None:
+    import json
+
+    spec = thesis_protocol(["a"], ["turf"], n=1, seed=2, options=(("detector", "accel"),))[3]
+    res = TrialResult(spec, False, False, True, 0.81, "left-strong", 0.042, 2.7, 27.0, 270.0,
+                      "pybullet", ({"step_x": 0.02, "foothold_x": 0.1},),
+                      ((1.0, "push"), (1.8, "fell")), (("friction", 0.7),), None, "/x.json")
+    back = TrialResult.from_record(json.loads(json.dumps(res.to_record())))
+    assert back == res
+    with pytest.raises(ParameterError, match="unknown keys colour"):
+        TrialSpec.from_dict({"strategy": "a", "colour": "red"})
+
+
+def test_paired_comparison_counts_discordant_pushes() -> None:
+    from polaris_cli.experiment import mixed_cells, paired_comparisons
+
+    specs = thesis_protocol(["a", "b", "c"], ["concrete"], n=5, seed=1)
+
+    def outcome(s: TrialSpec) -> TrialResult:
+        ok = {"a": True, "b": s.direction != "front",  # b fails the 15 front pushes
+              "c": s.distance_m != 0.5 or s.direction != "left"}[s.strategy]
+        return _fake_result(s, ok)
+
+    results = run_specs(specs, outcome, SerialExecutor())
+    pairs = {(p.a, p.b): p for p in paired_comparisons(results)}
+    ab = pairs[("a", "b")]
+    assert (ab.n, ab.both, ab.a_only, ab.b_only, ab.neither) == (60, 45, 15, 0, 0)
+    assert ab.p_value == pytest.approx(2 / 2**15) and ab.verdict == "a beats b"
+    ac = pairs[("a", "c")]
+    assert ac.a_only == 5 and ac.p_value == pytest.approx(2 / 32)
+    assert ac.verdict == "no difference shown"  # 5 of 5 discordant: p = 0.0625
+    bc = pairs[("b", "c")]
+    assert (bc.a_only, bc.b_only) == (5, 15)
+    assert mixed_cells(results) == 0  # every cell all-or-nothing here

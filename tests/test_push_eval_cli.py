@@ -260,3 +260,49 @@ def test_sigint_to_a_pooled_eval_exits_130_with_one_line(tmp_path: Path) -> None
     part = json.loads((tmp_path / "eval.json").read_text())
     assert part["provenance"]["partial"]
     assert 0 < part["provenance"]["n_trials"] < part["provenance"]["n_planned"] == 480
+
+
+def test_push_sizes_as_velocity_change(tmp_path: Path) -> None:
+    from polaris_cli.lipm import robot_bounds
+    from polaris_cli.robot import load_robot
+
+    b = robot_bounds(load_robot("polaris"))
+    out = _polaris("push", "--backend", "fake", "--dv", "0.3", "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["push"]["impulse_ns"] == pytest.approx(0.3 * b.mass)
+    both = _polaris("push", "--backend", "fake", "--dv", "0.3", "--impulse", "2")
+    assert both.returncode == 2 and "give one" in both.stderr
+    sw = _polaris("eval", "--backend", "fake", "--strategy", "open_loop", "--surface",
+                  "concrete", "--sweep", "--dvs", "0.1,0.4", "--pushes", "1", "--workers", "1",
+                  "--out", str(tmp_path), "--json")
+    assert sw.returncode == 0, sw.stderr
+    (curves,) = json.loads(sw.stdout)["sweeps"]
+    sizes = curves["curves"][0]["sizes"]
+    assert [s["dv_m_s"] for s in sizes] == pytest.approx([0.1, 0.4])
+    assert sizes[0]["cp_offset_m"] == pytest.approx(0.1 / b.omega)
+    grid = _eval(tmp_path / "grid", "--workers", "1")
+    sizes = json.loads(grid.stdout)["push_sizes"]
+    assert set(sizes) == {"30cm", "40cm", "50cm"}
+    assert sizes["40cm"]["impulse_ns"] == pytest.approx(2.14, abs=0.01)  # Table 3.5: 21 N
+    assert sizes["40cm"]["dv_m_s"] == pytest.approx(2.14 / b.mass, abs=0.002)
+    no_sweep = _polaris("eval", "--backend", "fake", "--dvs", "0.1", "--pushes", "1")
+    assert no_sweep.returncode == 2 and "add --sweep" in no_sweep.stderr
+
+
+def test_a_pybullet_record_replays_to_the_same_outcome(tmp_path: Path) -> None:
+    """The embedded backend, a reacting strategy, an operator's push: record, re-run."""
+    from polaris_cli.experiment import TrialSpec as Spec
+    from polaris_cli.experiment import operator_release, write_results
+    from polaris_cli.trial import run_trial
+
+    ph, off, h = operator_release(12, True)
+    spec = Spec("dcm_step", direction="right", distance_m=0.5, seed=12, push_phase=ph,
+                release_offset_m=off, push_height_m=h, options=(("detector", "accel"),))
+    res = run_trial(spec)
+    write_results(tmp_path, "eval", [res], {})
+    rerun = _polaris("push", "--replay", f"{tmp_path / 'eval.jsonl'}:0", "--json")
+    assert rerun.returncode == 0, rerun.stderr
+    doc = json.loads(rerun.stdout)
+    assert doc["replay"]["same_outcome"] and doc["success"] == res.success
+    assert doc["detect_latency_s"] == res.detect_latency and doc["plan"] == list(res.plan)
+    assert doc["calibration"] == res.calibration is not None

@@ -200,9 +200,11 @@ def register(app: typer.Typer) -> None:
         onset_margin: float = typer.Option(1.5, "--onset-margin",
                                            help="Onset = margin × the largest feature seen "
                                                 "while walking without pushes."),
-        push_jitter: float = typer.Option(0.0, "--push-jitter",
-                                          help="Push time uniform in [2 steps, 2 steps + "
-                                               "this] s (0: after two steps, as trials)."),
+        phase: str = typer.Option("random", "--phase",
+                                  help="random: each push at a random phase of the stride "
+                                       "after two steps, ±1 cm release, ±2 cm height, as "
+                                       "`polaris eval` (default) | fixed: right after two "
+                                       "steps (the thesis's moment)."),
         imu: str | None = typer.Option(None, "--imu",
                                        help="IMU noise model: phidget_spatial_precision | "
                                             "mpu6050 | ideal (default: the robot's)."),
@@ -215,12 +217,13 @@ def register(app: typer.Typer) -> None:
 
         Stationary: bias, noise and gravity from --samples readings at three holding
         poses.  Walking without pushes: the walk's own reading (template) and the onset.
-        With --pushes N: N pushes per side × 30/40/50 cm after two steps, strength cuts
+        With --pushes N: N pushes per side × 30/40/50 cm (--phase), strength cuts
         and direction sectors fitted on half, confusion and accuracy on the other half.
         Then --fp-seconds of walking in which every detection is a false positive.
         """
         from polaris_cli.calibration import CalibrationSettings, calibrate, default_calibration_path
         from polaris_cli.errors import ParameterError
+        from polaris_cli.experiment import check_phase
         from polaris_cli.imu import ImuCalibration
         from polaris_cli.robot import load_robot
 
@@ -232,8 +235,7 @@ def register(app: typer.Typer) -> None:
             raise ParameterError(f"--walk-seconds {walk_seconds} must be > 0")
         if not (math.isfinite(onset_margin) and onset_margin >= 1.0):
             raise ParameterError(f"--onset-margin {onset_margin} must be >= 1")
-        if not (math.isfinite(push_jitter) and push_jitter >= 0):
-            raise ParameterError(f"--push-jitter {push_jitter} s must be >= 0")
+        check_phase(phase)
         spec = load_robot(robot)
         th_from = ImuCalibration.load(thresholds) if thresholds else None
         tm_from = ImuCalibration.load(template_from) if template_from else None
@@ -247,7 +249,7 @@ def register(app: typer.Typer) -> None:
             robot=robot, backend=backend, surface=surface, samples=samples, pushes=pushes,
             seed=seed, workers=workers, onset_margin=onset_margin, fp_seconds=fp_seconds,
             onset_walk_s=walk_seconds,
-            push_jitter=push_jitter, thresholds_from=th_from, template_from=tm_from,
+            phase=phase, thresholds_from=th_from, template_from=tm_from,
             options=options, command=command)
         rep = calibrate(cs, progress=not json_out)
         path = Path(out).expanduser() if out else default_calibration_path(spec.name)
