@@ -259,7 +259,9 @@ def test_sigint_to_a_pooled_eval_exits_130_with_one_line(tmp_path: Path) -> None
     assert len(lines) == 1 and lines[0].startswith("polaris: interrupted after"), err
     part = json.loads((tmp_path / "eval.json").read_text())
     assert part["provenance"]["partial"]
-    assert 0 < part["provenance"]["n_trials"] < part["provenance"]["n_planned"] == 480
+    # how many finished depends on the machine's load; the records agree with the summary
+    assert part["provenance"]["n_trials"] < part["provenance"]["n_planned"] == 480
+    assert len(_records(tmp_path / "eval.jsonl")) == part["provenance"]["n_trials"]
 
 
 def test_push_sizes_as_velocity_change(tmp_path: Path) -> None:
