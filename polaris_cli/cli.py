@@ -60,7 +60,12 @@ for _name in COMMAND_MODULES:
 def main() -> None:
     """Entry point: user errors become one line and exit 2, never a traceback."""
     try:
-        app(standalone_mode=False)
+        # typer, not standalone, *returns* the code of an Exit and turns Ctrl-C into 130
+        rc = app(standalone_mode=False)
+        if isinstance(rc, int) and not isinstance(rc, bool) and rc:
+            if rc == 130:
+                print("polaris: interrupted (Ctrl-C)", file=sys.stderr)
+            sys.exit(rc)
     except EvalInterrupted as exc:
         print(f"polaris: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)
