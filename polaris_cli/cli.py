@@ -81,9 +81,11 @@ def main() -> None:
         print("polaris: interrupted", file=sys.stderr)
         sys.exit(130)
     except Exception as exc:  # usage errors (click's, vendored by typer) carry their code
-        if callable(getattr(exc, "show", None)) and isinstance(getattr(exc, "exit_code", None),
-                                                                 int):
-            exc.show()
+        if callable(getattr(exc, "format_message", None)) and isinstance(
+                getattr(exc, "exit_code", None), int):
+            ctx = getattr(exc, "ctx", None)
+            where = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+            print(f"polaris: error: {exc.format_message()}{where}", file=sys.stderr)
             sys.exit(exc.exit_code)
         raise
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import sys
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from typing import Protocol, TypeVar
@@ -39,7 +41,24 @@ class SerialExecutor:
             yield i, fn(item)
 
 
+def _die_with_parent() -> None:
+    """Linux: the kernel sends this worker SIGKILL when its parent dies, however it
+    dies (a timeout's SIGKILL included), so no orphaned pool lives on."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # pragma: no cover - no libc prctl
+        return
+    if os.getppid() == 1:  # the parent died before prctl took effect
+        os._exit(1)
+
+
 def _init_worker() -> None:
+    _die_with_parent()
     # Ctrl-C reaches the whole process group: the parent handles it (keeps what
     # finished, cancels the rest); workers ignore it rather than die mid-trial.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -84,7 +103,14 @@ class ProcessExecutor:
 
 
 def make_executor(workers: int) -> Executor:
-    """``workers`` = 1 runs in-process; more uses a process pool."""
+    """``workers`` = 1 runs in-process; more uses a process pool, at most one per core
+    (more only adds processes that each import torch and pybullet; results never depend
+    on the count)."""
     if workers < 1:
         raise ParameterError(f"--workers {workers} must be >= 1")
+    cores = os.cpu_count() or 1
+    if workers > cores:
+        warnings.warn(f"--workers {workers}: this machine has {cores} cores; using {cores}",
+                      stacklevel=2)
+        workers = cores
     return SerialExecutor() if workers == 1 else ProcessExecutor(workers)

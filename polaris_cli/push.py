@@ -85,7 +85,7 @@ def parse_direction(text: str | float | Direction) -> float:
 
     Accepts a side name (``front``, ``back``, ``left``, ``right``, any case), a
     :class:`Direction`, or an angle in degrees (number or numeric string; 0 = back,
-    90 = right, 180 = front, 270 = left; wrapped into [0, 360)).
+    90 = right, 180 = front, 270 = left; in (-360, 360), wrapped into [0, 360)).
     """
     if isinstance(text, Direction):
         return text.value
@@ -105,6 +105,9 @@ def parse_direction(text: str | float | Direction) -> float:
             ) from None
     if not math.isfinite(angle):
         raise ParameterError(f"push direction {angle} deg is not a finite angle")
+    if not -360.0 < angle < 360.0:  # 400 is more likely a typo than 40
+        raise ParameterError(f"push direction {angle:g} deg: give an angle in (-360, 360) "
+                             "(0 = back, 90 = right, 180 = front, 270 = left)")
     return angle % 360.0
 
 

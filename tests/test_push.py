@@ -84,7 +84,7 @@ def test_distance_error_names_value_and_range() -> None:
         ("left", 270.0),
         ("45", 45.0),
         ("-90", 270.0),
-        ("370", 10.0),
+        ("-350", 10.0),
         (135, 135.0),
         (12.5, 12.5),
         ("30deg", 30.0),
@@ -93,6 +93,11 @@ def test_distance_error_names_value_and_range() -> None:
 )
 def test_parse_direction(text: str | float, angle: float) -> None:
     assert parse_direction(text) == pytest.approx(angle)
+
+
+def test_parse_direction_rejects_a_full_turn_or_more() -> None:
+    with pytest.raises(ParameterError, match=r"400 deg: give an angle in \(-360, 360\)"):
+        parse_direction("400")
 
 
 @pytest.mark.parametrize("bad", ["up", "", "fronte", "nan", "inf"])

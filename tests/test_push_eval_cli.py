@@ -24,6 +24,16 @@ def _polaris(*args: str) -> subprocess.CompletedProcess[str]:
     (["eval", "--pushes", "0", "--strategy", "cmp"], "--pushes 0"),
     (["push", "--gait", "closed"], "unknown gait mode 'closed' (choose one of: feedback"),
     (["eval", "--gait", "closed", "--pushes", "1"], "unknown gait mode 'closed'"),
+    (["push", "--seed", "-1"], "'--seed': Input should be greater than or equal to 0"),
+    (["eval", "--seed", "-1"], "'--seed'"),
+    (["walk", "--seed", "-1"], "'--seed'"),
+    (["calibrate-imu", "--seed", "-1"], "'--seed'"),
+    (["push", "--dir", "400"], "give an angle in (-360, 360)"),
+    (["push", "--impulse", "1e9"], "--impulse 1e+09 N·s: give 0 to 20.7 N·s"),
+    (["push", "--dv", "4"], "--dv 4 m/s: give 0 to 20.7 N·s"),
+    (["eval", "--sweep", "--impulses", "1:5:0"], "N = 0 levels; give N >= 1"),
+    (["eval", "--sweep", "--dvs", "0.1,9"], "--dvs 9 m/s"),
+    (["push", "--no-such-flag"], "No such option: --no-such-flag"),
 ])
 def test_bad_values_exit_2_with_one_line(args: list[str], needle: str) -> None:
     out = _polaris(*args)

@@ -126,11 +126,23 @@ P_GAIN_DEFAULT = 850.0  # MX-106(2.0) factory Position P Gain (addr 84)
 
 
 def _import_pybullet():  # noqa: ANN202 - the module
+    """pybullet, imported without the "pybullet build time" banner its C module prints
+    (on the process's stderr, below Python: only a file-descriptor swap hides it)."""
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    sys.stderr.flush()
+    saved = os.dup(2)
     try:
-        import pybullet
-    except ImportError as exc:  # pragma: no cover - pybullet is a dependency
-        raise DeviceError(f"the pybullet backend needs pybullet ({exc}); "
-                          "pip install pybullet") from exc
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 2)
+            try:
+                import pybullet
+            except ImportError as exc:  # pragma: no cover - pybullet is a dependency
+                raise DeviceError(f"the pybullet backend needs pybullet ({exc}); "
+                                  "pip install pybullet") from exc
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
     return pybullet
 
 

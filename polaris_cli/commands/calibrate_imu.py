@@ -179,7 +179,7 @@ def register(app: typer.Typer) -> None:
                                             "$POLARIS_HOME/<robot>/imu_calibration.json, "
                                             "POLARIS_HOME defaulting to ~/.polaris)."),
         plot: str | None = typer.Option(None, "--plot", help="Write figures to this folder."),
-        seed: int = typer.Option(0, "--seed", help="Seed of every run (trial seeds derive "
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of every run (trial seeds derive "
                                                    "from it)."),
         workers: int = typer.Option(1, "--workers", help="Parallel worker processes."),
         thresholds: str | None = typer.Option(

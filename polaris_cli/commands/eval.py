@@ -39,6 +39,8 @@ def parse_impulses(text: str, flag: str = "--impulses", unit: str = "N·s") -> l
     try:
         if ":" in text:
             lo, hi, n = text.split(":")
+            if int(n) < 1:
+                raise ParameterError(f"{flag} '{text}': N = {n} levels; give N >= 1")
             vals = list(map(float, __import__("numpy").linspace(float(lo), float(hi), int(n))))
         else:
             vals = [float(v) for v in _split(text)]
@@ -47,6 +49,27 @@ def parse_impulses(text: str, flag: str = "--impulses", unit: str = "N·s") -> l
     if not vals or any(not math.isfinite(v) or v < 0 for v in vals):
         raise ParameterError(f"{flag} '{text}': levels must be >= 0 {unit}")
     return vals
+
+
+#: m/s: a push that changes the whole robot's velocity by more than this is no push
+#: test (10x what the 50 cm pendulum gives Polaris; above any N-step bound)
+MAX_DV = 3.0
+
+
+def check_impulses(levels: list[float], robot: str, flag: str = "--impulses") -> list[float]:
+    """Impulses (N·s) a push test can mean for this robot (exit 2 beyond Δv MAX_DV)."""
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.lipm import robot_bounds
+    from polaris_cli.robot import load_robot
+
+    mass = robot_bounds(load_robot(robot)).mass
+    for j in levels:
+        if not (math.isfinite(j) and 0 <= j <= MAX_DV * mass):
+            given = f"{j / mass:g} m/s" if flag.startswith("--dv") else f"{j:g} N·s"
+            raise ParameterError(f"{flag} {given}: give 0 to {MAX_DV * mass:.1f} N·s (a "
+                                 f"velocity change of at most {MAX_DV:g} m/s for the "
+                                 f"{mass:.1f} kg robot)")
+    return levels
 
 
 def dv_to_impulses(dvs: list[float], robot: str) -> list[float]:
@@ -277,7 +300,7 @@ def register(app: typer.Typer) -> None:
         pushes: int = typer.Option(30, "--pushes",
                                    help="Pushes per cell (direction x distance, or per "
                                         "impulse level with --sweep)."),
-        seed: int = typer.Option(0, "--seed", help="Seed of the protocol."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the protocol."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes."),
         out: Path = typer.Option(Path("runs/eval"), "--out", help="Output folder."),
@@ -336,9 +359,10 @@ def register(app: typer.Typer) -> None:
             options["world"] = "random"
         levels = None
         if sweep:
-            levels = parse_impulses(impulses)
+            levels = check_impulses(parse_impulses(impulses), robot)
             if dvs is not None:
-                levels = dv_to_impulses(parse_impulses(dvs, "--dvs", "m/s"), robot)
+                levels = check_impulses(
+                    dv_to_impulses(parse_impulses(dvs, "--dvs", "m/s"), robot), robot, "--dvs")
         elif dvs is not None:
             raise ParameterError("--dvs sets sweep levels: add --sweep")
         doc = run_eval(_split(strategy), _split(surface), pushes, seed, workers, out,

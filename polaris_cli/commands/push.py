@@ -51,6 +51,9 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
 
         impulse = dv * robot_bounds(load_robot(robot)).mass
     if impulse is not None:
+        from polaris_cli.commands.eval import check_impulses
+
+        check_impulses([impulse], robot, "--dv" if dv is not None else "--impulse")
         dist_m = None
     elif dist is None or not 0 < dist < 140:
         raise ParameterError(f"--dist {dist} cm: use a release distance in (0, 140) cm "
@@ -163,7 +166,7 @@ def register(app: typer.Typer) -> None:
             "the bottom of the torso); pendulum: a real 2 kg body on the 1.4 m rope hits "
             "the torso (pybullet), and the impulse it delivers is reported."),
         gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
-        seed: int = typer.Option(0, "--seed", help="Seed of the trial (sensor noise)."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the trial (sensor noise)."),
         gui: bool = typer.Option(False, "--gui", help="Open the pybullet window."),
         video: Path | None = typer.Option(None, "--video", help="Write a .gif of the trial."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),

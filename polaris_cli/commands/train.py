@@ -132,7 +132,7 @@ def register(app: typer.Typer) -> None:
         budget: int | None = typer.Option(None, "--budget",
                                           help="Simulated pushes in all (preset fast: 3600, "
                                                "~11 min on 2 cores, pybullet)."),
-        seed: int = typer.Option(0, "--seed", help="Training seed."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Training seed."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes (speed only, not results)."),
         out: Path | None = typer.Option(None, "--out",

@@ -89,7 +89,7 @@ def register(app: typer.Typer) -> None:
         backend: str = typer.Option("pybullet", "--backend", help="pybullet | fake | ..."),
         pushes: int = typer.Option(6, "--pushes", help="Pushes per candidate and state."),
         passes: int = typer.Option(2, "--passes", help="Passes over the four knobs."),
-        seed: int = typer.Option(0, "--seed", help="Seed of the tuning pushes."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the tuning pushes."),
         fixed_phase: bool = typer.Option(False, "--fixed-phase",
                                          help="Push right after two steps (the thesis's "
                                               "instant) instead of at random phases."),

@@ -113,7 +113,7 @@ def register(app: typer.Typer) -> None:
         video: str | None = typer.Option(None, "--video",
                                           help="Write a video (.gif; .mp4 needs "
                                                "imageio-ffmpeg), rendered off-screen."),
-        seed: int = typer.Option(0, "--seed", help="Seed of the simulated IMU's noise."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of the simulated IMU's noise."),
         physics_hz: float | None = typer.Option(None, "--physics-hz",
                                                 help="pybullet physics rate (Hz)."),
         imu: str | None = typer.Option(None, "--imu",
