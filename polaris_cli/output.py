@@ -65,3 +65,48 @@ def write_atomic(path: Path | str, data: bytes | str) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _probe_write(folder: Path, flag: str, path: Path) -> None:
+    """Create and remove a file in ``folder``: the only test that root and read-only
+    mounts answer honestly (``os.access`` says yes to root)."""
+    from polaris_cli.errors import ParameterError
+
+    if not folder.is_dir():
+        raise ParameterError(f"{flag} {path}: {folder} is a file, not a folder; choose "
+                             "another path")
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        raise ParameterError(f"{flag} {path}: cannot write in {folder} ({exc.strerror}); "
+                             "choose a writable place") from None
+
+
+def check_out_dir(path: Path | str, flag: str = "--out") -> Path:
+    """``path`` can be (or become) a folder we write into; exit 2 before any work if not."""
+    from polaris_cli.errors import ParameterError
+
+    path = Path(path).expanduser()
+    if path.exists() and not path.is_dir():
+        raise ParameterError(f"{flag} {path}: is a file; give a folder")
+    _probe_write(_nearest_existing(path), flag, path)
+    return path
+
+
+def check_out_file(path: Path | str, flag: str = "--out") -> Path:
+    """``path`` can be written as a file (atomically, beside it); exit 2 if not."""
+    from polaris_cli.errors import ParameterError
+
+    path = Path(path).expanduser()
+    if path.is_dir():
+        raise ParameterError(f"{flag} {path}: is a folder; give a file name")
+    _probe_write(_nearest_existing(path.parent), flag, path)
+    return path

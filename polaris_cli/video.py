@@ -31,7 +31,9 @@ def check_video_path(path: Path | str) -> Path:
     if ext == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
         raise ParameterError(f"--video {path}: writing .mp4 needs imageio-ffmpeg "
                              "(pip install imageio-ffmpeg); or write a .gif")
-    return path
+    from polaris_cli.output import check_out_file
+
+    return check_out_file(path, "--video")
 
 
 class VideoRecorder:

@@ -225,6 +225,7 @@ def register(app: typer.Typer) -> None:
         from polaris_cli.errors import ParameterError
         from polaris_cli.experiment import check_phase
         from polaris_cli.imu import ImuCalibration
+        from polaris_cli.output import check_out_dir, check_out_file
         from polaris_cli.robot import load_robot
 
         if workers < 1:
@@ -237,6 +238,9 @@ def register(app: typer.Typer) -> None:
             raise ParameterError(f"--onset-margin {onset_margin} must be >= 1")
         check_phase(phase)
         spec = load_robot(robot)
+        check_out_file(Path(out).expanduser() if out else default_calibration_path(spec.name))
+        if plot:
+            check_out_dir(plot, "--plot")
         th_from = ImuCalibration.load(thresholds) if thresholds else None
         tm_from = ImuCalibration.load(template_from) if template_from else None
         options = tuple((k, v) for k, v in (("imu_model", imu), ("physics_hz", physics_hz),

@@ -111,6 +111,7 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
         thesis_protocol,
     )
     from polaris_cli.lipm import robot_bounds
+    from polaris_cli.output import check_out_dir
     from polaris_cli.plugins import get_registry
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
@@ -124,6 +125,7 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     surf_names = [load_surface(s).name for s in surfaces]
     reg.get("backend", backend)
     check_phase(phase)
+    check_out_dir(out)
     spec = load_robot(robot)
     bounds = robot_bounds(spec)
     pol = {s: default_policy(s, robot) for s in strategies}

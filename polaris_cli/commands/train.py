@@ -19,7 +19,7 @@ from typing import Any
 import typer
 
 from polaris_cli.commands.robot import ROBOT_HELP
-from polaris_cli.output import console, print_json
+from polaris_cli.output import check_out_dir, console, print_json
 
 
 def build_config(strategy: str, preset: str, overrides: dict[str, Any]) -> Any:
@@ -203,6 +203,7 @@ def register(app: typer.Typer) -> None:
                      "verify_share": verify_share, "verify_candidates": verify_candidates}
         cfg = build_config(strategy, preset, overrides)
         folder = out if out is not None else policy_path(load_robot(robot).name, strategy).parent
+        check_out_dir(folder)
         result = run_train(cfg, folder, workers, resume, quiet=json_out)
         if json_out:
             print_json(result)

@@ -109,6 +109,7 @@ def register(app: typer.Typer) -> None:
         polaris eval --strategy cmp use the table written to the default --out.
         """
         from polaris_cli.errors import ParameterError
+        from polaris_cli.output import check_out_file
         from polaris_cli.paths import policy_path
         from polaris_cli.robot import load_robot
         from polaris_plugins.cmp.tune import TuneConfig
@@ -121,6 +122,7 @@ def register(app: typer.Typer) -> None:
                          passes=passes, seed=seed, random_phase=not fixed_phase,
                          start="hand.toml" if start is None else str(start))
         target = out if out is not None else policy_path(spec.name, "cmp").with_suffix(".toml")
+        check_out_file(target)
         summary = run_tune(cfg, target, workers, quiet=json_out)
         if json_out:
             print_json(summary)
