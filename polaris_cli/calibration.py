@@ -609,6 +609,9 @@ class CalibrationSettings:
     phase: str = "random"
     thresholds_from: ImuCalibration | None = None  # evaluate these instead of fitting
     template_from: ImuCalibration | None = None  # use this walk template, record none
+    #: with no pushes: (thresholds, file) whose strength cuts and direction sectors to keep
+    #: (the calibration in force), so a quick re-calibration cannot undo a fitted one
+    keep_cuts_from: tuple[DetectorThresholds, str] | None = None
     options: tuple[tuple[str, Any], ...] = ()
     command: str = ""
 
@@ -744,6 +747,19 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                           "onset_source": "margin x max walking feature (floor "
                                           f"{ONSET_FLOOR} m/s^2)"})
     result["walk"] = walk_info
+    if cs.pushes == 0 and cs.thresholds_from is None:
+        if cs.keep_cuts_from is not None:
+            kept, where = cs.keep_cuts_from
+            th = replace(th, strength_cuts=kept.strength_cuts,
+                         direction_centers_deg=kept.direction_centers_deg,
+                         n_pushes=kept.n_pushes, source=f"{kept.source}; kept from {where}")
+            result["thresholds_note"] = (f"no pushes: strength cuts and direction sectors "
+                                         f"kept from {where} ({kept.n_pushes} pushes); "
+                                         "onset and walk template re-measured")
+        else:
+            result["thresholds_note"] = ("no pushes and no fitted calibration in force: the "
+                                         "strength cuts are the untrained defaults; run "
+                                         "with --pushes 150 to fit them")
     cal = cal.with_walk_template(template).with_thresholds(th)
 
     # 4. pushes

@@ -48,12 +48,33 @@ def test_json_report_and_file(app, tmp_path):
     assert cal.n_samples >= 300
 
 
-def test_default_out_is_under_polaris_home(app, tmp_path, monkeypatch):
+def test_default_out_is_per_surface_under_polaris_home(app, tmp_path, monkeypatch):
     monkeypatch.setenv("POLARIS_HOME", str(tmp_path / "ph"))
-    r = _run(app, *FAST, "--fp-seconds", "0")
-    path = tmp_path / "ph" / "polaris" / "imu_calibration.json"
+    r = _run(app, *FAST, "--pushes", "0", "--fp-seconds", "0", "--surface", "turf")
+    path = tmp_path / "ph" / "polaris" / "imu_calibration.turf.json"
     assert r["out"] == str(path) and path.is_file()
     assert "pushes" not in r  # stationary and walk only
+    assert "untrained defaults" in r["thresholds_note"]  # and it says so
+
+
+def test_no_silent_replacement_and_no_pushes_keeps_fitted_cuts(app, tmp_path, monkeypatch):
+    """A quick re-run (no pushes) must not undo a fitted calibration: it refuses to
+    replace the file without --force, and with --force it keeps the fitted cuts and a
+    backup of the old file."""
+    monkeypatch.setenv("POLARIS_HOME", str(tmp_path / "ph"))
+    fitted = _run(app, *FAST, "--pushes", "1")
+    path = Path(fitted["out"])
+    before = path.read_bytes()
+    res = CliRunner().invoke(app, ["calibrate-imu", *FAST, "--pushes", "0"])
+    assert isinstance(res.exception, ParameterError) and "pass --force" in str(res.exception)
+    assert path.read_bytes() == before
+    r = _run(app, *FAST, "--pushes", "0", "--force")
+    assert r["replaced"]["backup"] == str(path) + ".bak"
+    assert Path(r["replaced"]["backup"]).read_bytes() == before
+    old, new = ImuCalibration.load(path.with_name(path.name + ".bak")), ImuCalibration.load(path)
+    assert new.thresholds.strength_cuts == old.thresholds.strength_cuts
+    assert new.thresholds.n_pushes == old.thresholds.n_pushes == 6
+    assert "kept from" in r["thresholds_note"]
 
 
 def test_human_output_and_figures(app, tmp_path):

@@ -153,9 +153,29 @@ def render(result: dict[str, Any]) -> None:
                       f"m/s², onset {fp['onset']:.3f})")
     if result.get("out"):
         console.print(f"calibration written to {result['out']}")
+    if result.get("replaced"):
+        r = result["replaced"]
+        console.print(f"it replaced the previous {r['file']}, kept as {r['backup']} "
+                      f"(restore: {r['restore']})")
+    if result.get("thresholds_note"):
+        console.print(result["thresholds_note"])
     for f in result.get("figures", []):
         console.print(f"figure {f}")
     console.print(f"wall time {result['wall_s']:.1f} s")
+
+
+def _describe(path: Path) -> str:
+    """What a calibration file holds, in a few words, for the refusal to replace it."""
+    from polaris_cli.errors import PolarisError
+    from polaris_cli.imu import ImuCalibration
+
+    try:
+        cal = ImuCalibration.load(path)
+    except PolarisError:
+        return "not a readable calibration"
+    th = cal.thresholds
+    return (f"{cal.device or 'unknown device'}, strength cuts fitted on {th.n_pushes} pushes"
+            if th.n_pushes else f"{cal.device or 'unknown device'}, no fitted strength cuts")
 
 
 # --------------------------------------------------------------------------- command
@@ -169,15 +189,20 @@ def register(app: typer.Typer) -> None:
         samples: int = typer.Option(2800, "--samples",
                                     help="Stationary readings in all, split over the three "
                                          "holding poses (thesis: 2800+)."),
-        pushes: int = typer.Option(0, "--pushes",
+        pushes: int = typer.Option(150, "--pushes",
                                    help="Pushes per side × release distance while walking "
-                                        "(150 gives the thesis's 1800); 0: none."),
+                                        "(150: the thesis's 1800); 0: none, and the strength "
+                                        "cuts and sectors of the calibration in force are "
+                                        "kept."),
         surface: str = typer.Option("concrete", "--surface",
                                     help="concrete | carpet | turf | a surface .toml"),
         out: str | None = typer.Option(None, "--out",
                                        help="Calibration file to write (default "
-                                            "$POLARIS_HOME/<robot>/imu_calibration.json, "
-                                            "POLARIS_HOME defaulting to ~/.polaris)."),
+                                            "$POLARIS_HOME/<robot>/imu_calibration.<surface>"
+                                            ".json, POLARIS_HOME defaulting to ~/.polaris)."),
+        force: bool = typer.Option(False, "--force",
+                                   help="Replace an existing calibration file (the old one "
+                                        "is kept as FILE.bak)."),
         plot: str | None = typer.Option(None, "--plot", help="Write figures to this folder."),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of every run (trial seeds derive "
                                                    "from it)."),
@@ -221,12 +246,19 @@ def register(app: typer.Typer) -> None:
         and direction sectors fitted on half, confusion and accuracy on the other half.
         Then --fp-seconds of walking in which every detection is a false positive.
         """
-        from polaris_cli.calibration import CalibrationSettings, calibrate, default_calibration_path
+        from polaris_cli.calibration import (
+            CalibrationSettings,
+            calibrate,
+            default_calibration_path,
+            resolve_calibration,
+            surface_calibration_name,
+        )
         from polaris_cli.errors import ParameterError
         from polaris_cli.experiment import check_phase
         from polaris_cli.imu import ImuCalibration
-        from polaris_cli.output import check_out_dir, check_out_file
+        from polaris_cli.output import check_out_dir, check_out_file, write_atomic
         from polaris_cli.robot import load_robot
+        from polaris_cli.surfaces import load_surface
 
         if workers < 1:
             raise ParameterError(f"--workers {workers} must be >= 1")
@@ -238,9 +270,22 @@ def register(app: typer.Typer) -> None:
             raise ParameterError(f"--onset-margin {onset_margin} must be >= 1")
         check_phase(phase)
         spec = load_robot(robot)
-        check_out_file(Path(out).expanduser() if out else default_calibration_path(spec.name))
+        surf = load_surface(surface).name
+        path = check_out_file(Path(out).expanduser() if out else default_calibration_path(
+            spec.name).with_name(surface_calibration_name(surf)))
+        backup = path.with_name(path.name + ".bak")
+        if path.exists() and not force:
+            raise ParameterError(f"--out {path} exists ({_describe(path)}); pass --force to "
+                                 f"replace it (the old one is kept as {backup.name}), or "
+                                 "choose another --out")
         if plot:
             check_out_dir(plot, "--plot")
+        keep = None
+        if pushes == 0 and thresholds is None:
+            cur, cur_path = resolve_calibration(spec, None, warn=False, backend=backend,
+                                                surface=surf)
+            if cur.thresholds.n_pushes > 0:
+                keep = (cur.thresholds, str(cur_path))
         th_from = ImuCalibration.load(thresholds) if thresholds else None
         tm_from = ImuCalibration.load(template_from) if template_from else None
         options = tuple((k, v) for k, v in (("imu_model", imu), ("physics_hz", physics_hz),
@@ -253,12 +298,16 @@ def register(app: typer.Typer) -> None:
             robot=robot, backend=backend, surface=surface, samples=samples, pushes=pushes,
             seed=seed, workers=workers, onset_margin=onset_margin, fp_seconds=fp_seconds,
             onset_walk_s=walk_seconds,
-            phase=phase, thresholds_from=th_from, template_from=tm_from,
+            phase=phase, thresholds_from=th_from, template_from=tm_from, keep_cuts_from=keep,
             options=options, command=command)
         rep = calibrate(cs, progress=not json_out)
-        path = Path(out).expanduser() if out else default_calibration_path(spec.name)
-        rep.calibration.save(path)
         result = dict(rep.result)
+        if path.exists():
+            write_atomic(backup, path.read_bytes())
+            result["replaced"] = {"file": str(path), "backup": str(backup),
+                                  "restore": f"mv {shlex.quote(str(backup))} "
+                                             f"{shlex.quote(str(path))}"}
+        rep.calibration.save(path)
         result["out"] = str(path)
         if plot:
             figs = write_figures(Path(plot), rep.pushes, result) if rep.pushes else []
