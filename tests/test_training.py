@@ -214,3 +214,16 @@ def test_no_policy_says_how_to_get_one(tmp_path: Path) -> None:
     r = _cli("push", "--strategy", "drl", "--backend", "fake", home=tmp_path)
     assert r.returncode == 2
     assert "polaris train --strategy drl" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_finished_run_is_not_replaced_without_force(trained: Path) -> None:
+    live = trained / "polaris" / "policies" / "rl.json"
+    before = live.read_bytes()
+    again = ["train", "--strategy", "rl", "--backend", "fake", "--budget", "4", "--workers",
+             "1", "--surface", "concrete", "--json"]
+    r = _cli(*again, home=trained)
+    assert r.returncode == 2 and "--force to start over" in r.stderr and "rl.json" in r.stderr
+    assert live.read_bytes() == before
+    r = _cli(*again, "--force", home=trained)
+    assert r.returncode == 0, r.stderr
+    assert live.with_name("rl.json.bak").read_bytes() == before

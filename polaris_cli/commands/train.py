@@ -107,6 +107,24 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
     return result
 
 
+def protect_previous_run(folder: Path, strategy: str, force: bool) -> list[Path]:
+    """Refuse (exit 2) to train over a policy or checkpoint of ``strategy`` in ``folder``
+    unless ``force``; with it, copy each to FILE.bak first.  The default folder is the
+    live policy folder that push and eval read, so a new run must not replace a good
+    policy by accident."""
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.output import write_atomic
+
+    names = [f"{strategy}.json", f"{strategy}.ckpt.json"] + (["rl.json"] if strategy == "drl"
+                                                             else [])
+    found = [folder / n for n in names if (folder / n).is_file()]
+    if found and not force:
+        raise ParameterError(f"--out {folder} holds {', '.join(p.name for p in found)} from an "
+                             "earlier run: --resume to continue it, --force to start over "
+                             "(each kept as FILE.bak), or another --out")
+    return [write_atomic(p.with_name(p.name + ".bak"), p.read_bytes()) for p in found]
+
+
 def _short(key: str) -> str:
     """'turf/front-light' -> 'tfl', 'front-light' -> 'fl' (the progress line)."""
     from polaris_cli.training import Trainer
@@ -138,6 +156,9 @@ def register(app: typer.Typer) -> None:
         out: Path | None = typer.Option(None, "--out",
                                         help="Folder (default: the robot's policy folder)."),
         resume: bool = typer.Option(False, "--resume", help="Continue from the checkpoint."),
+        force: bool = typer.Option(False, "--force",
+                                   help="Train into a folder that holds a policy or checkpoint "
+                                        "of this strategy (each kept as FILE.bak)."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
         batch: int | None = typer.Option(None, "--batch", help="Proposals per model per round."),
         mirror: bool | None = typer.Option(None, "--mirror/--no-mirror",
@@ -204,6 +225,8 @@ def register(app: typer.Typer) -> None:
         cfg = build_config(strategy, preset, overrides)
         folder = out if out is not None else policy_path(load_robot(robot).name, strategy).parent
         check_out_dir(folder)
+        if not resume:
+            protect_previous_run(folder, strategy, force)
         result = run_train(cfg, folder, workers, resume, quiet=json_out)
         if json_out:
             print_json(result)
