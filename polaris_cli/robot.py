@@ -253,17 +253,56 @@ def _read_urdf(path: Path, toml_path: Path) -> tuple[dict[str, dict[str, float]]
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
         raise RobotSpecError(path, None, f"not valid XML ({exc})", "fix the URDF") from exc
+    def num(el: ET.Element, attr: str, default: float | None, where: str) -> float:
+        raw = el.get(attr)
+        if raw is None and default is not None:
+            return default
+        try:
+            v = float(raw) if raw is not None else math.nan
+        except ValueError:
+            v = math.nan
+        if not math.isfinite(v):
+            raise RobotSpecError(path, where, f"{attr}='{raw}' is not a finite number",
+                                 f"give {where} a numeric {attr}")
+        return v
+
     joints: dict[str, dict[str, float]] = {}
     for j in root.iter("joint"):
         if j.get("type") not in ("revolute", "continuous"):
             continue
         lim = j.find("limit")
-        a = lim.attrib if lim is not None else {}
-        joints[j.get("name", "")] = {
-            "lower": float(a.get("lower", -math.pi)), "upper": float(a.get("upper", math.pi)),
-            "effort": float(a.get("effort", 0.0)), "velocity": float(a.get("velocity", 0.0)),
-        }
+        where = f"joint {j.get('name', '')} limit"
+        lim = lim if lim is not None else ET.Element("limit")
+        row = {"lower": num(lim, "lower", -math.pi, where),
+               "upper": num(lim, "upper", math.pi, where),
+               "effort": num(lim, "effort", 0.0, where),
+               "velocity": num(lim, "velocity", 0.0, where)}
+        for k in ("effort", "velocity"):
+            if row[k] < 0:  # Pinocchio rejects it with a ValueError
+                raise RobotSpecError(path, where, f"{k}={row[k]:g} is negative",
+                                     f"give the servo's {k} limit, >= 0")
+        if row["lower"] > row["upper"]:
+            raise RobotSpecError(path, where, f"lower {row['lower']:g} > upper "
+                                 f"{row['upper']:g}", "swap or fix the limits")
+        joints[j.get("name", "")] = row
     links = {link.get("name", "") for link in root.iter("link")}
+    total = 0.0
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        where = f"link {link.get('name', '')} inertial"
+        mass = inertial.find("mass")
+        if mass is None:  # pybullet: "Cannot load URDF file"
+            raise RobotSpecError(path, where, "has no <mass>", "add <mass value=\"KG\"/>")
+        m = num(mass, "value", None, where + " mass")
+        if m < 0:
+            raise RobotSpecError(path, where, f"mass {m:g} kg is negative",
+                                 "give the link's mass in kg, >= 0")
+        total += m
+    if total <= 0:
+        raise RobotSpecError(path, None, "the robot has no mass (no link has a positive "
+                             "<inertial><mass>)", "give the links their masses in kg")
     return joints, links
 
 

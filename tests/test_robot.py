@@ -33,6 +33,15 @@ def _remove_urdf(folder: Path) -> None:
     (folder / "polaris.urdf").unlink()
 
 
+def _edit_urdf(old: str, new: str) -> Callable[[Path], None]:
+    def apply(folder: Path) -> None:
+        urdf = folder / "polaris.urdf"
+        text = urdf.read_text()
+        assert old in text, f"fixture drifted: {old!r} not in polaris.urdf"
+        urdf.write_text(text.replace(old, new, 1))
+    return apply
+
+
 # (defect, file the message names, key the message names, words it contains)
 DEFECTS = {
     "malformed_toml": (_edit('name = "polaris"', 'name = "polaris'), "robot.toml", None,
@@ -50,6 +59,15 @@ DEFECTS = {
                          "robot.toml", "[reach.step_y_m]", r"min 0.15 > max -0.15"),
     "reach_unknown_key": (_edit("swing_speed_m_s = 0.6", "swing_speed = 0.6"), "robot.toml",
                           "[reach.swing_speed]", r"not a reach key"),
+    # URDF defects that Pinocchio or pybullet would report with a traceback
+    "urdf_negative_effort": (_edit_urdf('effort="3.1"', 'effort="-3.1"'), "polaris.urdf",
+                             "[joint neck_yaw limit]", r"effort=-3.1 is negative"),
+    "urdf_negative_mass": (_edit_urdf('<mass value="0.7"/>', '<mass value="-0.7"/>'),
+                           "polaris.urdf", "inertial]", r"mass -0.7 kg is negative"),
+    "urdf_no_mass": (_edit_urdf('<mass value="0.7"/>', ''), "polaris.urdf", "inertial]",
+                     r"has no <mass>"),
+    "urdf_nan_limit": (_edit_urdf('lower="-2.094395"', 'lower="abc"'), "polaris.urdf",
+                       "[joint neck_yaw limit]", r"lower='abc' is not a finite number"),
 }
 
 
