@@ -227,3 +227,17 @@ def test_a_finished_run_is_not_replaced_without_force(trained: Path) -> None:
     r = _cli(*again, "--force", home=trained)
     assert r.returncode == 0, r.stderr
     assert live.with_name("rl.json.bak").read_bytes() == before
+
+
+def test_a_policy_step_outside_the_robot_range_is_an_error_not_clamped(
+        trained: Path, tmp_path: Path) -> None:
+    doc = json.loads((trained / "polaris" / "policies" / "rl.json").read_text())
+    for table in [doc["plans"], *doc.get("surfaces", {}).values()]:
+        table["front-light"]["steps"][0][0] = 1e9  # step_x, m
+    bad = tmp_path / "far.json"
+    bad.write_text(json.dumps(doc))
+    r = _cli("push", "--strategy", "rl", "--backend", "fake", "--policy", str(bad),
+             home=trained)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "front-light.step1" in lines[0] and "step_x" in lines[0]

@@ -47,11 +47,26 @@ class LearnedStep(Strategy):
                               f"trained for robot {self.policy.robot!r}, not {robot.name!r}",
                               f"run `polaris train --strategy {self.name} --robot {robot.name}`")
         if self._clipped_for != (id(robot), self.surface):
-            self.plans = {k: StepPlan(tuple(robot.clip_params(p) for p in v.steps),
+            self.plans = {k: StepPlan(tuple(self._in_range(robot, k, i, p)
+                                            for i, p in enumerate(v.steps)),
                                       v.first_foot, v.note)
                           for k, v in self.policy.plans_for(self.surface).items()}
             self._clipped_for = (id(robot), self.surface)
         self.robot = robot
+
+    def _in_range(self, robot: RobotSpec, state: str, i: int, p: Any) -> Any:
+        """A plan step as trained, or a PolicyError: a value outside the robot's Table 3.4
+        range means a damaged file or another robot's policy, never something to clamp
+        silently (rounding drift of 1e-9 is pulled in)."""
+        from polaris_cli.errors import ParameterError
+
+        try:
+            robot.check_params(p)
+        except ParameterError as exc:
+            raise PolicyError(self.policy.path, f"plans.{state}.step{i + 1}", str(exc),
+                              f"retrain (`polaris train --strategy {self.name}`) or fix the "
+                              "value") from None
+        return robot.clip_params(p)
 
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
         if event.state.kind != "push":
