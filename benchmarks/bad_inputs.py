@@ -126,6 +126,8 @@ ROWS = [
     Row("Ctrl-C during eval", ["eval", *FAKE, "--strategy", "open_loop", "--pushes", "50",
                                "--workers", "1", "--out", "ev"], code=130,
         needle="interrupted", sigint_after=6.0),
+    Row("train drl --budget 60 (too small for 24 models)",
+        ["train", *FAKE, "--strategy", "drl", "--budget", "60"], needle="need at least 144"),
     Row("train --budget 60 is a limit",
         ["train", *FAKE, "--strategy", "rl", "--surface", "concrete", "--budget", "60",
          "--workers", "1", "--json"], code=0, check=_budget_kept),

@@ -208,6 +208,7 @@ class Trainer:
         self.keys = model_keys(self.cfg.mirror)
         if self.split_surfaces:
             self.keys = [f"{g}/{k}" for g in self.cfg.surfaces for k in self.keys]
+        self._check_budget()
         if not self.state:
             self.state = self._fresh()
         self.learners = {d["key"]: ModelLearner.from_json(d) for d in self.state["models"]}
@@ -235,10 +236,29 @@ class Trainer:
     def curve_path(self) -> Path:
         return self.out_dir / f"{self.cfg.strategy}.curve.png"
 
+    def _verify_need(self) -> int:
+        """Pushes kept for re-testing DRL candidates: the share, but at least one per plan
+        re-tested (each model's candidates and its RL plan), so the budget is a limit."""
+        if self.cfg.strategy != "drl" or self.cfg.verify_share <= 0:
+            return 0
+        return max(int(round(self.cfg.budget * self.cfg.verify_share)),
+                   len(self.keys) * (self.cfg.verify_candidates + 1))
+
     def _rl_budget(self) -> int:
-        if self.cfg.strategy == "drl":
-            return int(round(self.cfg.budget * (1.0 - self.cfg.verify_share)))
-        return self.cfg.budget
+        return self.cfg.budget - self._verify_need()
+
+    def _check_budget(self) -> None:
+        """The budget must cover the smallest run: never spend more than it says."""
+        n = len(self.keys)
+        per = self.cfg.iterations or 2
+        if self._rl_budget() < per * n:
+            need = per * n + (n * (self.cfg.verify_candidates + 1)
+                              if self._verify_need() else 0)
+            raise ParameterError(
+                f"--budget {self.cfg.budget}: {n} models need at least {need} pushes ({per} "
+                "per model in the RL stage" + (f", {need - per * n} to re-test the DRL "
+                                                "candidates" if need > per * n else "")
+                + f"); give --budget >= {need}, fewer --surface, or --one-model")
 
     def _fresh(self) -> dict[str, Any]:
         n = len(self.keys)

@@ -33,7 +33,7 @@ def _policy(path: Path) -> dict:
 
 @pytest.mark.parametrize("strategy", ["rl", "drl"])
 def test_resume_equals_uninterrupted(tmp_path: Path, strategy: str) -> None:
-    cfg = _cfg(strategy, budget=54 if strategy == "rl" else 70)
+    cfg = _cfg(strategy, budget=54 if strategy == "rl" else 80)
     a = Trainer(cfg, tmp_path / "a")
     a.run(make_executor(1))
     b = Trainer(cfg, tmp_path / "b")
@@ -98,7 +98,7 @@ def test_resume_refuses_other_settings(tmp_path: Path) -> None:
 
 
 def test_policy_files_are_json_not_pickle(tmp_path: Path) -> None:
-    Trainer(_cfg("drl", budget=50), tmp_path).run(make_executor(1))
+    Trainer(_cfg("drl", budget=80), tmp_path).run(make_executor(1))
     for name in ("rl.json", "drl.json", "drl.ckpt.json"):
         raw = (tmp_path / name).read_bytes()
         assert not raw.startswith(b"\x80"), name  # pickle protocol 2+ header
@@ -219,7 +219,7 @@ def test_no_policy_says_how_to_get_one(tmp_path: Path) -> None:
 def test_a_finished_run_is_not_replaced_without_force(trained: Path) -> None:
     live = trained / "polaris" / "policies" / "rl.json"
     before = live.read_bytes()
-    again = ["train", "--strategy", "rl", "--backend", "fake", "--budget", "4", "--workers",
+    again = ["train", "--strategy", "rl", "--backend", "fake", "--budget", "30", "--workers",
              "1", "--surface", "concrete", "--json"]
     r = _cli(*again, home=trained)
     assert r.returncode == 2 and "--force to start over" in r.stderr and "rl.json" in r.stderr
@@ -241,3 +241,15 @@ def test_a_policy_step_outside_the_robot_range_is_an_error_not_clamped(
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "front-light.step1" in lines[0] and "step_x" in lines[0]
+
+
+def test_the_budget_is_a_limit(tmp_path: Path) -> None:
+    small = _cli("train", "--strategy", "drl", "--backend", "fake", "--budget", "60",
+                 "--out", str(tmp_path / "a"), home=tmp_path)
+    assert small.returncode == 2 and "need at least 144 pushes" in small.stderr
+    assert not (tmp_path / "a").exists()
+    r = _cli("train", "--strategy", "drl", "--backend", "fake", "--budget", "150",
+             "--surface", "concrete,turf", "--workers", "1", "--out", str(tmp_path / "b"),
+             "--json", home=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["pushes"] <= 150
