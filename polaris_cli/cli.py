@@ -13,7 +13,7 @@ import sys
 import typer
 
 from polaris_cli import __version__
-from polaris_cli.errors import EvalInterrupted, PolarisError
+from polaris_cli.errors import PolarisError, RunInterrupted
 
 #: command modules, in the order ``polaris --help`` lists them
 COMMAND_MODULES = [
@@ -66,7 +66,7 @@ def main() -> None:
             if rc == 130:
                 print("polaris: interrupted (Ctrl-C)", file=sys.stderr)
             sys.exit(rc)
-    except EvalInterrupted as exc:
+    except RunInterrupted as exc:
         print(f"polaris: {exc}", file=sys.stderr)
         sys.exit(exc.exit_code)
     except PolarisError as exc:

@@ -37,8 +37,9 @@ class RobotSpecError(ConfigError):
     """robot.toml or its URDF cannot be used."""
 
 
-class EvalInterrupted(PolarisError):
-    """Ctrl-C stopped a long run after it saved what finished; exit 130 like a shell."""
+class RunInterrupted(PolarisError):
+    """Ctrl-C stopped a long run (eval, train) after it saved what finished; exit 130
+    like a shell, and the message says how to continue."""
 
     exit_code = 130
 

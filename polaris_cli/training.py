@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from polaris_cli.errors import ParameterError, PolarisError, PolicyError
+from polaris_cli.errors import ParameterError, PolicyError, RunInterrupted
 from polaris_cli.qlearning import (
     Grid,
     ModelLearner,
@@ -184,10 +184,8 @@ def make_pool(workers: int) -> Any:
     return ex if workers == 1 else PersistentPool(workers)
 
 
-class TrainingInterrupted(PolarisError):
+class TrainingInterrupted(RunInterrupted):
     """Ctrl-C: the checkpoint of the last complete round is on disk."""
-
-    exit_code = 130
 
 
 @dataclass
@@ -393,6 +391,8 @@ class Trainer:
         """Train to the end (or raise TrainingInterrupted with the checkpoint saved)."""
         rounds_here = 0
         t_start = time.perf_counter() - self.wall_s
+        if not self.checkpoint_path.exists():
+            self.save()  # round 0: Ctrl-C in the first round leaves something to resume
         try:
             while self.state["stage"] == "rl":
                 if stop_after_rounds is not None and rounds_here >= stop_after_rounds:

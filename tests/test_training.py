@@ -253,3 +253,17 @@ def test_the_budget_is_a_limit(tmp_path: Path) -> None:
              "--json", home=tmp_path)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["pushes"] <= 150
+
+
+def test_ctrl_c_in_the_first_round_leaves_a_checkpoint_to_resume(tmp_path: Path) -> None:
+    cfg = _cfg("rl", budget=54)
+    b = Trainer(cfg, tmp_path)
+    with pytest.raises(TrainingInterrupted, match=r"round 0 \(0 pushes\)") as stop:
+        b.run(make_executor(1), stop_after_rounds=0)
+    assert stop.value.exit_code == 130
+    c = Trainer.resume(cfg, tmp_path)
+    assert c.state["round"] == 0
+    c.run(make_executor(1))
+    a = Trainer(cfg, tmp_path / "a")
+    a.run(make_executor(1))
+    assert _policy(tmp_path / "rl.json") == _policy(tmp_path / "a" / "rl.json")

@@ -97,11 +97,11 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
 
     ``resume``: reuse the records an interrupted run with the same arguments left in
     ``out`` and run only the rest.  Ctrl-C writes what finished (marked partial) and
-    raises :class:`~polaris_cli.errors.EvalInterrupted` (exit 130).
+    raises :class:`~polaris_cli.errors.RunInterrupted` (exit 130).
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from polaris_cli.errors import EvalInterrupted, ParameterError
+    from polaris_cli.errors import ParameterError, RunInterrupted
     from polaris_cli.executor import make_executor
     from polaris_cli.experiment import (
         Interrupted,
@@ -167,7 +167,7 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
                        phase=phase, n_planned=len(specs), resumed=len(done))
             _summarise(out, name, [stop.done[i] for i in idx], idx, time.perf_counter() - t0,
                        partial=True, figures=False, quiet=True, **ctx)
-            raise EvalInterrupted(
+            raise RunInterrupted(
                 f"interrupted after {len(idx)} of {len(specs)} pushes; those are in {out} "
                 "(marked partial); repeat the command with --resume to finish") from None
     wall = time.perf_counter() - t0
