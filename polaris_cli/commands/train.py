@@ -53,7 +53,14 @@ def _net_cfg(d: dict[str, Any]) -> Any:
 
 def run_train(cfg: Any, out: Path, workers: int, resume: bool,
               quiet: bool = False) -> dict[str, Any]:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from polaris_cli.plugins import get_registry
     from polaris_cli.surfaces import load_surface
@@ -66,19 +73,21 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
     executor = make_pool(workers)
     t0 = time.perf_counter()
     p0 = trainer.state["pushes"]
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), TextColumn("{task.fields[rate]}"),
+    with Progress(TextColumn("{task.description}"), BarColumn(bar_width=24),
+                  MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
+                  TimeRemainingColumn(), TextColumn("{task.fields[rate]}"),
                   console=console, transient=True, disable=quiet) as bar:
         task = bar.add_task(f"train {cfg.strategy}", total=cfg.budget,
-                            completed=trainer.state["pushes"], rate="")
+                            completed=trainer.state["pushes"],
+                            rate=f"first round: {sum(1 for _ in trainer.learners)} models")
 
         def on_round(tr: Trainer, n: int, k: int) -> None:
             el = time.perf_counter() - t0
             done = tr.state["pushes"] - p0
-            cond = " ".join(f"{_short(key)}:{m.wins}/{m.pushes}"
-                            for key, m in tr.learners.items())
+            wins = sum(m.wins for m in tr.learners.values())
+            tried = max(1, sum(m.pushes for m in tr.learners.values()))
             bar.update(task, completed=tr.state["pushes"],
-                       rate=f"{done / max(el, 1e-9):.1f} pushes/s | {cond}")
+                       rate=f"{done / max(el, 1e-9):.1f}/s, {100 * wins / tried:.0f}% recovered")
 
         try:
             result = trainer.run(executor, on_round=on_round)
@@ -123,15 +132,6 @@ def protect_previous_run(folder: Path, strategy: str, force: bool) -> list[Path]
                              "earlier run: --resume to continue it, --force to start over "
                              "(each kept as FILE.bak), or another --out")
     return [write_atomic(p.with_name(p.name + ".bak"), p.read_bytes()) for p in found]
-
-
-def _short(key: str) -> str:
-    """'turf/front-light' -> 'tfl', 'front-light' -> 'fl' (the progress line)."""
-    from polaris_cli.training import Trainer
-
-    surface, state = Trainer.parts(key)
-    d, st = state.split("-")
-    return f"{(surface or '')[:1]}{d[:1]}{st[:1]}"
 
 
 def register(app: typer.Typer) -> None:
