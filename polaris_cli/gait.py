@@ -369,13 +369,14 @@ class SingleStepEngine:
     @classmethod
     def for_backend(cls, spec: RobotSpec, backend: object,
                     default: WalkParams | None = None,
-                    mode: str = "feedback") -> SingleStepEngine:
+                    mode: str = "feedback", first_foot: str = "left") -> SingleStepEngine:
         """The engine for ``backend``: sag feed-forward at the backend's servo P gain
         where its servos sag (``servo_sag``, true for pybullet and hardware), none where
         they do not (the fake backend)."""
         sag = (getattr(backend, "p_gain", P_GAIN_FOR_SAG)
                if getattr(backend, "servo_sag", True) else None)
-        return cls(spec, default=default, sag_compensation=sag, mode=mode)
+        return cls(spec, default=default, sag_compensation=sag, mode=mode,
+                   first_foot=first_foot)
 
     def set_default(self, params: WalkParams) -> None:
         """The parameters used whenever the queue is empty."""

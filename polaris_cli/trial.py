@@ -206,9 +206,11 @@ class TrialRig:
 
 def push_time(robot: Any, spec: TrialSpec) -> float:
     """When the spec's push starts: after two steps, or at ``push_phase`` of the next
-    two-step cycle."""
+    two-step cycle; option ``push_after_cycles`` (default 1) walks that many two-step
+    cycles first (diagnostics: the walk's start-up wobble lasts about 5 s)."""
     phase = 0.0 if spec.push_phase is None else float(spec.push_phase) % 1.0
-    return 2 * robot.walk.step_pace * (1.0 + phase)
+    cycles = float(spec.option("push_after_cycles", 1))
+    return 2 * robot.walk.step_pace * (cycles + phase)
 
 
 def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = False,
@@ -234,7 +236,8 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
     try:
         be.reset(robot, surface, spec.seed)
         mode = options.get("gait", "feedback")
-        gait = SingleStepEngine.for_backend(robot, be, mode=mode)
+        gait = SingleStepEngine.for_backend(robot, be, mode=mode,
+                                            first_foot=options.get("first_foot", "left"))
         estimator = StateEstimator(robot, calibration)
         t_push = push_time(robot, spec)
         push = make_push(spec, t_push)

@@ -86,3 +86,21 @@ def test_sensor_latency_delays_detection_by_that_much() -> None:
     late = run_trial(_spec(backend="pybullet", options=(("gait", "thesis"), ("latency_ms", 50.0))))
     assert now.detect_latency is not None and late.detect_latency is not None
     assert late.detect_latency - now.detect_latency == pytest.approx(0.05, abs=0.011)
+
+
+def test_the_walk_mirrors_with_its_first_foot() -> None:
+    """Polaris is mirror symmetric: started on the right foot, a hit on the left side
+    goes as a hit on the right side does when it starts on the left (pybullet)."""
+    kw = {"strategy": "open_loop", "backend": "pybullet", "distance_m": None,
+          "impulse_ns": 2.7, "push_phase": 0.25, "seed": 1}
+    a = run_trial(TrialSpec(direction="right", **kw))
+    b = run_trial(TrialSpec(direction="left", options=(("first_foot", "right"),), **kw))
+    c = run_trial(TrialSpec(direction="left", **kw))
+    assert a.survived == b.survived
+    assert a.fell_at == pytest.approx(b.fell_at) if a.fell_at is not None else b.fell_at is None
+    assert a.survived != c.survived  # the walk's start, not the model, makes the sides differ
+
+
+def test_push_after_more_cycles() -> None:
+    r = run_trial(_spec(strategy="open_loop", options=(("push_after_cycles", 3),)))
+    assert r.timeline[0][0] == pytest.approx(2 * 3 * 0.325, abs=1e-9)
