@@ -18,3 +18,12 @@ def test_ctrl_c_exits_130_with_one_line() -> None:
     assert proc.returncode == 130, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert lines[-1] == "polaris: interrupted (Ctrl-C)" and "Traceback" not in err
+
+
+def test_no_pybullet_banner_on_stderr() -> None:
+    """pybullet's C module prints its build time on import; users should not see it."""
+    from polaris_cli.testing import run_cli
+
+    out = run_cli("push", "--strategy", "open_loop", "--impulse", "0.5", "--json")
+    assert out.returncode == 0, out.stderr
+    assert "pybullet build time" not in out.stderr + out.stdout
