@@ -154,7 +154,7 @@ class PushRecoveryEnv(gym.Env):
         return self._obs(), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        from polaris_cli.errors import PolarisError
+        from polaris_cli.errors import KinematicsError
         from polaris_cli.stepout import first_foot
         from polaris_cli.types import Direction, WalkParams
 
@@ -174,7 +174,7 @@ class PushRecoveryEnv(gym.Env):
                     rig.loop.obs.t < self.t_push + self.window:
                 rig.loop.tick()
             fell = rig.judge.fell
-        except PolarisError:  # a step the legs cannot reach mid-fall
+        except KinematicsError:  # a step the legs cannot reach mid-fall (not a config error)
             fell = True
         acted = rig.gait.steps_taken > steps0 or rig.gait.step is not None
         success = (not fell) and acted

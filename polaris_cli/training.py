@@ -127,7 +127,7 @@ def presets() -> dict[str, TrainConfig]:
 
 def _train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool:
     """Worker: one push with a forced plan; True if it recovered (top-level: picklable)."""
-    from polaris_cli.errors import PolarisError as _PE
+    from polaris_cli.errors import KinematicsError
     from polaris_cli.trial import run_trial
     from polaris_cli.types import StepPlan as _SP
     from polaris_cli.types import WalkParams as _WP
@@ -136,8 +136,8 @@ def _train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool
     plan = _SP(tuple(_WP.from_array(np.array(s)) for s in steps), foot, note="training")
     try:
         return bool(run_trial(spec, window=window, forced_plan=plan, forced_delay=delay).success)
-    except _PE:  # e.g. a step the legs cannot reach mid-fall: a failed action
-        return False
+    except KinematicsError:  # a step the legs cannot reach mid-fall: a failed action
+        return False  # (any other error is a configuration problem, never a fall)
 
 
 class PersistentPool:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -11,6 +13,12 @@ from polaris_cli.kinematics import Kinematics
 from polaris_cli.robot import RobotSpec, load_robot
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
+
+# Tests never read or write the user's calibrations and policies: POLARIS_HOME points at
+# an empty folder for the whole session (subprocesses inherit it); a test that needs
+# its own home still sets one with monkeypatch or run_cli(env=...).
+_HOME = tempfile.TemporaryDirectory(prefix="polaris-test-home-")
+os.environ["POLARIS_HOME"] = _HOME.name
 
 
 @pytest.fixture(scope="session")

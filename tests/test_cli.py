@@ -27,3 +27,10 @@ def test_no_pybullet_banner_on_stderr() -> None:
     out = run_cli("push", "--strategy", "open_loop", "--impulse", "0.5", "--json")
     assert out.returncode == 0, out.stderr
     assert "pybullet build time" not in out.stderr + out.stdout
+
+
+def test_the_suite_does_not_see_the_users_home() -> None:
+    from polaris_cli.paths import robot_dir
+
+    home = robot_dir("polaris")
+    assert "polaris-test-home-" in str(home)

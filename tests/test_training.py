@@ -267,3 +267,14 @@ def test_ctrl_c_in_the_first_round_leaves_a_checkpoint_to_resume(tmp_path: Path)
     a = Trainer(cfg, tmp_path / "a")
     a.run(make_executor(1))
     assert _policy(tmp_path / "rl.json") == _policy(tmp_path / "a" / "rl.json")
+
+
+def test_a_configuration_error_is_not_counted_as_a_fall() -> None:
+    from polaris_cli.errors import UnknownNameError
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.training import _train_trial
+
+    spec = TrialSpec("open_loop", surface="ice", backend="fake")
+    steps = [[0.0, 0.0, 0.03, 0.0, 0.06, 0.4, 0.3, 0.0, 0.0]] * 2
+    with pytest.raises(UnknownNameError, match="surface 'ice'"):
+        _train_trial((spec, steps, "left", 1.0, 0.05))
