@@ -173,7 +173,7 @@ def operator_release(seed: int, by_distance: bool) -> tuple[float, float, float]
     return phase, offset if by_distance else 0.0, height
 
 
-def _released(spec: TrialSpec, phase: str) -> TrialSpec:
+def released(spec: TrialSpec, phase: str) -> TrialSpec:
     """``spec`` as the ``phase`` mode releases it (``fixed``: unchanged)."""
     if check_phase(phase) == "fixed":
         return spec
@@ -208,7 +208,7 @@ def thesis_protocol(strategies: Sequence[str], surfaces: Sequence[str], n: int, 
             angle = rng.uniform(0.0, 360.0)
             if any_angle:
                 d = f"{angle:.1f}"
-            base = _released(TrialSpec(strategy="", surface=surface, robot=robot,
+            base = released(TrialSpec(strategy="", surface=surface, robot=robot,
                                         backend=backend, direction=d, distance_m=x,
                                         seed=trial_seed(seed, surface, idx),
                                         options=options), phase)
@@ -238,7 +238,7 @@ def sweep_protocol(strategies: Sequence[str], surface: str, impulses: Sequence[f
     for d in directions:
         for j in impulses:
             for _ in range(n):
-                base = _released(TrialSpec(
+                base = released(TrialSpec(
                     strategy="", surface=surface, robot=robot, backend=backend, direction=d,
                     distance_m=None, impulse_ns=float(j),
                     seed=trial_seed(seed, surface, 10_000_000 + idx), options=options), phase)

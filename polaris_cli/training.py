@@ -77,6 +77,10 @@ class TrainConfig:
     per_surface: bool = False  # a model per (surface, push state), not per push state
     window: float = 3.0  # s after the push judged (as in evaluation)
     delay: float = 0.05  # s after push start the plan reaches the gait
+    #: "fixed": every training push at the thesis's one moment; "random": released as
+    #: ``polaris eval`` releases them (experiment.operator_release), so a plan must work
+    #: at any gait phase
+    phase: str = "fixed"
     step1_share: float = 0.6  # of a model's iterations spent on step 1
     q: QConfig = field(default_factory=QConfig)
     # drl
@@ -118,7 +122,8 @@ def presets() -> dict[str, TrainConfig]:
         "fast": TrainConfig(q=fast_q, drl_q=replace(fast_q, n_explore=500, start_box=0.6),
                             iterations=None, batch=4, mirror=False, per_surface=True,
                             budget=3600, net=asdict(DEFAULT_NET),
-                            verify_share=0.2, drl_iterations=3000, step1_share=0.7),
+                            verify_share=0.2, drl_iterations=3000, step1_share=0.7,
+                            phase="random"),
     }
 
 
@@ -248,7 +253,7 @@ class Trainer:
     def _check_budget(self) -> None:
         """The budget must cover the smallest run: never spend more than it says."""
         n = len(self.keys)
-        per = self.cfg.iterations or 2
+        per = 2  # the fewest pushes a model is given (``_fresh``); more are capped by budget
         if self._rl_budget() < per * n:
             need = per * n + (n * (self.cfg.verify_candidates + 1)
                               if self._verify_need() else 0)
@@ -312,7 +317,7 @@ class Trainer:
 
     def _item(self, key: str, prop_row: int, iteration: int, first: tuple[int, ...],
               second: tuple[int, ...], stream: int = 0) -> tuple[Any, ...]:
-        from polaris_cli.experiment import TrialSpec
+        from polaris_cli.experiment import TrialSpec, released
         from polaris_cli.stepout import first_foot
 
         m = self.learners[key]
@@ -322,9 +327,9 @@ class Trainer:
         own, state = self.parts(key)
         surface = own or surface  # the same draws either way; a surface's model, its ground
         direction, dist = split_key(state)
-        spec = TrialSpec(strategy="random", surface=surface, robot=self.cfg.robot,
-                         backend=self.cfg.backend, direction=direction, distance_m=dist,
-                         seed=seed)
+        spec = released(TrialSpec(strategy="random", surface=surface, robot=self.cfg.robot,
+                                  backend=self.cfg.backend, direction=direction,
+                                  distance_m=dist, seed=seed), self.cfg.phase)
         steps = [self.grid.values(first).tolist(), self.grid.values(second).tolist()]
         return (spec, steps, first_foot(self._state_of(key)), self.cfg.window, self.cfg.delay)
 
@@ -671,6 +676,9 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
         raise ParameterError(f"--strategy {cfg.strategy!r}: choose rl or drl")
     if cfg.budget < 1:
         raise ParameterError(f"--budget {cfg.budget} must be >= 1")
+    from polaris_cli.experiment import check_phase
+
+    check_phase(cfg.phase)
     if cfg.iterations is not None and cfg.iterations < 2:
         raise ParameterError(f"--iterations {cfg.iterations} must be >= 2")
     if not cfg.surfaces or len(set(cfg.surfaces)) != len(cfg.surfaces):

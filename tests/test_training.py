@@ -278,3 +278,14 @@ def test_a_configuration_error_is_not_counted_as_a_fall() -> None:
     steps = [[0.0, 0.0, 0.03, 0.0, 0.06, 0.4, 0.3, 0.0, 0.0]] * 2
     with pytest.raises(UnknownNameError, match="surface 'ice'"):
         _train_trial((spec, steps, "left", 1.0, 0.05))
+
+
+def test_training_pushes_come_as_eval_releases_them_by_default(tmp_path: Path) -> None:
+    fast = Trainer(replace(presets()["fast"], strategy="rl", backend="fake"), tmp_path / "f")
+    key = fast.keys[0]
+    specs = [fast._item(key, 0, i, fast.grid.nominal, fast.grid.nominal)[0] for i in range(8)]
+    assert len({s.push_phase for s in specs}) == 8 and all(s.push_phase is not None
+                                                          for s in specs)
+    thesis = Trainer(replace(presets()["thesis"], strategy="rl", backend="fake"), tmp_path / "t")
+    spec = thesis._item(thesis.keys[0], 0, 0, thesis.grid.nominal, thesis.grid.nominal)[0]
+    assert spec.push_phase is None and spec.push_height_m == 0.0

@@ -200,6 +200,10 @@ def register(app: typer.Typer) -> None:
                                                        "(0 = thesis)."),
         verify_candidates: int | None = typer.Option(None, "--verify-candidates",
                                                      help="DRL plans re-tested per model."),
+        phase: str | None = typer.Option(None, "--phase",
+                                         help="random: training pushes released as `eval` "
+                                              "releases them (preset fast) | fixed: at the "
+                                              "thesis's one moment (preset thesis)."),
     ) -> None:
         """Train the rl or drl step-out policy by simulated pushes (thesis §3.4.5).
 
@@ -221,7 +225,8 @@ def register(app: typer.Typer) -> None:
                      "net_activation": net_activation, "net_optimizer": net_optimizer,
                      "net_lr": net_lr, "net_batch": net_batch, "net_epochs": net_epochs,
                      "drl_iterations": drl_iterations, "drl_threshold": drl_threshold,
-                     "verify_share": verify_share, "verify_candidates": verify_candidates}
+                     "verify_share": verify_share, "verify_candidates": verify_candidates,
+                     "phase": phase}
         cfg = build_config(strategy, preset, overrides)
         folder = out if out is not None else policy_path(load_robot(robot).name, strategy).parent
         check_out_dir(folder)
