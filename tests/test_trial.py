@@ -43,8 +43,10 @@ def test_no_push_is_survived_and_a_huge_one_is_not() -> None:
 
 def test_reactive_strategy_records_detection_and_plan() -> None:
     r = run_trial(_spec(strategy="cmp", direction="back", distance_m=0.4))
-    assert r.detected is not None and r.acted == bool(r.plan)
-    assert any("push" in e for _, e in r.timeline)
+    assert r.detected is not None and r.detected.startswith("back-")  # the side it was hit
+    assert 0 < r.detect_latency < 0.1  # after the push started, within the window
+    assert r.acted and len(r.plan) == 2  # the CMP table's two steps, taken
+    assert [e for _, e in r.timeline if e.startswith("plan: cmp back-")]
 
 
 def test_the_strategy_is_told_the_declared_surface_before_reset() -> None:
