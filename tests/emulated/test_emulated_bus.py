@@ -56,8 +56,14 @@ def test_ping_read_write_sync_write(proto: float) -> None:
         gw = sdk.GroupSyncWrite(port, ph, a["goal"], size)
         gw.addParam(5, list((2048 + 300).to_bytes(size, "little")))
         assert gw.txPacket() == sdk.COMM_SUCCESS
-        time.sleep(0.25)  # MX-106: 55 rpm = 3755 ticks/s, 300 ticks in 80 ms
-        pos, res, _ = ph.read2ByteTxRx(port, 5, a["pos"])
+        # MX-106: 55 rpm = 3755 ticks/s, 300 ticks in 80 ms; on a loaded CPU the emulator
+        # thread runs late, so poll (up to 3 s) instead of one fixed sleep
+        deadline = time.monotonic() + 3.0
+        while True:
+            time.sleep(0.1)
+            pos, res, _ = ph.read2ByteTxRx(port, 5, a["pos"])
+            if (res == 0 and pos == 2348) or time.monotonic() > deadline:
+                break
         assert res == 0 and pos == 2348
         port.closePort()
 
