@@ -248,11 +248,11 @@ def test_the_budget_is_a_limit(tmp_path: Path) -> None:
                  "--out", str(tmp_path / "a"), home=tmp_path)
     assert small.returncode == 2 and "need at least 144 pushes" in small.stderr
     assert not (tmp_path / "a").exists()
-    r = _cli("train", "--strategy", "drl", "--backend", "fake", "--budget", "150",
-             "--surface", "concrete,turf", "--workers", "1", "--out", str(tmp_path / "b"),
-             "--json", home=tmp_path)
+    r = _cli("train", "--strategy", "drl", "--backend", "fake", "--budget", "75",
+             "--surface", "concrete", "--workers", "1", "--out", str(tmp_path / "b"),
+             "--json", home=tmp_path)  # 12 models: 24 RL pushes + 48 re-tests at least
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["pushes"] <= 150
+    assert 72 <= json.loads(r.stdout)["pushes"] <= 75
 
 
 def test_ctrl_c_in_the_first_round_leaves_a_checkpoint_to_resume(tmp_path: Path) -> None:
