@@ -52,6 +52,7 @@ from polaris_cli.errors import ConfigError, ParameterError
 from polaris_cli.output import write_atomic
 from polaris_cli.types import (
     FALL,
+    G0,
     STABLE,
     Direction,
     ImuSample,
@@ -60,7 +61,6 @@ from polaris_cli.types import (
     Strength,
 )
 
-G0 = 9.80665  # m/s^2, standard gravity (datasheets quote g in this unit)
 MICRO_G = 1e-6 * G0
 DEG = math.pi / 180.0
 

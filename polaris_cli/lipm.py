@@ -38,11 +38,10 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from polaris_cli.errors import ParameterError
+from polaris_cli.types import G  # one gravity for every model (types.py)
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
-
-G = 9.81  # m/s^2
 
 ArrayLike2 = Sequence[float] | np.ndarray
 

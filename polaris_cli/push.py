@@ -17,13 +17,12 @@ from __future__ import annotations
 import math
 
 from polaris_cli.errors import ParameterError
-from polaris_cli.types import Direction, Push, Strength
+from polaris_cli.types import Direction, G, Push, Strength
 
 #: the thesis's pendulum (§3.4.4; SPEC.md: 1.4 m of rope reproduces Table 3.5)
 DEFAULT_MASS = 2.0  # kg
 DEFAULT_LENGTH = 1.4  # m
 DEFAULT_DT = 0.1  # s, time the mass takes to stop against the torso
-G = 9.81  # m/s^2, as the thesis computes
 
 #: names accepted for a direction, besides an angle in degrees
 DIRECTION_NAMES: dict[str, float] = {d.label: d.value for d in Direction}

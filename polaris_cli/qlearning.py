@@ -36,7 +36,6 @@ plans per detector state plus the tables as data.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -522,11 +521,7 @@ def config_from(d: dict[str, Any]) -> QConfig:
 
 
 def wilson_low(k: int, n: int) -> float:
-    """Lower end of the Wilson 95% interval (0 for n = 0)."""
-    if n == 0:
-        return 0.0
-    z = 1.959963984540054
-    p = k / n
-    den = 1 + z * z / n
-    c = p + z * z / (2 * n)
-    return (c - z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))) / den
+    """Lower end of the Wilson 95% interval (0 for n = 0): :func:`stats.wilson`'s."""
+    from polaris_cli.stats import wilson
+
+    return wilson(k, n)[0]

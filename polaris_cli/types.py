@@ -114,6 +114,12 @@ class Strength(enum.Enum):
         return self.name.lower()
 
 
+#: m/s^2: the gravity the thesis computes with, and our simulators and LIPM models use
+G = 9.81
+#: m/s^2: standard gravity, the unit IMU datasheets quote accelerations in
+G0 = 9.80665
+
+
 def push_unit_vector(angle_deg: float) -> np.ndarray:
     """Horizontal direction a hit on side ``angle_deg`` pushes the torso, torso frame."""
     a = math.radians(angle_deg)

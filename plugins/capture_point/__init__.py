@@ -30,9 +30,7 @@ from polaris_cli.plugins import Registry, hookimpl
 from polaris_cli.robot import RobotSpec
 from polaris_cli.stepout import first_foot
 from polaris_cli.strategy import Strategy
-from polaris_cli.types import ImuSample, Observation, PushEvent, StepPlan, WalkParams
-
-G = 9.81
+from polaris_cli.types import G, ImuSample, Observation, PushEvent, StepPlan, WalkParams
 
 
 class CapturePoint(Strategy):

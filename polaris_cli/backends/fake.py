@@ -127,14 +127,13 @@ import numpy as np
 
 from polaris_cli.backends.base import Backend
 from polaris_cli.errors import DeviceError, ParameterError
-from polaris_cli.types import ImuSample, JointTargets, Observation, Push, SimTruth, Surface
+from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
 
 if TYPE_CHECKING:
     from polaris_cli.kinematics import Kinematics
     from polaris_cli.lipm import CaptureVerdict, Lipm3D
     from polaris_cli.robot import RobotSpec
 
-G = 9.81  # m/s^2, as lipm.py
 #: longest time step of the rigid-body fall integration (s)
 _FALL_H = 1e-3
 

@@ -98,12 +98,11 @@ import numpy as np
 
 from polaris_cli.backends.base import Backend
 from polaris_cli.errors import DeviceError, ParameterError
-from polaris_cli.types import ImuSample, JointTargets, Observation, Push, SimTruth, Surface
+from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
 
-G = 9.81
 
 #: Reflected rotor inertia (armature, kg·m²) per servo model: N² · I_rotor.  Robotis
 #: does not publish rotor inertias; these scale the 0.045 kg·m² that MuJoCo Menagerie's

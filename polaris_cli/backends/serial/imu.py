@@ -46,9 +46,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from polaris_cli.errors import DeviceError
+from polaris_cli.types import G0 as G  # datasheet g: standard gravity
 from polaris_cli.types import ImuSample
-
-G = 9.80665
 
 
 class ImuReader(ABC):
