@@ -38,13 +38,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from polaris_cli.experiment import THESIS_DIRECTIONS as DIRECTIONS
+from polaris_cli.experiment import THESIS_DISTANCES as DISTANCES
+from polaris_cli.trial import judge_success
 from polaris_cli.types import ImuSample, Observation, State, StepPlan
 
 ENV_ID = "polaris/PushRecovery-v0"
 STATES = State.all()
 ACC_CLIP, GYRO_CLIP = 200.0, 50.0
-DIRECTIONS = ("front", "back", "left", "right")
-DISTANCES = (0.30, 0.40, 0.50)
 
 
 class _Hook:
@@ -177,7 +178,7 @@ class PushRecoveryEnv(gym.Env):
         except KinematicsError:  # a step the legs cannot reach mid-fall (not a config error)
             fell = True
         acted = rig.gait.steps_taken > steps0 or rig.gait.step is not None
-        success = (not fell) and acted
+        success = judge_success(not fell, acted, reacts=True)
         self._done = True
         obs = self._obs()
         self._close_backend()

@@ -317,7 +317,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     # acted: a plan came and the engine started at least one of its steps
     acted = reactor.plan is not None and steps_at_plan is not None and (
         gait.steps_taken > steps_at_plan or gait.step is not None)
-    success = survived and (acted or (not strategy.uses_imu and forced_plan is None))
+    success = judge_success(survived, acted, reacts=strategy.uses_imu or forced_plan is not None)
     if pendulum:
         timeline = [(t_push, f"pendulum (2 kg, 1.4 m rope) released {release_distance(spec):.3f} m "
                              f"away hits the {spec.direction} ({push.angle_deg:.0f}°)")]
@@ -351,6 +351,12 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     )
 
 
+
+
+def judge_success(survived: bool, acted: bool, reacts: bool) -> bool:
+    """The thesis's success: did not fall and took its recovery action; a strategy that
+    never reacts (base case 1, walking on) succeeds by not falling."""
+    return survived and (acted or not reacts)
 
 
 def _plan_record(plan: StepPlan) -> tuple[dict[str, float], ...]:
