@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -142,6 +143,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
                                 policy=pol, options=opts, any_angle=any_angle, phase=phase)
     name = "sweep" if sweep else "eval"
     done = _resumable(out / f"{name}.jsonl", specs) if resume else {}
+    run = _EvalRun(strategies, surf_names, pushes, seed, workers, backend, spec, bounds, pol,
+                   opts, any_angle, phase, len(specs), len(done))
     executor = make_executor(workers)
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -161,22 +164,14 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
             results = run_specs(specs, run_trial, executor, on_result=tick, done=done)
         except Interrupted as stop:
             idx = sorted(stop.done)
-            ctx = dict(strategies=strategies, surf_names=surf_names, pushes=pushes,
-                       seed=seed, workers=workers, backend=backend, spec=spec,
-                       bounds=bounds, pol=pol, opts=opts, any_angle=any_angle,
-                       phase=phase, n_planned=len(specs), resumed=len(done))
-            _summarise(out, name, [stop.done[i] for i in idx], idx, time.perf_counter() - t0,
-                       partial=True, figures=False, quiet=True, **ctx)
+            _summarise(run, out, name, [stop.done[i] for i in idx], idx,
+                       time.perf_counter() - t0, partial=True, figures=False, quiet=True)
             raise RunInterrupted(
                 f"interrupted after {len(idx)} of {len(specs)} pushes; those are in {out} "
                 "(marked partial); repeat the command with --resume to finish") from None
     wall = time.perf_counter() - t0
-    summary = _summarise(out, name, results, list(range(len(results))), wall, partial=False,
-                         figures=True, quiet=quiet, strategies=strategies,
-                         surf_names=surf_names, pushes=pushes, seed=seed, workers=workers,
-                         backend=backend, spec=spec, bounds=bounds, pol=pol, opts=opts,
-                         any_angle=any_angle, phase=phase, n_planned=len(specs),
-                         resumed=len(done))
+    summary = _summarise(run, out, name, results, list(range(len(results))), wall,
+                         partial=False, figures=True, quiet=quiet)
     if not quiet:
         ran = len(results) - len(done)
         console.print(f"{ran} pushes in {wall:.1f} s ({ran / max(wall, 1e-9):.1f} pushes/s on "
@@ -202,11 +197,28 @@ def _resumable(records: Path, specs: list[Any]) -> dict[int, Any]:
     return saved
 
 
-def _summarise(out: Path, name: str, results: list[Any], indices: list[int], wall: float, *,
-               partial: bool, figures: bool, quiet: bool, strategies: list[str],
-               surf_names: list[str], pushes: int, seed: int, workers: int, backend: str,
-               spec: Any, bounds: Any, pol: dict[str, str], opts: tuple[Any, ...],
-               any_angle: bool, phase: str, n_planned: int, resumed: int) -> dict[str, Any]:
+@dataclass(frozen=True)
+class _EvalRun:
+    """What an evaluation was asked, for its summary (whole or partial)."""
+
+    strategies: list[str]
+    surf_names: list[str]
+    pushes: int
+    seed: int
+    workers: int
+    backend: str
+    spec: Any  # the RobotSpec
+    bounds: Any  # lipm.RobotBounds
+    pol: dict[str, str]
+    opts: tuple[Any, ...]
+    any_angle: bool
+    phase: str
+    n_planned: int
+    resumed: int
+
+
+def _summarise(run: _EvalRun, out: Path, name: str, results: list[Any], indices: list[int],
+               wall: float, *, partial: bool, figures: bool, quiet: bool) -> dict[str, Any]:
     """Tables (or curves), paired comparisons, push sizes, files; the summary dict."""
     from polaris_cli import __version__
     from polaris_cli.experiment import (
@@ -230,13 +242,16 @@ def _summarise(out: Path, name: str, results: list[Any], indices: list[int], wal
         thesis_table,
     )
 
+    strategies, surf_names, pushes, seed = run.strategies, run.surf_names, run.pushes, run.seed
+    backend, spec, bounds, phase = run.backend, run.spec, run.bounds, run.phase
     scale = (bounds.mass, bounds.omega)
     labels = sorted({r.model_label for r in results})
     prov = provenance(robot=spec.name, backend=backend, model=labels, surfaces=surf_names,
                       seed=seed, pushes_per_cell=pushes, strategies=strategies,
-                      policies=pol, options=dict(opts), any_angle=any_angle, phase=phase,
-                      workers=workers, wall_s=round(wall, 2), n_trials=len(results),
-                      n_planned=n_planned, resumed=resumed, partial=partial,
+                      policies=run.pol, options=dict(run.opts), any_angle=run.any_angle,
+                      phase=phase, workers=run.workers, wall_s=round(wall, 2),
+                      n_trials=len(results), n_planned=run.n_planned, resumed=run.resumed,
+                      partial=partial,
                       robot_mass_kg=bounds.mass, omega_1_s=bounds.omega)
     caption_base = (f"seed {seed}, backend {backend}, robot {spec.name}, phase {phase}, "
                     f"polaris {__version__}")
