@@ -770,12 +770,12 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         jobs = []
         idx = 0
         cal_text = _cal_text(cal)
+        spread = check_phase(cs.phase) == "random"
         for d in DIRECTIONS:
             for x in DISTANCES:
                 for _k in range(cs.pushes):
                     seed = trial_seed(cs.seed, surface.name, idx)
-                    phase, off, height = (operator_release(seed, True)
-                                          if check_phase(cs.phase) == "random" else (0, 0, 0))
+                    phase, off, height = operator_release(seed, True) if spread else (0, 0, 0)
                     tp = cycle * (1.0 + phase)  # as trial.push_time
                     jobs.append(RunJob(cs.robot, cs.backend, surface.name, seed,
                                        tp + AFTER_PUSH, cs.options, cal_text, d, x, tp,

@@ -403,12 +403,19 @@ class PairedComparison:
     p_value: float  # exact McNemar, two-sided
 
     @property
+    def winner(self) -> str | None:
+        """The strategy that recovers more of the discordant pushes, where p < 0.05."""
+        if self.p_value >= 0.05:
+            return None
+        return self.a if self.a_only > self.b_only else self.b
+
+    @property
     def verdict(self) -> str:
         """"A beats B" only where p < 0.05; otherwise no difference shown."""
-        if self.p_value >= 0.05:
+        w = self.winner
+        if w is None:
             return "no difference shown"
-        return f"{self.a} beats {self.b}" if self.a_only > self.b_only else \
-            f"{self.b} beats {self.a}"
+        return f"{w} beats {self.b if w == self.a else self.a}"
 
     def to_dict(self) -> dict[str, Any]:
         return {"surface": self.surface, "a": self.a, "b": self.b, "n_pairs": self.n,

@@ -83,7 +83,7 @@ def paired_table(pairs: Sequence[PairedComparison]) -> Table:
     for c in ("surface", "A vs B", "A only", "B only", "pairs", "p", "better"):
         out.add_column(c, justify="left" if c in ("surface", "A vs B", "better") else "right")
     for p in pairs:
-        better = "-" if p.p_value >= 0.05 else (p.a if p.a_only > p.b_only else p.b)
+        better = p.winner or "-"
         out.add_row(p.surface, f"{p.a} vs {p.b}", str(p.a_only), str(p.b_only), str(p.n),
                     f"{p.p_value:.2g}", better)
     return out

@@ -36,7 +36,7 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
     import math
 
     from polaris_cli.errors import ParameterError
-    from polaris_cli.experiment import TrialSpec, operator_release
+    from polaris_cli.experiment import PHASES, TrialSpec, released
     from polaris_cli.push import parse_direction
     from polaris_cli.trial import default_policy
 
@@ -67,11 +67,8 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
                      direction=direction, distance_m=dist_m, impulse_ns=impulse, seed=seed,
                      policy=policy or default_policy(strategy, robot),
                      options=(("gait", gait), ("push_model", push_model)))
-    if phase == "fixed":
-        return spec
-    if phase == "random":
-        ph, off, h = operator_release(seed, dist_m is not None)
-        return replace(spec, push_phase=ph, release_offset_m=off, push_height_m=h)
+    if phase in PHASES:  # fixed, or released as eval releases it
+        return released(spec, phase)
     try:
         value = float(phase)
     except ValueError:
