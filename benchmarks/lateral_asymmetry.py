@@ -1,9 +1,11 @@
 """Why hits on the left are survived less than hits on the right: the walk's start-up.
 
-    python benchmarks/lateral_asymmetry.py [--phases 16] [--impulses 1.6,2.13,2.7] [--json]
+    python benchmarks/lateral_asymmetry.py [--strategy open_loop] [--phases 16]
+        [--impulses 1.6,2.13,2.7] [--json]
 
-Open loop (no reaction), pybullet, concrete: a push on the left and on the right side at
-``--phases`` gait phases per impulse, under three conditions, one knob at a time:
+One strategy (default open loop, no reaction), pybullet, concrete: a push on the left
+and on the right side at ``--phases`` gait phases per impulse, under three conditions,
+one knob at a time:
 
 - ``as protocol``: the engine starts on the left foot and the push comes in the cycle
   after the first two steps (what ``polaris eval`` does);
@@ -30,6 +32,7 @@ CONDITIONS = {
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--strategy", default="open_loop")
     ap.add_argument("--phases", type=int, default=16)
     ap.add_argument("--impulses", default="1.6,2.13,2.7", help="N·s, comma list")
     ap.add_argument("--surface", default="concrete")
@@ -49,7 +52,7 @@ def main() -> None:
         for side in ("left", "right"):
             for j in impulses:
                 for k in range(args.phases):
-                    specs.append(TrialSpec("open_loop", surface=args.surface, direction=side,
+                    specs.append(TrialSpec(args.strategy, surface=args.surface, direction=side,
                                            distance_m=None, impulse_ns=j,
                                            seed=args.seed + k, push_phase=k / args.phases,
                                            options=opts))
@@ -59,13 +62,13 @@ def main() -> None:
     for (cond, side, j), r in zip(keys, results, strict=True):
         row = table.setdefault(cond, {}).setdefault(side, [0] * len(impulses))
         row[impulses.index(j)] += int(r.survived)
-    doc = {"version": __version__, "backend": "pybullet", "robot": "polaris",
-           "surface": args.surface, "seed": args.seed, "phases": args.phases,
+    doc = {"version": __version__, "strategy": args.strategy, "backend": "pybullet",
+           "robot": "polaris", "surface": args.surface, "seed": args.seed, "phases": args.phases,
            "impulses_ns": impulses, "survived": table, "n_per_cell": args.phases}
     if args.json:
         print(json.dumps(doc, indent=2))
         return
-    print(f"open loop survived of {args.phases} phases, impulses {impulses} N·s, "
+    print(f"{args.strategy} survived of {args.phases} phases, impulses {impulses} N·s, "
           f"{args.surface}, pybullet, seed {args.seed}, polaris {__version__}")
     for cond, sides in table.items():
         print(f"{cond:<18} left {' / '.join(map(str, sides['left'])):<12} "

@@ -68,6 +68,9 @@ class Estimate:
     swing: str | None = None
     step_left: float = 0.0
     double_support: bool = True
+    #: s: the soonest the (left, right) foot could touch down if a plan named it now
+    #: (``gait.earliest_touchdown``)
+    soonest: tuple[float, float] = (0.0, 0.0)
 
 
 def _rot_tilt(roll: float, pitch: float) -> np.ndarray:
@@ -155,7 +158,7 @@ class StateEstimator:
 
     # ------------------------------------------------------------------ tick
     def update(self, obs: Any, samples: Sequence[Any], stance: str,
-               phase: tuple[str | None, float, bool] = (None, 0.0, True)) -> Estimate:
+               phase: tuple[Any, ...] = (None, 0.0, True)) -> Estimate:
         """Fold in one tick: ``obs`` (no truth needed), its IMU samples, the stance foot the
         gait commands now ("left" or "right") and its step phase (``gait.phase()``)."""
         roll, pitch = self._attitude(samples or (obs.imu,))

@@ -298,13 +298,36 @@ class SingleStepEngine:
         foot relative to the measured stance sole in the level frame with it."""
         self.est = estimate
 
-    def phase(self) -> tuple[str | None, float, bool]:
+    def phase(self) -> tuple[str | None, float, bool, tuple[float, float]]:
         """The step in progress as the robot plans it: (swing foot or None when standing,
-        seconds to its touchdown, still in double support)."""
+        seconds to its touchdown, still in double support, the soonest each foot (left,
+        right) could touch down if a plan named it now; see :meth:`earliest_touchdown`)."""
         st = self.step
+        soonest = (self.earliest_touchdown("left"), self.earliest_touchdown("right"))
         if st is None:
-            return None, 0.0, True
-        return st.swing, max(0.0, st.t0 + st.dur - self.t), self.t - st.t0 < st.t_ds - 1e-9
+            return None, 0.0, True, soonest
+        return (st.swing, max(0.0, st.t0 + st.dur - self.t),
+                self.t - st.t0 < st.t_ds - 1e-9, soonest)
+
+    def earliest_touchdown(self, foot: str) -> float:
+        """Seconds from now to the soonest touchdown of ``foot`` that a plan naming it now
+        would get in feedback mode (travel time aside): what :meth:`set_plan` and
+        :meth:`_retarget` allow, so that strategies time steps as the gait will run them.
+
+        The foot in the air: :data:`MIN_SWING_LEFT`.  The step's foot still in double
+        support: the double support left, then :data:`MIN_SWING`.  The other foot: a new
+        step's double support (now, or after the foot in the air has landed), then
+        :data:`MIN_SWING`."""
+        st = self.step
+        new_ds = self.double_support * self.default.step_pace + MIN_SWING
+        if st is None:
+            return new_ds
+        in_ds = self.t - st.t0 < st.t_ds - 1e-9
+        if st.swing == foot:
+            return (st.t0 + st.t_ds - self.t + MIN_SWING) if in_ds else MIN_SWING_LEFT
+        if in_ds:
+            return new_ds
+        return max(0.0, st.t0 + st.dur - self.t) + new_ds
 
     @property
     def stance_foot(self) -> str:

@@ -10,6 +10,8 @@ import pytest
 
 from polaris_cli.errors import ParameterError
 from polaris_cli.gait import (
+    MIN_SWING,
+    MIN_SWING_LEFT,
     SingleStepEngine,
     StrideEngine,
     StrideParams,
@@ -271,6 +273,35 @@ def test_a_plan_in_double_support_starts_its_step_now(polaris_spec, polaris_kin)
     assert eng.plan_start_kind == "now" and eng.plan_started_at == pytest.approx(t)
     assert eng.step.swing == other and eng.step.t0 == pytest.approx(t)
     assert eng.step.land[0] - eng.step.stance[0] == pytest.approx(0.04, abs=1e-9)
+
+
+@pytest.mark.parametrize(("when", "which"), [("double support", "swing"),
+                                           ("double support", "other"),
+                                           ("single support", "swing")])
+def test_earliest_touchdown_is_the_touchdown_a_plan_gets(polaris_spec, polaris_kin, when, which):
+    # what strategies are told about timing must be what the gait then does: a plan that
+    # asks for touchdown at once touches down earliest_touchdown() s later
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin)
+    _run_steps(eng, 2)
+    if when == "double support":
+        _tick_until(eng, lambda: eng.step is not None and eng.t - eng.step.t0 < eng.step.t_ds / 2)
+    else:
+        _tick_until(eng, lambda: eng.step is not None and eng.t - eng.step.t0 > 0.12)
+    foot = eng.step.swing if which == "swing" else _other_side(eng.step.swing)
+    soonest = eng.earliest_touchdown(foot)
+    assert eng.phase()[3][0 if foot == "left" else 1] == soonest
+    t = eng.t
+    eng.set_plan(StepPlan((polaris_spec.walk, polaris_spec.walk), first_foot=foot,
+                          foothold=(0.0, 0.11 if foot == "left" else -0.11), swing_time=0.0))
+    st = eng.step
+    assert st.swing == foot
+    _tick_until(eng, lambda: eng.step is not st)
+    assert eng.t - t == pytest.approx(soonest, abs=DT + 1e-9)
+    assert soonest >= (MIN_SWING if when == "double support" else MIN_SWING_LEFT) - 1e-9
+
+
+def _other_side(side: str) -> str:
+    return "left" if side == "right" else "right"
 
 
 def test_a_plan_mid_swing_takes_over_the_foot_in_the_air(polaris_spec, polaris_kin):

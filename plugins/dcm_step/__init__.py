@@ -41,14 +41,13 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from polaris_cli.gait import MIN_SWING
 from polaris_cli.plugins import Registry, hookimpl
 from polaris_cli.robot import RobotSpec
 from polaris_cli.stepping import nominal_offset
 from polaris_cli.strategy import Strategy
 from polaris_cli.types import Observation, PushEvent, StepPlan
 
-#: share of a step planned from double support that the foot spends in the air
-DS_SHARE = 0.8
 #: calm step starts in a row before the robot counts as captured
 CAPTURE_STEPS = 3
 
@@ -104,11 +103,14 @@ class DcmStep(Strategy):
         w = est.omega
         in_air = est.swing == foot and not est.double_support
         t_nom = est.step_left if est.swing == foot else walk.step_pace
-        t_lo = min(self.min_swing, t_nom)  # never defer a touchdown that is due sooner
-        # the stepping foot, in the air or on the ground, covers at most swing_speed x T
-        # (from double support, DS_SHARE of T is spent in the air)
+        # the gait's own soonest touchdown (a foot on the ground first finishes a double
+        # support); never defer a touchdown that is due sooner than min_swing
+        soonest = est.soonest[0 if foot == "left" else 1]
+        t_lo = max(soonest, min(self.min_swing, t_nom))
+        t_nom = max(t_nom, t_lo)
+        # the stepping foot covers at most swing_speed x its time in the air
+        lift = 0.0 if in_air else max(0.0, soonest - MIN_SWING)
         here = soles[foot][:2] - p
-        reach = self.speed * (1.0 if in_air else DS_SHARE)
         u_nom = np.array([0.0, (1.0 if foot == "left" else -1.0) * 2.0 * self.y_off])
         b_nom = nominal_offset(self.y_off, w, walk.step_pace, foot)
         # every candidate touchdown at once (a Python loop over them cost ~0.3 ms a tick)
@@ -119,7 +121,7 @@ class DcmStep(Strategy):
         u[:, 0] = np.clip(u[:, 0], *self.x_range)
         u[:, 1] = s * np.clip(s * u[:, 1], self.w_min, 2.0 * self.y_off + self.y_out)
         d = np.hypot(u[:, 0] - here[0], u[:, 1] - here[1])
-        scale = np.minimum(1.0, reach * T / np.maximum(d, 1e-9))
+        scale = np.minimum(1.0, self.speed * np.maximum(T - lift, 0.0) / np.maximum(d, 1e-9))
         u = here + (u - here) * scale[:, None]
         cost = (self.w_u * np.sum((u - u_nom) ** 2, axis=1)
                 + self.w_b * np.sum((xi_t - u - b_nom) ** 2, axis=1)

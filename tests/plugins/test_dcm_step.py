@@ -10,11 +10,13 @@ from polaris_cli.types import ImuSample, Observation
 from polaris_plugins.dcm_step import DcmStep
 
 
-def _obs(spec, dcm, swing="left", step_left=0.2, ds=False) -> Observation:  # noqa: ANN001
+def _obs(spec, dcm, swing="left", step_left=0.2, ds=False,  # noqa: ANN001
+         soonest=(0.0, 0.0)) -> Observation:
     stance = "right" if swing == "left" else "left"
     soles = {"left": np.array([0.0, 0.055, -0.42]), "right": np.array([0.0, -0.055, -0.42])}
     est = Estimate(0.0, np.eye(3), 0.0, 0.0, stance, soles, np.zeros(3), np.zeros(3),
-                   np.asarray(dcm, dtype=float), 4.85, (True, not ds), swing, step_left, ds)
+                   np.asarray(dcm, dtype=float), 4.85, (True, not ds), swing, step_left, ds,
+                   soonest)
     imu = ImuSample(0.0, np.array([0.0, 0.0, 9.81]), np.zeros(3))
     return Observation(0.0, spec.home_q, np.zeros(spec.dof), imu, estimate=est)
 
@@ -54,6 +56,17 @@ def test_in_double_support_the_foot_on_the_dcm_side_steps(polaris_spec, dcm):
     # between the feet, walking alternates: the gait's next foot steps
     plan = dcm.replan(_obs(polaris_spec, [0.0, 0.05], swing="left", ds=True))
     assert plan.first_foot == "left"
+
+
+def test_steps_are_timed_as_the_gait_can_run_them(polaris_spec, dcm):
+    # in double support either foot can touch down 0.145 s from now at
+    # the soonest (the gait's double support, then its least swing): the plan is timed no
+    # sooner, and the foot travels only in the air, so the foothold is nearer the stance
+    fast = dcm.replan(_obs(polaris_spec, [0.0, -0.12], swing="left", ds=True))
+    slow = dcm.replan(_obs(polaris_spec, [0.0, -0.12], swing="left", ds=True,
+                           soonest=(0.145, 0.145)))
+    assert fast.first_foot == slow.first_foot == "right"
+    assert fast.swing_time < 0.145 <= slow.swing_time + 1e-9
 
 
 def test_without_an_estimate_it_does_nothing(polaris_spec, dcm):
