@@ -24,10 +24,17 @@ goes (step out, or first close in with the inner foot).  A swing foot that would
 to cross the stance foot to reach ξ is held at the narrowest stance (the gait's
 foot-width rule) and, since the clipped offset then grows with ``T``, touches down as
 soon as it can, so that the other foot takes the next step: cross-over is never
-commanded.  Measured (pybullet, concrete, 4 gait phases x 2.0 / 2.5 / 3.0 N·s): back,
-front and right pushes 12/12 each, left pushes 4/12; the left-push failures are at
-phases 0 and 0.25, where open loop fell too at 2.0 N·s.  The survival sweep against open
-loop and the bounds: README.
+commanded.
+
+Timing is the gait's: the estimate carries each foot's soonest touchdown
+(``gait.earliest_touchdown``: a foot on the ground first finishes a double support,
+then swings at least ``gait.MIN_SWING``), the grid of ``T`` starts there, and the foot
+travels ``swing_speed`` only while in the air.  Assuming instead that a foot on the
+ground could land 0.06 s from now (as this strategy did to session 5) made it plan steps
+the gait stretched to >= 0.145 s, and stutter: a left-side hit while standing on the
+right foot got 2-3 cm steps out, each too short to catch the DCM.  Measured on the
+thesis protocol (seed 2027, random phase, n = 360 per surface): 90.3 -> 93.1% concrete,
+86.4 -> 92.8% turf (README).
 
 Reach (robot.toml ``[reach]``): fore/aft ``step_x_m``, outward ``step_y_m`` beyond the
 walk's stance width, and ``swing_speed_m_s`` for the shortest swing over a distance.

@@ -8,8 +8,10 @@ Traps (each has a test against the emulated bus):
   costs ~4 ms instead of 34 ms, and never touches the global.
 * ``GroupBulkRead`` under protocol 1.0 calls ``bulkReadTx`` with an argument the 1.0
   handler does not take (TypeError in 4.x).  :meth:`DynamixelBus.read_block` sends the
-  BULK_READ (1.0) or SYNC_READ (2.0) itself and collects each status packet with
-  ``readRx``, which also keeps each servo's error byte (the group classes drop it).
+  BULK_READ (1.0) or SYNC_READ (2.0) itself and collects the status packets with
+  ``rxPacket``, sorted by servo id, keeping each servo's error byte (the group classes
+  drop it).  ``readRx(id)`` is not used: it discards every other servo's packet while it
+  waits for ``id``, so one lost reply failed every servo after it in that read.
 * Replies that arrive after their timeout would be taken as the answer to the next
   request (dynamixel-sdk < 4.0.5 returned such stale data; the pin is checked).  After
   any failed transaction the bus waits a short guard time and flushes its input.
@@ -360,9 +362,9 @@ class DynamixelBus:
     ) -> dict[int, BlockReply]:
         """One BULK_READ (1.0) or SYNC_READ (2.0) of registers ``first``..``last``.
 
-        Replies are collected one servo at a time with the SDK's ``readRx``; a servo
-        that does not answer (or answers corrupt) gets ``ok=False`` and the others are
-        still read.
+        Replies are collected as they come (:meth:`_status_packets`); a servo that does
+        not answer (or answers corrupt, or late) gets ``ok=False`` and costs no other
+        servo its reading.
         """
         ids = list(tables)
         spans = {}
@@ -395,9 +397,10 @@ class DynamixelBus:
                 )
             out: dict[int, BlockReply] = {}
             failed = False
+            packets = self._call(self._status_packets, set(ids))
             for i in ids:
                 start, length = spans[i]
-                data, res, err = self._call(self.ph.readRx, i, length)
+                data, res, err = packets.get(i, ([], COMM_RX_TIMEOUT, 0))
                 if res != COMM_SUCCESS or len(data) < length:
                     out[i] = BlockReply(False, {}, 0, res)
                     failed = True
@@ -413,6 +416,31 @@ class DynamixelBus:
             if failed:
                 self._after_failure()
             return out
+
+    def _status_packets(self, port: object, ids: set[int]) -> dict[int, tuple[list[int], int, int]]:
+        """The status packets of one bulk/sync read, by servo id: (parameters, result,
+        error byte), until every id has answered or the reply window has passed.
+
+        Packets are taken as they come and sorted by their id, so a lost, late or corrupt
+        reply costs only its own servo's reading.  (The SDK's ``readRx(id)`` discards
+        every packet that is not ``id`` while it waits: one lost reply made every servo
+        after it in that read fail too.)  A packet for an id already answered, or not
+        asked, is dropped."""
+        p2 = self.protocol == 2.0
+        id_at, err_at, data_at = (4, 8, 9) if p2 else (2, 4, 5)
+        got: dict[int, tuple[list[int], int, int]] = {}
+        for _ in range(3 * len(ids) + 3):  # corrupt packets are skipped, but not for ever
+            if len(got) == len(ids):
+                break
+            rx, res = self.ph.rxPacket(port, False) if p2 else self.ph.rxPacket(port)
+            if res == COMM_RX_CORRUPT:
+                continue
+            if res != COMM_SUCCESS:
+                break
+            i = int(rx[id_at])
+            if i in ids and i not in got:
+                got[i] = (list(rx[data_at:]), COMM_SUCCESS, int(rx[err_at]))
+        return got
 
 
 def scan_bauds(

@@ -91,12 +91,19 @@ def test_no_goal_outside_limits_ever_reaches_the_bus(
 def test_single_spoiled_replies_are_survived(
     bus: EmulatedBus, robot: RobotSpec, protocol: float
 ) -> None:
+    # one lost, corrupt or late reply costs that servo's reading of that tick and no
+    # other servo's (the SDK's readRx dropped every packet after a lost one); a late reply
+    # that still comes inside the reply window is just slow
     with _backend(bus, protocol) as be:
         be.reset(robot)
+        cost = {}
         for kind in ("drop", "corrupt", "late"):
+            before = be.stale_reads
             bus.inject(kind, 1, servo_id=7)
             _run(be, robot, 6)
-        assert be.stale_reads >= 3 and be.stopped is None
+            cost[kind] = be.stale_reads - before
+        assert cost["drop"] == cost["corrupt"] == 1 and cost["late"] <= 1
+        assert be.stopped is None
         assert bus.stats.applied == {"drop": 1, "corrupt": 1, "late": 1}
 
 
