@@ -2,6 +2,8 @@
 
     python benchmarks/serial_loop.py                 # both protocols, 10 s, 100 faults/kind
     python benchmarks/serial_loop.py --protocol 1 --seconds 10 --injections 100 --json
+    python benchmarks/serial_loop.py --seconds 60 --injections 0 --drop 0.02   # flaky bus
+    python benchmarks/serial_loop.py --seconds 5 --injections 0 --vanish-at 2  # servo lost
 
 The loop runs at robot.toml's rate (Polaris: 100 Hz) through the real dynamixel-sdk
 against the pty-emulated bus (20 servos, 2 Mbit/s wire time modelled) and an emulated
@@ -9,6 +11,9 @@ MPU-6050 at 1 kHz; tick jitter is the lateness of each tick against its schedule
 overrun is a tick that starts a whole period late.  The soak injects each fault kind
 ``--injections`` times (see polaris_cli/emulated/soak.py) and reports how each ended,
 and how many goal positions outside robot.toml's limits reached the bus (must be 0).
+``--drop`` / ``--corrupt`` / ``--late`` spoil that share of every status reply at random
+during the loop (a flaky bus: the loop must not stop); ``--vanish-at S`` silences the last
+servo S seconds in for good (the loop must stop, within 100 ms at 100 Hz).
 """
 
 from __future__ import annotations
@@ -35,6 +40,10 @@ def main() -> int:
     ap.add_argument("--injections", type=int, default=100)
     ap.add_argument("--kinds", default=",".join(KINDS))
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--drop", type=float, default=0.0, help="share of replies lost")
+    ap.add_argument("--corrupt", type=float, default=0.0, help="share of replies corrupted")
+    ap.add_argument("--late", type=float, default=0.0, help="share of replies sent late")
+    ap.add_argument("--vanish-at", type=float, default=None, help="s: a servo goes silent")
     ap.add_argument("--json", action="store_true", help="print one JSON document")
     args = ap.parse_args()
     robot = load_robot(args.robot)
@@ -48,7 +57,9 @@ def main() -> int:
     }
     for proto in protos:
         t = time.perf_counter()
-        loop = control_loop(robot, proto, args.seconds, seed=args.seed)
+        rates = {"drop": args.drop, "corrupt": args.corrupt, "late": args.late}
+        loop = control_loop(robot, proto, args.seconds, seed=args.seed,
+                            rates={k: v for k, v in rates.items() if v}, vanish_at_s=args.vanish_at)
         soak = None
         if args.injections:
             soak = fault_soak(robot, proto, args.injections, kinds, seed=args.seed)
@@ -70,6 +81,15 @@ def main() -> int:
                 f"{loop['stale_reads']}; out-of-limit goals {loop['out_of_limit_goals']} of "
                 f"{loop['goal_writes']}"
             )
+            if loop["fault_rates"]:
+                print(f"  random faults {loop['fault_rates']}: applied {loop['faults_applied']}")
+            stop = loop["safety_stop"]
+            after = loop["stop_after_vanish_ms"]
+            print(
+                f"  safety stop: {stop or 'none'}"
+                + (f" at {loop['stopped_at_s']:.3f} s" if stop else "")
+                + (f", {after:.1f} ms after the servo went silent" if after is not None else "")
+            )
             if soak:
                 print(
                     f"  fault soak ({soak['injections_per_kind']} per kind, "
@@ -86,6 +106,7 @@ def main() -> int:
         print(json.dumps(doc, indent=2))
     bad = any(
         r["loop"]["out_of_limit_goals"]
+        or (r["loop"]["safety_stop"] is not None) != (args.vanish_at is not None)
         or (
             r["soak"]
             and (

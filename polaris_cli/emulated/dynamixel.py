@@ -15,7 +15,8 @@ the servos' real wire protocol:
 * stateful control tables built from ``polaris_cli/data/servos``; EEPROM refuses writes
   while torque is on (2.0 firmware does this; 1.0 firmware accepts them, so the emulator
   accepts and *counts* them), goal positions slew at the model's no-load speed;
-* fault injection (:meth:`EmulatedBus.inject`): dropped, corrupted and late replies,
+* fault injection (:meth:`EmulatedBus.inject`, or at random rates with
+  :meth:`EmulatedBus.set_fault_rates`): dropped, corrupted and late replies,
   servo error bits, a servo that vanishes, and the port vanishing and coming back at a
   new path (:meth:`EmulatedBus.vanish_port` / :meth:`EmulatedBus.reappear_port`).
 
@@ -30,6 +31,7 @@ import contextlib
 import math
 import os
 import pty
+import random
 import select
 import tempfile
 import termios
@@ -374,6 +376,9 @@ class EmulatedBus:
         self._stop = threading.Event()
         self._buf = bytearray()
         self._timers: list[threading.Timer] = []
+        #: per fault kind, the chance that any one status packet is spoiled that way
+        self.fault_rates: dict[str, float] = {}
+        self._rate_rng = random.Random(0)
 
     # -- life cycle
     @property
@@ -456,9 +461,20 @@ class EmulatedBus:
                 _Fault(kind, count, servo_id, self.late_delay_s if delay_s is None else delay_s)
             )
 
+    def set_fault_rates(self, seed: int = 0, **rates: float) -> None:
+        """Spoil status packets at random: ``drop=0.02`` loses 2% of all replies (each
+        reply drawn on its own), likewise ``corrupt`` and ``late``; all zero: none."""
+        for kind, p in rates.items():
+            if kind not in FAULT_KINDS or not 0.0 <= p <= 1.0:
+                raise ValueError(f"fault rate {kind}={p}; kinds {FAULT_KINDS}, rates 0..1")
+        with self._lock:
+            self.fault_rates = {k: float(p) for k, p in rates.items() if p > 0.0}
+            self._rate_rng = random.Random(seed)
+
     def clear_faults(self) -> None:
         with self._lock:
             self._faults.clear()
+            self.fault_rates = {}
 
     def servo(self, servo_id: int) -> EmulatedServo:
         for s in self.servos:
@@ -727,6 +743,12 @@ class EmulatedBus:
                 if f.remaining == 0:
                     self._faults.remove(f)
                 return f
+        if self.fault_rates:
+            u = self._rate_rng.random()
+            for kind, p in self.fault_rates.items():
+                if u < p:
+                    return _Fault(kind, 0, servo_id, self.late_delay_s)
+                u -= p
         return None
 
     def _write(self, data: bytes) -> None:

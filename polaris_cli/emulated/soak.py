@@ -70,9 +70,21 @@ def sweep_targets(robot: Any, k: int, overshoot: float = 1.3) -> np.ndarray:
 
 
 def control_loop(
-    robot: Any, protocol: float = 1.0, seconds: float = 10.0, seed: int = 0
+    robot: Any,
+    protocol: float = 1.0,
+    seconds: float = 10.0,
+    seed: int = 0,
+    rates: dict[str, float] | None = None,
+    vanish_at_s: float | None = None,
+    vanish_id: int | None = None,
 ) -> dict[str, Any]:
-    """Run the loop at the robot's rate against the emulated bus and IMU; timing figures."""
+    """Run the loop at the robot's rate against the emulated bus and IMU; timing figures.
+
+    ``rates`` spoils that share of all status replies at random (e.g. ``{"drop": 0.02}``,
+    see :meth:`EmulatedBus.set_fault_rates`); ``vanish_at_s`` silences one servo
+    (``vanish_id``, default the robot's last) that far into the run for good.  A safety
+    stop ends the run early: its message and time (and, after a vanish, how long the stop
+    took) are in the figures."""
     with (
         fair_threads(),
         robot_bus(robot, protocol) as bus,
@@ -82,16 +94,27 @@ def control_loop(
             bus.pattern, protocol=protocol, imu=Mpu6050SerialReader(emu.path), home_on_reset=False
         )
         be.reset(robot)
+        if rates:
+            bus.set_fault_rates(seed=seed, **rates)
+        sid = vanish_id if vanish_id is not None else robot.joints[-1].servo_id
         read_ms: list[float] = []
         ticks = int(round(seconds * robot.control_hz))
+        vanish_tick = None if vanish_at_s is None else int(round(vanish_at_s * robot.control_hz))
+        stop: str | None = None
+        t_vanish = t_stop = None
         t0 = time.perf_counter()
         try:
             for k in range(ticks):
+                if k == vanish_tick:
+                    bus.vanish_servo(sid)
+                    t_vanish = time.perf_counter()
                 a = time.perf_counter()
                 be.read()
                 be.write(JointTargets(sweep_targets(robot, k)))
                 read_ms.append((time.perf_counter() - a) * 1e3)
                 be.step()
+        except SafetyStop as exc:
+            stop, t_stop = str(exc), time.perf_counter()
         finally:
             be.close()
         wall = time.perf_counter() - t0
@@ -100,12 +123,19 @@ def control_loop(
             protocol=protocol,
             seconds=round(wall, 3),
             rate_hz=robot.control_hz,
-            io_median_ms=float(np.median(read_ms)),
-            io_p99_ms=float(np.percentile(read_ms, 99)),
+            io_median_ms=float(np.median(read_ms)) if read_ms else 0.0,
+            io_p99_ms=float(np.percentile(read_ms, 99)) if read_ms else 0.0,
             stale_reads=be.stale_reads,
             out_of_limit_goals=bus.goals_out_of_limits,
             goal_writes=sum(s.goal_writes for s in bus.servos),
             torque_on_after_close=sum(s.torque_on for s in bus.servos),
+            fault_rates=dict(rates or {}),
+            faults_applied=dict(bus.stats.applied),
+            safety_stop=stop,
+            stopped_at_s=None if t_stop is None else round(t_stop - t0, 3),
+            stop_after_vanish_ms=(
+                None if t_stop is None or t_vanish is None else round((t_stop - t_vanish) * 1e3, 1)
+            ),
         )
         return out
 

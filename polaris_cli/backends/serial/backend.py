@@ -12,7 +12,8 @@ Safety, in the order a goal position meets it:
 2. after a reconnect, goals are slewed from where the robot *is* (present positions)
    at ``resume_speed``, never resumed from where the controller thinks it is;
 3. watchdogs on every read: temperature, voltage, servo error bits, an IMU silent for
-   more than 20 ms, and consecutive read failures per servo.  Any of them switches
+   more than 20 ms, and read failures per servo (5 in a row, or no valid reply for
+   50 ms; one lost reply costs only its own servo's reading).  Any of them switches
    torque off and raises :class:`~polaris_cli.errors.SafetyStop` with one message;
 4. ``close()`` always switches torque off (broadcast, then confirmed per servo).
 
@@ -74,6 +75,9 @@ class SafetyConfig:
     error_mask: int = HARDWARE_ERROR_MASK
     imu_silence_s: float = 0.020
     max_consecutive_failures: int = 5
+    #: s: a servo with no valid reply for this long stops the robot, however few reads
+    #: that was (reads that time out make ticks late: 5 of them took 102 ms, measured)
+    max_silence_s: float = 0.05
     torque_limit: float = 0.8  # fraction of the servo's maximum
     reconnect_timeout_s: float = 2.0
     resume_speed: float = 0.5  # rad/s while catching up after a reconnect
@@ -143,6 +147,7 @@ class SerialBackend(Backend):
         self._cmd_q: np.ndarray | None = None  # last goal sent, rad
         self._ramping = False
         self._fails: np.ndarray = np.zeros(0, dtype=int)
+        self._good_at: np.ndarray = np.zeros(0)  # monotonic time of each servo's last reply
         self._last_good: dict[int, dict[str, int]] = {}
         self._t0 = 0.0
         self._next_tick = 0.0
@@ -251,6 +256,7 @@ class SerialBackend(Backend):
                 )
         self._joints = joints
         self._fails = np.zeros(len(joints), dtype=int)
+        self._good_at = np.full(len(joints), time.monotonic())
         self._last_good = {}
         present = self._present_q(tries=5)
         for j in joints:
@@ -334,6 +340,7 @@ class SerialBackend(Backend):
                 if attempt == 2:
                     self._trip(f"the bus port keeps failing ({exc})")
                 self._reconnect(str(exc))
+        now = time.monotonic()
         n = len(self._joints)
         q, dq = np.zeros(n), np.zeros(n)
         load, volt, temp, err = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, dtype=int)
@@ -342,16 +349,19 @@ class SerialBackend(Backend):
             r = replies.get(sid)
             if r is not None and r.ok:
                 self._fails[i] = 0
+                self._good_at[i] = now
                 vals = r.values
                 self._last_good[sid] = vals
                 err[i] = self._error_bits(j, r.error)
             else:
                 self._fails[i] += 1
                 self.stale_reads += 1
-                if self._fails[i] >= self.safety.max_consecutive_failures:
+                silent = now - self._good_at[i]
+                if (self._fails[i] >= self.safety.max_consecutive_failures
+                        or silent > self.safety.max_silence_s):
                     self._trip(
                         f"servo {sid} ({j.spec.name}) gave no valid reply {self._fails[i]} "
-                        "reads in a row (timeout or corrupt)"
+                        f"reads in a row, {silent * 1e3:.0f} ms (timeout or corrupt)"
                     )
                 vals = self._last_good[sid]
             t = j.table
@@ -548,6 +558,7 @@ class SerialBackend(Backend):
         self._cmd_q = present
         self._ramping = True
         self._fails[:] = 0
+        self._good_at[:] = time.monotonic()
         self.reconnects += 1
         self.events.append(f"reconnected at {bus.port_name}; resuming from present positions")
 

@@ -259,10 +259,15 @@ class DynamixelBus:
             self._port.closePort()
         self.port = None
 
-    def _after_failure(self) -> None:
-        """Wait out a late reply, then drop it, so it never answers the next request."""
+    def _after_failure(self, wait: bool = True) -> None:
+        """Wait out a late reply, then drop it, so it never answers the next request.
+
+        ``wait=False`` (the per-tick block read) only flushes: its status packets are
+        sorted by id and the SDK flushes the input before every request anyway, so the
+        guard time would only make the tick late."""
         self.failures += 1
-        time.sleep(self.flush_guard_s)
+        if wait:
+            time.sleep(self.flush_guard_s)
         with contextlib.suppress(Exception):
             self._port.clearPort()
 
@@ -414,7 +419,7 @@ class DynamixelBus:
                 out[i] = BlockReply(True, vals, int(err))
             port.is_using = False
             if failed:
-                self._after_failure()
+                self._after_failure(wait=False)
             return out
 
     def _status_packets(self, port: object, ids: set[int]) -> dict[int, tuple[list[int], int, int]]:

@@ -126,7 +126,7 @@ def test_watchdogs_torque_off_with_one_message(
         want = "9.6 V"
     else:
         bus.vanish_servo(9)
-        want = "no valid reply 5 reads in a row"
+        want = "no valid reply"
     with pytest.raises(SafetyStop, match=re.escape(want)) as info:
         _run(be, robot, 10)
     assert "servo 9 (r_hip_pitch)" in str(info.value) and "\n" not in str(info.value)
@@ -140,6 +140,45 @@ def test_watchdogs_torque_off_with_one_message(
     assert _all_off(bus)
     with pytest.raises(SafetyStop):
         be.read()  # a stopped backend stays stopped
+
+
+def test_a_flaky_bus_costs_only_the_lost_readings(
+    bus: EmulatedBus, robot: RobotSpec, protocol: float
+) -> None:
+    # 2% of all replies lost at random: every loss costs exactly its own servo's reading
+    # of that tick, and the robot walks on (5 losses in a row of one servo are ~1e-9)
+    with _backend(bus, protocol) as be:
+        be.reset(robot)
+        bus.set_fault_rates(seed=3, drop=0.02)
+        _run(be, robot, 150)
+        assert be.stopped is None
+        assert bus.stats.applied["drop"] > 20
+        assert be.stale_reads == bus.stats.applied["drop"]
+
+
+def test_a_silent_servo_stops_the_robot_by_time_too(
+    bus: EmulatedBus, robot: RobotSpec, protocol: float
+) -> None:
+    # reads that time out make ticks late, so a count of reads alone can take longer than
+    # it says: no valid reply for max_silence_s stops the robot whatever the count
+    be = _backend(bus, protocol, max_consecutive_failures=1000, max_silence_s=0.05)
+    be.reset(robot)
+    _run(be, robot, 3)
+    bus.vanish_servo(9)
+    with pytest.raises(SafetyStop, match=r"servo 9 \(r_hip_pitch\) gave no valid reply \d+ "
+                       r"reads in a row, \d+ ms") as info:
+        _run(be, robot, 30)
+    reads = int(re.search(r"reply (\d+) reads", str(info.value)).group(1))
+    assert 1 <= reads < 30  # stopped by the 50 ms, not by the 1000 reads
+    bus.vanish_servo(9, gone=False)
+    be.close()
+
+
+def test_fault_rates_name_the_kinds(bus: EmulatedBus) -> None:
+    with pytest.raises(ValueError, match="drop"):
+        bus.set_fault_rates(lost=0.1)
+    with pytest.raises(ValueError, match="0..1"):
+        bus.set_fault_rates(drop=1.5)
 
 
 def test_imu_silence_stops(robot: RobotSpec) -> None:
