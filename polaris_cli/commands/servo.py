@@ -284,8 +284,11 @@ def register(app: typer.Typer) -> None:
                 for r, q in zip(rows, obs.q, strict=True):
                     r["reached_deg"] = math.degrees(float(q))
             doc["torque"] = "off"
+            off = [r for r in rows if abs(r["reached_deg"] - r["home_deg"]) > HOME_TOL_DEG]
+            doc["reached"] = not off
         if json_out:
             print_json(doc)
+            _home_verdict(doc)
             return
         t = Table(title="home" + (" (dry run)" if dry_run else ""))
         cols = (
@@ -310,6 +313,26 @@ def register(app: typer.Typer) -> None:
         console.print(t)
         if capture and not out:
             console.print("paste into robot.toml (per joint):\n" + snippet)
+        _home_verdict(doc)
+
+
+#: degrees: a joint further than this from home after ``servo home`` did not get there
+HOME_TOL_DEG = 2.0
+
+
+def _home_verdict(doc: dict) -> None:
+    """A home that was not reached is a failure (exit 2), not a table to read closely."""
+    if doc.get("reached", True):
+        return
+    off = [r for r in doc["joints"] if abs(r["reached_deg"] - r["home_deg"]) > HOME_TOL_DEG]
+    worst = ", ".join(
+        f"{r['joint']} {r['reached_deg']:.1f} deg of {r['home_deg']:.1f}" for r in off[:4]
+    )
+    more = f" and {len(off) - 4} more" if len(off) > 4 else ""
+    raise DeviceError(
+        f"home pose not reached: {worst}{more} (tolerance {HOME_TOL_DEG:g} deg); check the "
+        "servos' power and that nothing blocks those joints, then run `polaris servo home` again"
+    )
 
 
 def _register_imu(servo_app: typer.Typer) -> None:

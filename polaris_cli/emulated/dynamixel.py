@@ -204,6 +204,7 @@ class EmulatedServo:
         self.temperature = 38.0  # deg C
         self.hw_error = 0  # hardware error bits (see ERR_*)
         self.present = True  # False: the servo has vanished from the bus
+        self.jammed = False  # True: answers and takes goals, but the horn does not move
         self.goal_range: tuple[int, int] | None = None  # robot.toml limits in ticks
         self.goals_out_of_limits = 0
         self.goal_writes = 0
@@ -248,7 +249,7 @@ class EmulatedServo:
         self._last = now
         if self.hw_error & self.get("shutdown"):
             self.set("torque_enable", 0)  # the firmware's own shutdown
-        if not self.torque_on or dt == 0.0:
+        if not self.torque_on or dt == 0.0 or self.jammed:
             self._speed = 0.0
         else:
             rpm = NO_LOAD_RPM.get(self.model, 60.0)

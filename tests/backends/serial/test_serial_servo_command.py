@@ -141,6 +141,20 @@ def test_home_dry_run_moves_nothing_then_homes_and_torques_off(robot: RobotSpec)
         assert all(abs(v) < 0.2 for v in cap["offsets_deg"].values())
 
 
+def test_home_that_is_not_reached_fails_with_the_joints_named(robot: RobotSpec) -> None:
+    # servos that answer and take goals but never move (no motor power, a jammed gear):
+    # the home pose is not reached, and `servo home` says so with exit 2
+    with polaris_bus(1.0) as bus:
+        for s in bus.servos:
+            s.set("return_delay_time", 0)
+            s.jammed = s.id in (4, 10)  # the knees
+        r = _polaris("servo", "home", "--port", bus.path, "--speed", "4")
+    assert r.returncode == 2, r.stderr
+    msg = r.stderr.strip().splitlines()[-1]  # after the table of present / home / reached
+    assert msg.startswith("polaris: error: home pose not reached: l_knee 0.0 deg of 71.3")
+    assert "knee" in msg and "tolerance 2 deg" in msg
+
+
 def test_user_errors_are_one_line_exit_2() -> None:
     r = _polaris("servo", "scan", "--port", "/dev/does-not-exist*")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
