@@ -99,13 +99,30 @@ def register(app: typer.Typer) -> None:
             False, "--dry-run", help="Scan only ever reads; accepted for symmetry."
         ),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+        robot: str = typer.Option(
+            "polaris",
+            "--robot",
+            help=ROBOT_HELP + " Its servo ids are pinged until they answer, and a missing one "
+            "is an error (exit 2); 'none' checks nothing.",
+        ),
     ) -> None:
         """Ping every id at every rate and protocol; list servos and their models."""
         from polaris_cli.backends.serial.bus import scan_bauds
 
+        spec = None
+        if robot != "none":
+            from polaris_cli.robot import load_robot
+
+            spec = load_robot(robot)
         path = _one_port(port)
         t0 = time.monotonic()
-        found = scan_bauds(path, parse_bauds(baud), parse_protocols(protocol, True), parse_ids(ids))
+        wanted = parse_ids(ids)
+        expect = [j.servo_id for j in spec.joints] if spec is not None else []
+        found = scan_bauds(
+            path, parse_bauds(baud), parse_protocols(protocol, True), wanted, expect=expect
+        )
+        got = {f.id for f in found}
+        missing = [j for j in (spec.joints if spec else []) if j.servo_id not in got]
         doc = {
             "port": path,
             "count": len(found),
@@ -121,8 +138,12 @@ def register(app: typer.Typer) -> None:
                 for f in found
             ],
         }
+        if spec is not None:
+            doc["robot"] = spec.name
+            doc["missing"] = [{"id": j.servo_id, "joint": j.name} for j in missing]
         if json_out:
             print_json(doc)
+            _scan_verdict(doc, spec, wanted)
             return
         t = Table(title=f"{len(found)} servos on {path}")
         for c in ("id", "model", "model number", "protocol", "baud"):
@@ -136,6 +157,7 @@ def register(app: typer.Typer) -> None:
                 str(s["baud"]),
             )
         console.print(t)
+        _scan_verdict(doc, spec, wanted)
 
     @servo_app.command("setup")
     def setup(
@@ -314,6 +336,25 @@ def register(app: typer.Typer) -> None:
         if capture and not out:
             console.print("paste into robot.toml (per joint):\n" + snippet)
         _home_verdict(doc)
+
+
+def _scan_verdict(doc: dict, spec: object, wanted: list[int]) -> None:
+    """Fewer servos than the robot has is a failure (exit 2), named, after the table."""
+    missing = doc.get("missing") or []
+    if not missing:
+        return
+    names = ", ".join(f"{m['id']} ({m['joint']})" for m in missing[:6])
+    more = f" and {len(missing) - 6} more" if len(missing) > 6 else ""
+    outside = [m["id"] for m in missing if m["id"] not in set(wanted)]
+    hint = (
+        f"--ids leaves out {', '.join(map(str, outside))}"
+        if outside
+        else "check their cables and power, or try other --baud / --protocol"
+    )
+    raise DeviceError(
+        f"{doc['count']} servo(s) answered but robot '{doc['robot']}' has "
+        f"{len(spec.joints)}: missing {names}{more}; {hint} (--robot none skips this check)"
+    )
 
 
 #: degrees: a joint further than this from home after ``servo home`` did not get there

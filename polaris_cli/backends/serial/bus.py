@@ -47,6 +47,8 @@ FTDI_DEFAULT_LATENCY_MS = 16
 COMM_SUCCESS = 0
 COMM_RX_TIMEOUT = -3001
 COMM_RX_CORRUPT = -3002
+#: pings per id that must not be missed (the robot's ids, or a short --ids list)
+SCAN_TRIES = 3
 
 
 class PortLost(DeviceError):
@@ -289,20 +291,31 @@ class DynamixelBus:
             return {}
         return {int(i): int(v[0]) for i, v in data.items()}
 
-    def scan(self, ids: Iterable[int] = range(0, 253)) -> list[Found]:
+    def scan(self, ids: Iterable[int] = range(0, 253), expect: Iterable[int] = ()) -> list[Found]:
+        """The servos among ``ids`` that answer a ping.
+
+        A lost reply must not lose a servo: the ids in ``expect`` (the robot's) get
+        :data:`SCAN_TRIES` pings, and so does every id of a short list; under 2.0 a long
+        list is one broadcast ping, sent twice, and then single pings for the expected
+        ids that did not answer it (a broadcast reply lost among 20 is a servo lost)."""
         wanted = set(ids)
+        expect = set(expect) & wanted
         found: list[Found] = []
+        models: dict[int, int] = {}
+        short = len(wanted) <= 40
         # 2.0's broadcast ping waits ~0.8 s whatever answers; per-id pings beat it for few ids
-        models = self.broadcast_ping() if len(wanted) > 40 else None
-        if models is None:
-            models = {}
-            tries = 2 if len(wanted) <= 40 else 1  # a lost reply must not lose a servo
-            for i in sorted(wanted):
-                for _ in range(tries):
-                    m = self.ping(i)
-                    if m is not None:
-                        models[i] = m
-                        break
+        if self.protocol == 2.0 and not short:
+            for _ in range(2):
+                models.update(self.broadcast_ping() or {})
+            left = sorted(expect - set(models))
+        else:
+            left = sorted(wanted)
+        for i in left:
+            for _ in range(SCAN_TRIES if short or i in expect else 1):
+                m = self.ping(i)
+                if m is not None:
+                    models[i] = m
+                    break
         for i, number in sorted(models.items()):
             if i not in wanted:
                 continue
@@ -454,14 +467,17 @@ def scan_bauds(
     protocols: Sequence[float],
     ids: Iterable[int] = range(0, 253),
     *,
+    expect: Iterable[int] = (),
     latency_ms: float | None = None,
 ) -> list[Found]:
-    """Every servo at every (baud, protocol) tried; the first sighting of an id wins."""
+    """Every servo at every (baud, protocol) tried; the first sighting of an id wins;
+    ``expect`` (the robot's ids) are pinged until they answer (:meth:`DynamixelBus.scan`)."""
     ids = list(ids)
+    expect = set(expect)
     found: dict[int, Found] = {}
     for proto in protocols:
         for baud in bauds:
             with DynamixelBus(port, baud, proto, latency_ms=latency_ms) as bus:
-                for f in bus.scan([i for i in ids if i not in found]):
+                for f in bus.scan([i for i in ids if i not in found], expect - set(found)):
                     found.setdefault(f.id, f)
     return [found[i] for i in sorted(found)]

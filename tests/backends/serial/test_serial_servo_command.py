@@ -73,6 +73,35 @@ def test_scan_finds_20_servos_with_their_models(proto: float) -> None:
 
 
 @pytest.mark.parametrize("proto", [1.0, 2.0])
+def test_scan_rides_out_lost_replies_and_names_missing_servos(proto: float) -> None:
+    p = "1" if proto == 1.0 else "2"
+    args = ("scan", "--port", "", "--baud", "2000000", "--ids", "1-20", "--protocol", p)
+    with polaris_bus(proto) as bus:
+        # 5% of replies lost (seeded): the robot's ids are pinged until they answer
+        bus.set_fault_rates(seed=1, drop=0.05)
+        doc = _cli(*[bus.path if a == "" else a for a in args])
+        assert doc["count"] == 20 and doc["missing"] == [] and bus.stats.applied["drop"] > 0
+        bus.clear_faults()
+        bus.vanish_servo(19)
+        bus.vanish_servo(20)
+        r = _polaris("servo", *[bus.path if a == "" else a for a in args])
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip().splitlines()[-1]
+    assert "18 servo(s) answered but robot 'polaris' has 20: missing 19 (neck_yaw), " in line
+    assert "20 (neck_pitch)" in line
+
+
+def test_a_lost_broadcast_reply_falls_back_to_single_pings() -> None:
+    # protocol 2.0, all 253 ids: one broadcast ping (sent twice); servo 7's reply lost
+    # both times, so it is pinged alone
+    with polaris_bus(2.0) as bus:
+        bus.inject("drop", 2, servo_id=7)
+        doc = _cli("scan", "--port", bus.path, "--baud", "2000000", "--protocol", "2")
+        assert bus.stats.applied["drop"] == 2
+    assert doc["count"] == 20 and 7 in {s["id"] for s in doc["servos"]}
+
+
+@pytest.mark.parametrize("proto", [1.0, 2.0])
 def test_setup_raises_baud_writes_limits_and_is_idempotent(robot: RobotSpec, proto: float) -> None:
     p = "1" if proto == 1.0 else "2"
     with polaris_bus(proto, baud=57600) as bus:
