@@ -19,8 +19,12 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
              seconds: float = 10.0, seed: int = 0, gui: bool = False,
              video: Path | None = None, overrides: dict[str, float] | None = None,
              physics_hz: float | None = None, imu_model: str | None = None,
-             progress: bool = False) -> dict[str, Any]:
-    """Walk ``seconds`` with spec.walk changed by ``overrides`` (SI); the report dict."""
+             progress: bool = False, serial: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Walk ``seconds`` with spec.walk changed by ``overrides`` (SI); the report dict.
+
+    ``imu_model``: the simulated IMU's noise preset, or with the serial backend the IMU
+    device (phidget | mpu6050 | none); ``serial``: the serial backend's ``port``, ``baud``,
+    ``protocol`` and ``imu_port`` (a user's flags; None takes the backend's defaults)."""
     from polaris_cli import __version__
     from polaris_cli.control import ControlLoop, WalkJudge
     from polaris_cli.errors import ParameterError
@@ -41,7 +45,16 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
         if backend != "pybullet":
             raise ParameterError(f"--video needs the pybullet backend (not '{backend}')")
     kw: dict[str, Any] = {}
-    if imu_model is not None:
+    given = {k: v for k, v in (serial or {}).items() if v is not None}
+    if backend == "serial":
+        from polaris_cli.backends.serial.imu import make_imu
+
+        kw.update({k: v for k, v in given.items() if k != "imu_port"})
+        kw["imu"] = make_imu(imu_model or "none", given.get("imu_port"))
+    elif given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ParameterError(f"{flags}: only with --backend serial (not '{backend}')")
+    elif imu_model is not None:
         kw["imu_model"] = imu_model
     if backend == "pybullet":
         kw["gui"] = gui
@@ -117,8 +130,21 @@ def register(app: typer.Typer) -> None:
         physics_hz: float | None = typer.Option(None, "--physics-hz",
                                                 help="pybullet physics rate (Hz)."),
         imu: str | None = typer.Option(None, "--imu",
-                                       help="IMU noise model: phidget_spatial_precision | "
-                                            "mpu6050 | ideal (default: the robot's)."),
+                                       help="Simulated IMU noise model: "
+                                            "phidget_spatial_precision | mpu6050 | ideal "
+                                            "(default: the robot's); with --backend serial "
+                                            "the IMU device: phidget | mpu6050 | none "
+                                            "(default none)."),
+        port: str | None = typer.Option(None, "--port",
+                                        help="Serial: the servo bus port or a glob "
+                                             "(default $POLARIS_PORT or /dev/ttyUSB*)."),
+        baud: int | None = typer.Option(None, "--baud", min=1,
+                                        help="Serial: bus rate, bit/s (default 2000000)."),
+        protocol: str | None = typer.Option(None, "--protocol",
+                                            help="Serial: servo protocol, 1 or 2 "
+                                                 "(default 1)."),
+        imu_port: str | None = typer.Option(None, "--imu-port",
+                                            help="Serial: the MPU-6050 Arduino's port."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Walk open loop (thesis §3.4.1) and report distance, fall, torso tilt and slip.
@@ -132,9 +158,14 @@ def register(app: typer.Typer) -> None:
                  "step_pace": (step_pace, 1e-3), "hip_pitch": (hip_pitch, math.pi / 180),
                  "ankle_pitch": (ankle_pitch, math.pi / 180)}
         overrides = {k: v * s for k, (v, s) in given.items() if v is not None}
+        from polaris_cli.commands.servo import parse_protocols
+
         res = run_walk(robot, backend, surface, seconds, seed, gui,
                        Path(video) if video else None, overrides,
-                       physics_hz, imu, progress=not json_out)
+                       physics_hz, imu, progress=not json_out,
+                       serial={"port": port, "baud": baud, "imu_port": imu_port,
+                               "protocol": None if protocol is None
+                               else parse_protocols(protocol, False)[0]})
         if json_out:
             print_json(res)
             return
