@@ -282,6 +282,7 @@ def register(app: typer.Typer) -> None:
                 }
             )
         doc: dict = {"port": path, "dry_run": dry_run, "joints": rows}
+        off: list[dict] = []  # joints that ended too far from home
         if capture:
             offsets = capture_offsets(spec, {j.name: present[j.name]["servo"] for j in spec.joints})
             doc["offsets_deg"] = {k: round(math.degrees(v), 3) for k, v in offsets.items()}
@@ -310,7 +311,7 @@ def register(app: typer.Typer) -> None:
             doc["reached"] = not off
         if json_out:
             print_json(doc)
-            _home_verdict(doc)
+            _home_verdict(off)
             return
         t = Table(title="home" + (" (dry run)" if dry_run else ""))
         cols = (
@@ -335,7 +336,7 @@ def register(app: typer.Typer) -> None:
         console.print(t)
         if capture and not out:
             console.print("paste into robot.toml (per joint):\n" + snippet)
-        _home_verdict(doc)
+        _home_verdict(off)
 
 
 def _scan_verdict(doc: dict, spec: object, wanted: list[int]) -> None:
@@ -361,11 +362,11 @@ def _scan_verdict(doc: dict, spec: object, wanted: list[int]) -> None:
 HOME_TOL_DEG = 2.0
 
 
-def _home_verdict(doc: dict) -> None:
-    """A home that was not reached is a failure (exit 2), not a table to read closely."""
-    if doc.get("reached", True):
+def _home_verdict(off: list[dict]) -> None:
+    """A home that was not reached (``off``: those joints' rows) is a failure (exit 2),
+    not a table to read closely."""
+    if not off:
         return
-    off = [r for r in doc["joints"] if abs(r["reached_deg"] - r["home_deg"]) > HOME_TOL_DEG]
     worst = ", ".join(
         f"{r['joint']} {r['reached_deg']:.1f} deg of {r['home_deg']:.1f}" for r in off[:4]
     )

@@ -418,9 +418,9 @@ class DynamixelBus:
             packets = self._call(self._status_packets, set(ids))
             for i in ids:
                 start, length = spans[i]
-                data, res, err = packets.get(i, ([], COMM_RX_TIMEOUT, 0))
-                if res != COMM_SUCCESS or len(data) < length:
-                    out[i] = BlockReply(False, {}, 0, res)
+                data, err = packets.get(i, ([], 0))
+                if len(data) < length:  # no packet (timed out), or a short one
+                    out[i] = BlockReply(False, {}, 0, COMM_RX_TIMEOUT)
                     failed = True
                     continue
                 t = tables[i]
@@ -435,9 +435,9 @@ class DynamixelBus:
                 self._after_failure(wait=False)
             return out
 
-    def _status_packets(self, port: object, ids: set[int]) -> dict[int, tuple[list[int], int, int]]:
-        """The status packets of one bulk/sync read, by servo id: (parameters, result,
-        error byte), until every id has answered or the reply window has passed.
+    def _status_packets(self, port: object, ids: set[int]) -> dict[int, tuple[list[int], int]]:
+        """The status packets of one bulk/sync read, by servo id: (parameters, error
+        byte), until every id has answered or the reply window has passed.
 
         Packets are taken as they come and sorted by their id, so a lost, late or corrupt
         reply costs only its own servo's reading.  (The SDK's ``readRx(id)`` discards
@@ -446,7 +446,7 @@ class DynamixelBus:
         asked, is dropped."""
         p2 = self.protocol == 2.0
         id_at, err_at, data_at = (4, 8, 9) if p2 else (2, 4, 5)
-        got: dict[int, tuple[list[int], int, int]] = {}
+        got: dict[int, tuple[list[int], int]] = {}
         for _ in range(3 * len(ids) + 3):  # corrupt packets are skipped, but not for ever
             if len(got) == len(ids):
                 break
@@ -457,7 +457,7 @@ class DynamixelBus:
                 break
             i = int(rx[id_at])
             if i in ids and i not in got:
-                got[i] = (list(rx[data_at:]), COMM_SUCCESS, int(rx[err_at]))
+                got[i] = (list(rx[data_at:]), int(rx[err_at]))
         return got
 
 
