@@ -52,9 +52,9 @@ from polaris_cli.qlearning import (
     plan_entry,
     q_learn_offline,
     split_key,
-    wilson_low,
     write_policy,
 )
+from polaris_cli.stats import wilson
 from polaris_cli.types import Direction, State, Strength, WalkParams
 
 CHECKPOINT_FORMAT = "polaris-train-checkpoint"
@@ -576,7 +576,7 @@ class Trainer:
         self.state["curve"].append([self.state["pushes"], len(items), int(sum(outcomes))])
         chosen, table = {}, {}
         for k in self.keys:
-            scored = [(wilson_low(wins.get((k, ci), 0), per), -ci, ci)
+            scored = [(wilson(wins.get((k, ci), 0), per)[0], -ci, ci)
                       for ci in range(len(plans[k]))]
             best = max(scored)[2]
             chosen[k] = [list(plans[k][best][0]), list(plans[k][best][1])]
