@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from polaris_cli.lipm import G
+from polaris_cli.types import G
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec

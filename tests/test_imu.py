@@ -35,9 +35,17 @@ from polaris_cli.imu import (
     stationary_readings,
 )
 from polaris_cli.push import pendulum_force
-from polaris_cli.types import FALL, STABLE, Direction, ImuSample, State, Strength, push_unit_vector
+from polaris_cli.types import (
+    FALL,
+    STABLE,
+    Direction,
+    G,
+    ImuSample,
+    State,
+    Strength,
+    push_unit_vector,
+)
 
-G = 9.81
 ROBOT_MASS = 6.9
 STRENGTHS_IDX = {s: i for i, s in enumerate(Strength)}
 

@@ -24,9 +24,9 @@ from polaris_cli.lipm import (
     omega,
     signed_distance,
 )
+from polaris_cli.types import G
 
 # z0 = g/16 gives ω = 4 /s exactly; a step time ln2/4 gives b = e^{-ωΔt} = 1/2
-G = 9.81
 Z0 = G / 16.0
 W = 4.0
 DT_HALF = math.log(2.0) / 4.0

@@ -27,10 +27,9 @@ from polaris_cli.lipm import (
     signed_distance,
 )
 from polaris_cli.robot import RobotSpec
-from polaris_cli.types import JointTargets, Observation, Push, Surface, push_unit_vector
+from polaris_cli.types import G, JointTargets, Observation, Push, Surface, push_unit_vector
 
 SURFACE = Surface("flat")
-G = 9.81
 PUSH_T = 0.5  # s, when the pushes in these tests start
 
 
