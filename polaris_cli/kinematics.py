@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from polaris_cli.errors import KinematicsError
+from polaris_cli.errors import KinematicsError, ParameterError
 from polaris_cli.lipm import convex_hull
 from polaris_cli.robot import LEG_ROLES, LegDims, RobotSpec
 
@@ -299,6 +299,21 @@ class Kinematics:
     def total_mass(self) -> float:
         """Sum of all link masses, kg (the torso included, thanks to the free flyer)."""
         return self._mass
+
+    def home_com_height(self) -> float:
+        """CoM height above the lower sole in the home pose, m: the LIPM's ``z0``.
+
+        One definition, because the capturability bounds, the fake backend's model and
+        the capture-point strategy must all use the same pendulum length; raises
+        ParameterError when ``[home_deg]`` puts the CoM at or below the soles.
+        """
+        q = self.spec.home_q
+        com = self.com(q)
+        z0 = float(com[2] - min(p.translation[2] for p in self.sole_poses(q).values()))
+        if not z0 > 0.0:
+            raise ParameterError(f"robot '{self.spec.name}': the home-pose CoM is not above "
+                                 f"the soles (height {z0:.4f} m); check [home_deg]")
+        return z0
 
     # ------------------------------------------------------------- hot path
     def fk_com_fast(self, q: np.ndarray) -> np.ndarray:
