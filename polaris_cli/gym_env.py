@@ -132,8 +132,11 @@ class PushRecoveryEnv(gym.Env):
         self._close_backend()
         rng = self.np_random
         opts = options or {}
-        direction = opts.get("direction", self.direction) or DIRECTIONS[rng.integers(4)]
-        distance = opts.get("distance", self.distance) or DISTANCES[rng.integers(3)]
+        # a cell of the eval protocol's grid (experiment.THESIS_*): the pushes eval scores
+        direction = opts.get("direction", self.direction) or \
+            DIRECTIONS[rng.integers(len(DIRECTIONS))]
+        distance = opts.get("distance", self.distance) or \
+            DISTANCES[rng.integers(len(DISTANCES))]
         surface = self.surfaces[int(rng.integers(len(self.surfaces)))]
         trial_seed = int(rng.integers(2**31 - 1))
         spec = TrialSpec(strategy="random", surface=surface, robot=self.robot.name,
