@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from polaris_cli.errors import PolicyError
+from polaris_cli.errors import ConfigError, KinematicsError, ParameterError, PolicyError
 from polaris_cli.executor import make_executor
 from polaris_cli.qlearning import POLICY_FORMAT, load_policy
 from polaris_cli.testing import run_cli
@@ -289,3 +289,29 @@ def test_training_pushes_come_as_eval_releases_them_by_default(tmp_path: Path) -
     thesis = Trainer(replace(presets()["thesis"], strategy="rl", backend="fake"), tmp_path / "t")
     spec = thesis._item(thesis.keys[0], 0, 0, thesis.grid.nominal, thesis.grid.nominal)[0]
     assert spec.push_phase is None and spec.push_height_m == 0.0
+
+
+@pytest.mark.parametrize("exc, counted_as_fall", [
+    (KinematicsError("left leg target out of reach"), True),
+    (ConfigError("surfaces/x.toml", "friction", "is negative", "make it > 0"), False),
+    (ParameterError("--latency-ms -5 must be >= 0"), False),
+])
+def test_only_an_unreachable_step_is_a_failed_push(monkeypatch: pytest.MonkeyPatch,
+                                                   exc: Exception,
+                                                   counted_as_fall: bool) -> None:
+    """A trial that raises: KinematicsError (legs asked past their reach mid-fall) is a
+    failed push; a configuration error reaches the user instead of a 0% rate."""
+    import polaris_cli.trial
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.training import _train_trial
+
+    def broken(*_a: object, **_k: object) -> None:
+        raise exc
+
+    monkeypatch.setattr(polaris_cli.trial, "run_trial", broken)
+    item = (TrialSpec("open_loop", backend="fake"), [[0.0] * 9] * 2, "left", 1.0, 0.05)
+    if counted_as_fall:
+        assert _train_trial(item) is False
+    else:
+        with pytest.raises(type(exc)):
+            _train_trial(item)
