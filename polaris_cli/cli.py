@@ -26,6 +26,7 @@ COMMAND_MODULES = [
     "bounds",
     "robot",
     "servo",
+    "serve_sim",
     "plugins",
 ]
 

@@ -110,3 +110,27 @@ def check_out_file(path: Path | str, flag: str = "--out") -> Path:
         raise ParameterError(f"{flag} {path}: is a folder; give a file name")
     _probe_write(_nearest_existing(path.parent), flag, path)
     return path
+
+
+@dataclasses.dataclass
+class Operator:
+    """The person at a real robot: instructions on stderr (each line starts with
+    ``operator:``, so a script can follow them), answers on stdin; with ``yes`` nothing
+    is waited for and every question keeps the robot's own verdict."""
+
+    yes: bool = False
+
+    def say(self, text: str) -> None:
+        print(f"operator: {text}", file=sys.stderr, flush=True)
+
+    def wait(self, text: str) -> str:
+        """Say ``text`` and wait for Enter (not with ``yes``); what was typed."""
+        self.say(text)
+        if self.yes:
+            return ""
+        return sys.stdin.readline().strip()
+
+    def confirm(self, question: str) -> bool | None:
+        """y/n from the operator; None for no answer (and always with ``yes``)."""
+        answer = self.wait(question)
+        return {"y": True, "yes": True, "n": False, "no": False}.get(answer.lower())

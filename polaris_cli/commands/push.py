@@ -19,6 +19,34 @@ DIR_HELP = ("Side of the torso that is hit: front, back, left, right, or degrees
             "(0 = back, 90 = right, 180 = front, 270 = left).")
 
 
+SERIAL_HELP = {
+    "port": "Serial: the servo bus port or a glob (default robot.toml [serial], "
+            "$POLARIS_PORT or /dev/ttyUSB*).",
+    "baud": "Serial: bus rate, bit/s (default robot.toml [serial], else 2000000).",
+    "protocol": "Serial: servo protocol, 1 or 2 (default robot.toml [serial], else 1).",
+    "imu": "Serial: the IMU, phidget | mpu6050 | none (default robot.toml [serial]).",
+    "imu_port": "Serial: the MPU-6050 Arduino's port.",
+}
+
+
+def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:
+    """The serial flags the user gave (None for the ones not given), or None when the
+    backend is not serial; serial flags on a simulator are a user error (exit 2)."""
+    from polaris_cli.errors import ParameterError
+
+    given = {k: v for k, v in flags.items() if v is not None}
+    if backend != "serial":
+        if given:
+            names = ", ".join("--" + k.replace("_", "-") for k in given)
+            raise ParameterError(f"{names}: only with --backend serial (not '{backend}')")
+        return None
+    if flags.get("protocol") is not None:
+        from polaris_cli.commands.servo import parse_protocols
+
+        flags["protocol"] = parse_protocols(str(flags["protocol"]), False)[0]
+    return flags
+
+
 def check_gait(gait: str) -> None:
     """``--gait`` names one of the walking engine's modes (exit 2 otherwise)."""
     from polaris_cli.errors import UnknownNameError
@@ -167,10 +195,28 @@ def register(app: typer.Typer) -> None:
         gui: bool = typer.Option(False, "--gui", help="Open the pybullet window."),
         video: Path | None = typer.Option(None, "--video", help="Write a .gif of the trial."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+        port: str | None = typer.Option(None, "--port", help=SERIAL_HELP["port"]),
+        baud: int | None = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"]),
+        protocol: str | None = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"]),
+        imu: str | None = typer.Option(None, "--imu", help=SERIAL_HELP["imu"]),
+        imu_port: str | None = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"]),
+        timeout: float = typer.Option(30.0, "--timeout",
+                                      help="Serial: seconds to wait for the push."),
+        ask: bool = typer.Option(False, "--ask", help="Serial: ask the operator whether the "
+                                                      "robot fell (the answer wins over the "
+                                                      "IMU's verdict; both are recorded)."),
+        yes: bool = typer.Option(False, "--yes", help="Serial: wait for no Enter: the "
+                                                      "robot stands ready."),
     ) -> None:
-        """Walk two steps, get pushed, detect, react: the timeline and the outcome."""
+        """Walk two steps, get pushed, detect, react: the timeline and the outcome.
+
+        With ``--backend serial`` the robot walks in place on its servos and waits for a
+        person's push (a pendulum released by hand); the outcome is judged from its IMU.
+        """
         from polaris_cli.trial import run_trial
 
+        serial = serial_flags(backend, port=port, baud=baud, protocol=protocol, imu=imu,
+                              imu_port=imu_port)
         if video is not None:
             from polaris_cli.video import check_video_path
 
@@ -181,7 +227,19 @@ def register(app: typer.Typer) -> None:
         else:
             spec = _spec_from_flags(direction, dist, impulse, dv, strategy, policy, backend,
                                     surface, robot, phase, push_model, gait, seed)
-        res = run_trial(spec, gui=gui, video=video)
+        if serial is not None:
+            if gui or video is not None:
+                from polaris_cli.errors import ParameterError
+
+                raise ParameterError("--gui and --video need a simulator (not --backend "
+                                     "serial)")
+            from polaris_cli.live_trial import run_live_trial
+            from polaris_cli.output import Operator
+
+            res = run_live_trial(spec, serial, timeout_s=timeout, operator=Operator(yes),
+                                 ask=ask)
+        else:
+            res = run_trial(spec, gui=gui, video=video)
         doc = push_document(spec, res)
         if recorded is not None:
             doc["replay"] = {"record": replay, "recorded_success": recorded.success,

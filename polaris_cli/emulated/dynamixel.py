@@ -205,6 +205,9 @@ class EmulatedServo:
         self.hw_error = 0  # hardware error bits (see ERR_*)
         self.present = True  # False: the servo has vanished from the bus
         self.jammed = False  # True: answers and takes goals, but the horn does not move
+        #: True: a physics simulation sets the horn's state (:meth:`drive`), not the slew
+        self.driven = False
+        self._load = 0.0
         self.goal_range: tuple[int, int] | None = None  # robot.toml limits in ticks
         self.goals_out_of_limits = 0
         self.goal_writes = 0
@@ -249,7 +252,9 @@ class EmulatedServo:
         self._last = now
         if self.hw_error & self.get("shutdown"):
             self.set("torque_enable", 0)  # the firmware's own shutdown
-        if not self.torque_on or dt == 0.0 or self.jammed:
+        if self.driven:
+            pass  # position and speed come from the simulation (drive)
+        elif not self.torque_on or dt == 0.0 or self.jammed:
             self._speed = 0.0
         else:
             rpm = NO_LOAD_RPM.get(self.model, 60.0)
@@ -261,17 +266,32 @@ class EmulatedServo:
             self._speed = step / dt
         self.set("present_position", int(round(self.pos)) & 0xFFFF_FFFF)
         self.set("present_speed", self.table.encode_speed(self._speed * 2 * math.pi / 4096))
-        load = (
-            0.0
-            if not self.torque_on
-            else max(-1.0, min(1.0, (self.get("goal_position") - self.pos) / 400.0))
-        )
-        self.set("present_load", self.table.encode_load(0.2 * load))
+        if self.driven:
+            load = self._load
+        else:
+            load = 0.0 if not self.torque_on else 0.2 * max(
+                -1.0, min(1.0, (self.get("goal_position") - self.pos) / 400.0))
+        self.set("present_load", self.table.encode_load(load))
         self.set("present_voltage", int(round(self.voltage / self.table.voltage_unit)))
         self.set("present_temperature", int(round(self.temperature)))
         self.set("moving", int(abs(self._speed) > 1.0))
         if self.table.has("hardware_error_status"):
             self.set("hardware_error_status", self.hw_error)
+
+    def drive(self, pos: float, speed: float, load: float) -> None:
+        """The horn's state from a physics simulation: ``pos`` ticks, ``speed`` ticks/s,
+        ``load`` the signed fraction of stall torque (``polaris serve-sim``)."""
+        with self.lock:
+            self.driven = True
+            self.pos, self._speed, self._load = float(pos), float(speed), float(load)
+            self.update()
+
+    def goal(self) -> float:
+        """The goal position register, ticks (signed under protocol 2.0)."""
+        value = self.get("goal_position")
+        if self.protocol == 2.0 and value & 0x8000_0000:
+            value -= 1 << 32
+        return float(value)
 
     def error_byte(self, extra: int = 0) -> int:
         """The status packet's error field for this servo."""

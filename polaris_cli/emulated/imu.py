@@ -1,7 +1,8 @@
 """An emulated MPU-6050-on-an-Arduino on a second pty, speaking the reader's line protocol.
 
 It streams a still, level robot (az = +1 g) with seeded noise at ``rate_hz``; tests can
-make it fall silent (:meth:`EmulatedImu.silence`), corrupt lines, or tilt it.
+make it fall silent (:meth:`EmulatedImu.silence`), corrupt lines, or tilt it; a
+simulation feeds it the readings of a moving robot (:meth:`EmulatedImu.feed`).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import pty
 import threading
 import time
 import tty
+from collections import deque
 
 import numpy as np
 
@@ -35,6 +37,8 @@ class EmulatedImu:
         self.path = ""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        #: readings a simulation fed, (acc g, gyro deg/s), sent one per line in order
+        self._fed: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=256)
 
     def start(self) -> EmulatedImu:
         self._master, self._slave = pty.openpty()
@@ -65,6 +69,12 @@ class EmulatedImu:
         """Send nothing for ``seconds`` (a loose USB cable, a busy Arduino)."""
         self._silent_until = time.monotonic() + seconds
 
+    def feed(self, acc_g: np.ndarray, gyro_dps: np.ndarray) -> None:
+        """Queue readings (rows of g and deg/s) to send in order, one per line; the
+        last one stays the reading once the queue is empty."""
+        for a, w in zip(np.atleast_2d(acc_g), np.atleast_2d(gyro_dps), strict=True):
+            self._fed.append((np.array(a, dtype=float), np.array(w, dtype=float)))
+
     def corrupt(self, lines: int) -> None:
         self._corrupt += lines
 
@@ -88,6 +98,8 @@ class EmulatedImu:
                 block = self.rng.normal(0.0, 1.0, (256, 6)) * scale
                 noise = block.tolist()
             n = noise.pop()
+            if self._fed:
+                self.acc_g, self.gyro_dps = self._fed.popleft()
             ideal = (*(self.acc_g * 16384.0), *(self.gyro_dps * 131.0))
             raw = tuple(max(-32768, min(32767, int(v + e))) for v, e in zip(ideal, n, strict=True))
             line = mpu_line(int((now - t0) * 1e6) & 0xFFFF_FFFF, raw)  # type: ignore[arg-type]

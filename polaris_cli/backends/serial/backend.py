@@ -33,7 +33,7 @@ import statistics
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
@@ -156,6 +156,8 @@ class SerialBackend(Backend):
         self.reconnects = 0
         self.stale_reads = 0
         self.events: list[str] = []
+        self._burst: tuple = ()
+        self._imu_offset = math.inf  # s: IMU clock -> backend clock
 
     # ------------------------------------------------------------------ conversions
     def _to_ticks(self, j: _Joint, q: float) -> float:
@@ -271,6 +273,9 @@ class SerialBackend(Backend):
                 self.imu.close()
                 self._abort()
                 raise
+        self._imu_offset = math.inf
+        if self.imu is not None:
+            self.imu.drain()  # what came before t = 0 is not this run's
         self._cmd_q = present.copy()
         self._send_goals(present)  # hold where the robot is (clamped into the limits)
         bus.sync_write(joints[0].table.reg("torque_enable"), {j.spec.servo_id: 1 for j in joints})
@@ -406,8 +411,14 @@ class SerialBackend(Backend):
                 )
 
     def _imu_sample(self):  # noqa: ANN202 - ImuSample
+        """The newest IMU sample; every sample since the last read goes to the burst.
+
+        Sample times are the IMU's own clock (the Arduino's micros, the Phidget's
+        timestamp) moved onto this backend's clock by the smallest arrival delay seen
+        so far (a clock offset, not a latency: jitter in delivery does not move it)."""
         now = time.monotonic()
         if self.imu is None:
+            self._burst = ()
             return nan_sample(now - self._t0)
         got = self.imu.latest()
         if got is None or now - got[1] > self.safety.imu_silence_s:
@@ -416,7 +427,17 @@ class SerialBackend(Backend):
                 f"IMU {self.imu.name} silent ({age}; "
                 f"limit {self.safety.imu_silence_s * 1e3:.0f} ms)"
             )
-        return got[0]  # type: ignore[index]
+        fresh = self.imu.drain()
+        for s, arrived in fresh:
+            self._imu_offset = min(self._imu_offset, arrived - self._t0 - s.t)
+        off = self._imu_offset
+        self._burst = tuple(replace(s, t=s.t + off) for s, _ in fresh)
+        return self._burst[-1] if self._burst else replace(got[0], t=got[0].t + off)
+
+    def imu_burst(self) -> tuple:
+        """The IMU samples that arrived since the read before the last one, oldest
+        first, on the backend's clock (the detector reads every one)."""
+        return self._burst
 
     def write(self, targets: JointTargets) -> None:
         self._check_running()

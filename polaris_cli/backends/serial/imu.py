@@ -42,6 +42,7 @@ import math
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 
 import numpy as np
 
@@ -55,10 +56,14 @@ class ImuReader(ABC):
 
     name: str = "imu"
 
+    #: samples kept for :meth:`drain` between two control ticks (2 s at 1 kHz)
+    BACKLOG = 2048
+
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._latest: ImuSample | None = None
         self._arrived = 0.0
+        self._pending: deque[tuple[ImuSample, float]] = deque(maxlen=self.BACKLOG)
         self.samples = 0
         self.rejected = 0
 
@@ -72,7 +77,16 @@ class ImuReader(ABC):
         with self._lock:
             self._latest = sample
             self._arrived = time.monotonic()
+            self._pending.append((sample, self._arrived))
             self.samples += 1
+
+    def drain(self) -> list[tuple[ImuSample, float]]:
+        """Every sample since the last drain, oldest first, each with the host monotonic
+        time it arrived: detectors want all of them, not only the newest."""
+        with self._lock:
+            out = list(self._pending)
+            self._pending.clear()
+        return out
 
     def latest(self) -> tuple[ImuSample, float] | None:
         """The newest sample and the host monotonic time it arrived, or None."""
