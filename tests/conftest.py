@@ -14,11 +14,23 @@ from polaris_cli.robot import RobotSpec, load_robot
 
 ROBOTS = Path(__file__).resolve().parents[1] / "robots"
 
-# Tests never read or write the user's calibrations and policies: POLARIS_HOME points at
-# an empty folder for the whole session (subprocesses inherit it); a test that needs
-# its own home still sets one with monkeypatch or run_cli(env=...).
+# Tests never read or write the user's calibrations and policies (paths.polaris_home
+# reads POLARIS_HOME).  This session-wide empty home covers collection and session- or
+# module-scoped fixtures, which pytest sets up before the per-test one below.
 _HOME = tempfile.TemporaryDirectory(prefix="polaris-test-home-")
 os.environ["POLARIS_HOME"] = _HOME.name
+
+
+@pytest.fixture(autouse=True)
+def isolated_home(tmp_path_factory: pytest.TempPathFactory,
+                  monkeypatch: pytest.MonkeyPatch) -> Path:
+    """An empty POLARIS_HOME of its own for every test, so that no test reads the
+    user's files or what an earlier test wrote (subprocesses inherit it).  A test that
+    wants another home sets it itself (``monkeypatch.setenv``, ``run_cli(env=...)``):
+    that runs after this fixture and wins."""
+    home = tmp_path_factory.mktemp("polaris-home")
+    monkeypatch.setenv("POLARIS_HOME", str(home))
+    return home
 
 
 @pytest.fixture(scope="session")

@@ -5,6 +5,9 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
+
+import pytest
 
 
 def test_ctrl_c_exits_130_with_one_line() -> None:
@@ -29,8 +32,21 @@ def test_no_pybullet_banner_on_stderr() -> None:
     assert "pybullet build time" not in out.stderr + out.stdout
 
 
-def test_the_suite_does_not_see_the_users_home() -> None:
-    from polaris_cli.paths import robot_dir
+def test_the_suite_does_not_see_the_users_home(isolated_home: Path) -> None:
+    """Every test has its own empty POLARIS_HOME (conftest), and a subprocess inherits it."""
+    from polaris_cli.paths import polaris_home, robot_dir
 
-    home = robot_dir("polaris")
-    assert "polaris-test-home-" in str(home)
+    assert polaris_home() == isolated_home != Path.home() / ".polaris"
+    assert robot_dir("polaris") == isolated_home / "polaris"
+    assert not any(isolated_home.iterdir())
+    child = subprocess.run([sys.executable, "-c", "from polaris_cli.paths import polaris_home; "
+                            "print(polaris_home())"], capture_output=True, text=True, check=True)
+    assert child.stdout.strip() == str(isolated_home)
+
+
+def test_a_test_that_sets_its_own_home_gets_it(monkeypatch: pytest.MonkeyPatch,
+                                              tmp_path: Path) -> None:
+    from polaris_cli.paths import polaris_home
+
+    monkeypatch.setenv("POLARIS_HOME", str(tmp_path / "mine"))
+    assert polaris_home() == tmp_path / "mine"
