@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from polaris_cli.errors import ParameterError
+from polaris_cli.errors import DeviceError, ParameterError
 from polaris_cli.imu import (
     CONDITION_LABELS,
     HOLDING_POSES_DEG,
@@ -297,10 +297,12 @@ class PromptedHold:
 
     def __init__(self, read: Callable[[int], list[ImuSample]],
                  ask: Callable[[str], str] | None = None,
-                 say: Callable[[str], None] | None = None) -> None:
+                 say: Callable[[str], None] | None = None,
+                 close: Callable[[], None] | None = None) -> None:
         self.read = read
         self.ask = ask or input
         self.say = say or (lambda s: None)
+        self._close = close
 
     def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
         how = {"level": "upright and level", "forward": "lying on its front (face down)",
@@ -311,11 +313,44 @@ class PromptedHold:
         return self.read(n)
 
     def close(self) -> None:
-        pass
+        if self._close is not None:
+            self._close()
+
+
+def imu_reader_samples(reader: Any) -> Callable[[int], list[ImuSample]]:
+    """``read(n)`` for :class:`PromptedHold`: the next ``n`` samples of an IMU reader
+    (opened on first use; the reader's own clock)."""
+    opened = [False]
+
+    def read(n: int) -> list[ImuSample]:
+        if not opened[0]:
+            reader.open()
+            reader.wait_first(2.0)
+            opened[0] = True
+        reader.drain()  # what came while the robot was being moved is not still
+        out: list[ImuSample] = []
+        deadline = time.monotonic() + 5.0 + 0.01 * n
+        while len(out) < n:
+            if time.monotonic() > deadline:
+                raise DeviceError(f"{reader.name}: only {len(out)} of {n} samples in time; "
+                                  "check the IMU cable")
+            time.sleep(0.01)
+            out.extend(s for s, _ in reader.drain())
+        return out[:n]
+
+    return read
 
 
 def make_hold_source(backend_name: str, backend: Any, robot: RobotSpec, surface: Any,
-                     seed: int) -> HoldSource:
+                     seed: int, operator: Any = None) -> HoldSource:
+    if backend_name == "serial":
+        if backend.imu is None:
+            raise ParameterError("calibrate-imu on the serial backend needs the IMU: --imu "
+                                 "mpu6050 --imu-port PORT (or --imu phidget)")
+        op = operator
+        return PromptedHold(imu_reader_samples(backend.imu),
+                            ask=op.wait if op is not None else input,
+                            say=op.say if op is not None else None, close=backend.imu.close)
     if backend_name == "pybullet":
         return PybulletHold(backend, robot, surface, seed)
     if backend_name == "fake" or hasattr(backend, "noise"):
@@ -408,17 +443,26 @@ class RunRecord:
     model_label: str = ""
 
 
-def _make_backend(name: str, options: dict[str, Any]) -> Any:
+def _make_backend(name: str, options: dict[str, Any], robot: RobotSpec | None = None) -> Any:
     from polaris_cli.plugins import get_registry
 
+    if name == "serial":  # the real robot: the flags (option "serial") and robot.toml
+        from polaris_cli.backends.serial.connect import serial_backend
+        from polaris_cli.robot import load_robot
+
+        return serial_backend(robot or load_robot("polaris"), dict(options.get("serial", {})))
     cls = get_registry().get("backend", name)
     allowed = ("imu_rate", "imu_model", "physics_hz")
     return cls(**{k: v for k, v in options.items() if k in allowed and v is not None})
 
 
-def run_walk(job: RunJob) -> RunRecord:
+def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
     """Walk in place for ``job.seconds`` (pushed at ``t_push`` if the job has a push),
-    feeding every IMU sample to the detector; module-level so workers can run it."""
+    feeding every IMU sample to the detector; module-level so workers can run it.
+
+    On the serial backend ``operator`` is asked to stand the robot up first and, for
+    a pushed run, told at ``t_push`` to push; the record's ``t_push`` is then the moment
+    of that instruction (so its latency includes the person's reaction)."""
     from polaris_cli.control import ControlLoop
     from polaris_cli.gait import SingleStepEngine
     from polaris_cli.push import make_push
@@ -430,7 +474,8 @@ def run_walk(job: RunJob) -> RunRecord:
     cal = (_parse_calibration(job.calibration) if job.calibration is not None
            else ImuCalibration.identity(DetectorThresholds(onset=1e9)))
     det = make_detector("accel", cal)
-    be = _make_backend(job.backend, dict(job.options))
+    be = _make_backend(job.backend, dict(job.options), robot)
+    live = job.backend == "serial"
     events: list[tuple[float, str, float, float, float | None]] = []
     kept: list[ImuSample] = []
     peak = [0.0, 0.0]
@@ -448,12 +493,16 @@ def run_walk(job: RunJob) -> RunRecord:
                                det.last_onset_t if ev.state.kind == "push" else None))
         return None
 
+    told: list[float] = []
     try:
+        if live and operator is not None:
+            operator.wait("stand the robot up on its feet and hold it; press Enter to "
+                          "switch its servos on")
         be.reset(robot, surface, job.seed)
         # the engine trial.py walks with (sag feed-forward where the backend's servos sag)
         make = getattr(SingleStepEngine, "for_backend", None)
         gait = make(robot, be) if make is not None else SingleStepEngine(robot)
-        if job.direction is not None:
+        if job.direction is not None and not live:
             assert job.distance_m is not None and job.t_push is not None
             push = make_push(job.direction, job.distance_m + job.release_offset_m, job.t_push)
             be.apply_push(replace(push, height=job.push_height_m))
@@ -462,6 +511,12 @@ def run_walk(job: RunJob) -> RunRecord:
         last = gait.steps_taken
         for _ in range(max(1, round(job.seconds / be.dt))):
             obs = loop.tick()
+            if (live and job.direction is not None and not told and job.t_push is not None
+                    and obs.t >= job.t_push):
+                told.append(obs.t)
+                if operator is not None:
+                    operator.say(f"push the robot on its {job.direction}, released at "
+                                 f"{100 * (job.distance_m or 0.0):.0f} cm, now")
             if gait.steps_taken != last:
                 last = gait.steps_taken
                 steps.append(obs.t)
@@ -472,8 +527,8 @@ def run_walk(job: RunJob) -> RunRecord:
     if job.keep_samples:
         arr = np.array([[s.t, *s.acc, *s.gyro] for s in kept])
     # the calibration text stays behind: 1800 copies of it would only fill memory
-    return RunRecord(replace(job, calibration=None), events, peak[0], peak[1], steps, arr,
-                     label)
+    done = replace(job, calibration=None, t_push=told[0] if told else job.t_push)
+    return RunRecord(done, events, peak[0], peak[1], steps, arr, label)
 
 
 _CAL_CACHE: dict[str, ImuCalibration] = {}
@@ -614,6 +669,8 @@ class CalibrationSettings:
     keep_cuts_from: tuple[DetectorThresholds, str] | None = None
     options: tuple[tuple[str, Any], ...] = ()
     command: str = ""
+    #: the person at a real robot (output.Operator), for the serial backend's prompts
+    operator: Any = None
 
 
 @dataclass
@@ -645,9 +702,12 @@ def _progress(total: int, label: str, show: bool) -> Any:
                     transient=True)
 
 
-def _run_all(jobs: Sequence[RunJob], workers: int, label: str, show: bool) -> list[RunRecord]:
+def _run_all(jobs: Sequence[RunJob], workers: int, label: str, show: bool,
+             operator: Any = None) -> list[RunRecord]:
     from polaris_cli.executor import make_executor
 
+    if jobs and jobs[0].backend == "serial":  # one robot: one run after another, here
+        return [run_walk(job, operator) for job in jobs]
     out: list[RunRecord | None] = [None] * len(jobs)
     with _progress(len(jobs), label, show) as bar:
         task = bar.add_task(label, total=len(jobs)) if bar is not None else None
@@ -688,9 +748,9 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
     }
 
     # 1. stationary
-    be = _make_backend(cs.backend, opts)
+    be = _make_backend(cs.backend, opts, robot)
     hold_seed = trial_seed(cs.seed, surface.name, 4_000_000)
-    src = make_hold_source(cs.backend, be, robot, surface, hold_seed)
+    src = make_hold_source(cs.backend, be, robot, surface, hold_seed, cs.operator)
     try:
         st = run_stationary(src, cs.samples, device=f"{cs.backend}:{robot.imu_model}")
     finally:
@@ -715,7 +775,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         jobs = [RunJob(cs.robot, cs.backend, surface.name,
                        trial_seed(cs.seed, surface.name, 5_000_000 + i), secs, cs.options,
                        None, keep_samples=True, index=i) for i in range(cs.template_walks)]
-        recs = _run_all(jobs, cs.workers, "walk template", progress)
+        recs = _run_all(jobs, cs.workers, "walk template", progress, cs.operator)
         period = stride_period(recs[0].step_times, period_guess)
         template = build_template(recs, cal.acc_bias, period, cs.template_strides,
                                   source=f"{cs.template_walks} walks on {surface.name}, "
@@ -735,7 +795,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                        trial_seed(cs.seed, surface.name, 6_000_000 + i), cs.onset_walk_s,
                        cs.options, _cal_text(cal_probe), index=i)
                 for i in range(cs.onset_walks)]
-        recs = _run_all(jobs, cs.workers, "walking, no pushes", progress)
+        recs = _run_all(jobs, cs.workers, "walking, no pushes", progress, cs.operator)
         walk_max = max(r.max_feature for r in recs)
         onset = max(cs.onset_margin * walk_max, ONSET_FLOOR)
         th = replace(th_base, onset=round(onset, 4))
@@ -781,7 +841,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                                        tp + AFTER_PUSH, cs.options, cal_text, d, x, tp,
                                        index=idx, release_offset_m=off, push_height_m=height))
                     idx += 1
-        recs = _run_all(jobs, cs.workers, f"pushes on {surface.name}", progress)
+        recs = _run_all(jobs, cs.workers, f"pushes on {surface.name}", progress, cs.operator)
         records = [push_record(r) for r in recs]
         if cs.thresholds_from is None:
             feats = [(p.direction, p.strength, p.peak, p.angle_deg)
@@ -828,7 +888,8 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         job = RunJob(cs.robot, cs.backend, surface.name,
                      trial_seed(cs.seed, surface.name, 7_000_000), cs.fp_seconds, cs.options,
                      _cal_text(cal))
-        rec = _run_all([job], 1, f"false positives: {cs.fp_seconds:g} s walking", progress)[0]
+        rec = _run_all([job], 1, f"false positives: {cs.fp_seconds:g} s walking", progress,
+                      cs.operator)[0]
         result["false_positives"] = {
             "seconds": cs.fp_seconds, "seed": job.seed, "count": len(rec.events),
             "events": [{"t": e[0], "state": e[1], "magnitude": e[2], "angle_deg": e[3]}

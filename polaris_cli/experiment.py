@@ -249,21 +249,24 @@ def sweep_protocol(strategies: Sequence[str], surface: str, impulses: Sequence[f
 
 
 class Interrupted(Exception):
-    """Ctrl-C during :func:`run_specs`: the results that finished, by protocol index."""
+    """Ctrl-C during :func:`run_specs` (or, with ``stop_on``, a device that stopped):
+    the results that finished, by protocol index, and the cause."""
 
-    def __init__(self, done: dict[int, TrialResult]) -> None:
+    def __init__(self, done: dict[int, TrialResult], cause: BaseException | None = None) -> None:
         super().__init__(f"interrupted after {len(done)} trials")
-        self.done = done
+        self.done, self.cause = done, cause
 
 
 def run_specs(specs: Sequence[TrialSpec], fn: Callable[[TrialSpec], TrialResult],
               executor: Executor,
               on_result: Callable[[TrialResult], None] | None = None,
-              done: dict[int, TrialResult] | None = None) -> list[TrialResult]:
+              done: dict[int, TrialResult] | None = None,
+              stop_on: tuple[type[BaseException], ...] = ()) -> list[TrialResult]:
     """Run every trial; results come back in ``specs`` order whatever the executor.
 
     ``done``: results already at hand by index (``--resume``), not run again.  On
-    Ctrl-C, :class:`Interrupted` carries every finished result (``done`` included).
+    Ctrl-C, or an exception of a ``stop_on`` type (a real robot's bus or battery),
+    :class:`Interrupted` carries every finished result (``done`` included).
     """
     out: dict[int, TrialResult] = dict(done or {})
     todo = [i for i in range(len(specs)) if i not in out]
@@ -274,6 +277,8 @@ def run_specs(specs: Sequence[TrialSpec], fn: Callable[[TrialSpec], TrialResult]
                 on_result(res)
     except KeyboardInterrupt:
         raise Interrupted(out) from None
+    except stop_on as exc:
+        raise Interrupted(out, exc) from exc
     return [out[i] for i in range(len(specs))]
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import typer
 
+from polaris_cli.commands.push import SERIAL_HELP
 from polaris_cli.output import console, print_json
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
@@ -232,11 +233,19 @@ def register(app: typer.Typer) -> None:
                                        "steps (the thesis's moment)."),
         imu: str | None = typer.Option(None, "--imu",
                                        help="IMU noise model: phidget_spatial_precision | "
-                                            "mpu6050 | ideal (default: the robot's)."),
+                                            "mpu6050 | ideal (default: the robot's); with "
+                                            "--backend serial the IMU device: phidget | "
+                                            "mpu6050 | none (default robot.toml [serial])."),
         physics_hz: float | None = typer.Option(None, "--physics-hz",
                                                 help="pybullet physics rate (Hz)."),
         imu_rate: float | None = typer.Option(None, "--imu-rate", help="IMU samples/s."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+        port: str | None = typer.Option(None, "--port", help=SERIAL_HELP["port"]),
+        baud: int | None = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"]),
+        protocol: str | None = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"]),
+        imu_port: str | None = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"]),
+        yes: bool = typer.Option(False, "--yes", help="Serial: wait for no Enter between "
+                                                      "the operator's instructions."),
     ) -> None:
         """Calibrate the IMU and the push detector (thesis §3.2.1.5, §3.4.3.1).
 
@@ -245,6 +254,10 @@ def register(app: typer.Typer) -> None:
         With --pushes N: N pushes per side × 30/40/50 cm (--phase), strength cuts
         and direction sectors fitted on half, confusion and accuracy on the other half.
         Then --fp-seconds of walking in which every detection is a false positive.
+
+        With --backend serial the robot is real: you are told how to hold it for each
+        stationary pose (Enter when it is still), to stand it up before each walk, and
+        when and where to push it.
         """
         from polaris_cli.calibration import (
             CalibrationSettings,
@@ -253,15 +266,26 @@ def register(app: typer.Typer) -> None:
             resolve_calibration,
             surface_calibration_name,
         )
+        from polaris_cli.commands.push import serial_flags
         from polaris_cli.errors import ParameterError
         from polaris_cli.experiment import check_phase
         from polaris_cli.imu import ImuCalibration
-        from polaris_cli.output import check_out_dir, check_out_file, write_atomic
+        from polaris_cli.output import Operator, check_out_dir, check_out_file, write_atomic
         from polaris_cli.robot import load_robot
         from polaris_cli.surfaces import load_surface
 
+        serial = serial_flags(backend, port=port, baud=baud, protocol=protocol,
+                              imu=imu if backend == "serial" else None, imu_port=imu_port)
         if workers < 1:
             raise ParameterError(f"--workers {workers} must be >= 1")
+        if serial is not None and workers != 1:
+            raise ParameterError(f"--workers {workers}: one real robot walks one run at a "
+                                 "time; use --workers 1 with --backend serial")
+        if serial is not None:
+            if physics_hz or imu_rate:
+                raise ParameterError("--physics-hz and --imu-rate set the simulator, not "
+                                     "--backend serial")
+            imu = None  # the device, in serial
         if not (math.isfinite(fp_seconds) and fp_seconds >= 0):
             raise ParameterError(f"--fp-seconds {fp_seconds} must be >= 0")
         if not (math.isfinite(walk_seconds) and walk_seconds > 0):
@@ -284,12 +308,17 @@ def register(app: typer.Typer) -> None:
         if pushes == 0 and thresholds is None:
             cur, cur_path = resolve_calibration(spec, None, warn=False, backend=backend,
                                                 surface=surf)
+            if cur.thresholds.n_pushes == 0 and serial is not None:
+                # no calibration of the real robot yet: the cuts fitted in simulation are
+                # a start (recalibrate with pushes for the robot's own)
+                cur, cur_path = resolve_calibration(spec, None, warn=False, surface=surf)
             if cur.thresholds.n_pushes > 0:
                 keep = (cur.thresholds, str(cur_path))
         th_from = ImuCalibration.load(thresholds) if thresholds else None
         tm_from = ImuCalibration.load(template_from) if template_from else None
         options = tuple((k, v) for k, v in (("imu_model", imu), ("physics_hz", physics_hz),
-                                             ("imu_rate", imu_rate)) if v is not None)
+                                             ("imu_rate", imu_rate), ("serial", serial))
+                        if v is not None)
         command = "polaris " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
             if sys.argv and sys.argv[0].endswith("polaris") else \
             f"polaris calibrate-imu --backend {backend} --robot {robot} --surface {surface} " \
@@ -299,7 +328,8 @@ def register(app: typer.Typer) -> None:
             seed=seed, workers=workers, onset_margin=onset_margin, fp_seconds=fp_seconds,
             onset_walk_s=walk_seconds,
             phase=phase, thresholds_from=th_from, template_from=tm_from, keep_cuts_from=keep,
-            options=options, command=command)
+            options=options, command=command,
+            operator=Operator(yes) if serial is not None else None)
         rep = calibrate(cs, progress=not json_out)
         result = dict(rep.result)
         if path.exists():

@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from polaris_cli.commands.push import GAIT_HELP, check_gait
+from polaris_cli.commands.push import GAIT_HELP, SERIAL_HELP, check_gait, serial_flags
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import console, print_json
 
@@ -93,12 +93,19 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
              policies: dict[str, str] | None = None, sweep: bool = False,
              impulses: list[float] | None = None, options: dict[str, Any] | None = None,
              any_angle: bool = False, phase: str = "random", resume: bool = False,
-             quiet: bool = False) -> dict[str, Any]:
+             quiet: bool = False, serial: dict[str, Any] | None = None,
+             operator: Any = None, timeout_s: float = 30.0) -> dict[str, Any]:
     """Run the protocol, write JSON, CSV, records and figures into ``out``; the summary.
 
     ``resume``: reuse the records an interrupted run with the same arguments left in
     ``out`` and run only the rest.  Ctrl-C writes what finished (marked partial) and
     raises :class:`~polaris_cli.errors.RunInterrupted` (exit 130).
+
+    ``serial`` (the serial flags): the robot is real; a person is told which side to
+    push and from where, one push after another in an order drawn from ``seed``
+    (live_trial.run_live_trial).  A device that stops (bus, battery: a
+    :class:`~polaris_cli.errors.DeviceError` or ``SafetyStop``) saves what finished,
+    like Ctrl-C, and the same command with ``--resume`` goes on after the battery change.
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -145,7 +152,25 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     done = _resumable(out / f"{name}.jsonl", specs) if resume else {}
     run = _EvalRun(strategies, surf_names, pushes, seed, workers, backend, spec, bounds, pol,
                    opts, any_angle, phase, len(specs), len(done))
-    executor = make_executor(workers)
+    fn: Any = run_trial
+    stop_on: tuple[type[BaseException], ...] = ()
+    if serial is not None:
+        import functools
+
+        import numpy as np
+
+        from polaris_cli.errors import DeviceError, SafetyStop
+        from polaris_cli.executor import SerialExecutor
+        from polaris_cli.live_trial import run_live_trial
+
+        workers = 1
+        executor: Any = SerialExecutor(np.random.default_rng([seed, 0x0DE5]).permutation(
+            len(specs)).tolist())
+        fn = functools.partial(run_live_trial, serial=serial, timeout_s=timeout_s,
+                               operator=operator)
+        stop_on = (DeviceError, SafetyStop)
+    else:
+        executor = make_executor(workers)
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TextColumn("{task.fields[rate]}"),
@@ -161,11 +186,16 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
                                               f"{100 * tally['ok'] / tally['n']:.0f}% ok so far")
 
         try:
-            results = run_specs(specs, run_trial, executor, on_result=tick, done=done)
+            results = run_specs(specs, fn, executor, on_result=tick, done=done,
+                                stop_on=stop_on)
         except Interrupted as stop:
             idx = sorted(stop.done)
             _summarise(run, out, name, [stop.done[i] for i in idx], idx,
                        time.perf_counter() - t0, partial=True, figures=False, quiet=True)
+            if stop.cause is not None:  # the robot stopped: its error, and how to go on
+                raise type(stop.cause)(
+                    f"{stop.cause}; {len(idx)} of {len(specs)} pushes are saved in {out}: "
+                    "fix the robot, then repeat the command with --resume") from None
             raise RunInterrupted(
                 f"interrupted after {len(idx)} of {len(specs)} pushes; those are in {out} "
                 "(marked partial); repeat the command with --resume to finish") from None
@@ -353,12 +383,31 @@ def register(app: typer.Typer) -> None:
                                             "body on the rope, pybullet)"),
         gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
+        port: str | None = typer.Option(None, "--port", help=SERIAL_HELP["port"]),
+        baud: int | None = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"]),
+        protocol: str | None = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"]),
+        imu: str | None = typer.Option(None, "--imu", help=SERIAL_HELP["imu"]),
+        imu_port: str | None = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"]),
+        timeout: float = typer.Option(30.0, "--timeout",
+                                      help="Serial: seconds to wait for each push."),
+        yes: bool = typer.Option(False, "--yes", help="Serial: wait for no Enter: the "
+                                                      "robot stands ready each time."),
     ) -> None:
         """Evaluate strategies on the thesis protocol (4 directions x 3 distances x N).
 
         Tables per strategy and surface, Wilson 95% intervals, bar charts, JSON and CSV.
+        With --backend serial a person pushes the real robot: each push is announced
+        (side and release distance, in an order drawn from --seed) and judged by the
+        robot's IMU; --resume goes on after a battery change.
         """
         from polaris_cli.errors import ParameterError
+        from polaris_cli.output import Operator
+
+        serial = serial_flags(backend, port=port, baud=baud, protocol=protocol, imu=imu,
+                              imu_port=imu_port)
+        if serial is not None and (sweep or randomize_world or push_model != "force"):
+            raise ParameterError("--sweep, --randomize-world and --push-model set simulated "
+                                 "pushes; with --backend serial a person pushes")
 
         if latency_ms < 0 or not math.isfinite(latency_ms):
             raise ParameterError(f"--latency-ms {latency_ms}: must be >= 0")
@@ -384,6 +433,7 @@ def register(app: typer.Typer) -> None:
             raise ParameterError("--dvs sets sweep levels: add --sweep")
         doc = run_eval(_split(strategy), _split(surface), pushes, seed, workers, out,
                        backend, robot, parse_policies(policy), sweep, levels, options=options,
-                       any_angle=any_angle, phase=phase, resume=resume, quiet=json_out)
+                       any_angle=any_angle, phase=phase, resume=resume, quiet=json_out,
+                       serial=serial, operator=Operator(yes), timeout_s=timeout)
         if json_out:
             print_json(doc)

@@ -9,6 +9,7 @@ from typing import Any
 
 import typer
 
+from polaris_cli.commands.push import SERIAL_HELP
 from polaris_cli.output import console, print_json
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
@@ -46,11 +47,11 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
             raise ParameterError(f"--video needs the pybullet backend (not '{backend}')")
     kw: dict[str, Any] = {}
     given = {k: v for k, v in (serial or {}).items() if v is not None}
+    be = None
     if backend == "serial":
-        from polaris_cli.backends.serial.imu import make_imu
+        from polaris_cli.backends.serial.connect import serial_backend
 
-        kw.update({k: v for k, v in given.items() if k != "imu_port"})
-        kw["imu"] = make_imu(imu_model or "none", given.get("imu_port"))
+        be = serial_backend(spec, {**given, "imu": imu_model})
     elif given:
         flags = ", ".join("--" + k.replace("_", "-") for k in given)
         raise ParameterError(f"{flags}: only with --backend serial (not '{backend}')")
@@ -63,7 +64,7 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
     elif gui or physics_hz is not None:
         raise ParameterError(f"--gui and --physics-hz need the pybullet backend "
                              f"(not '{backend}')")
-    be = cls(**kw)
+    be = be if be is not None else cls(**kw)
     rec = VideoRecorder(video) if video is not None else None
     judge = WalkJudge(spec.fall_tilt)
     try:
@@ -134,17 +135,11 @@ def register(app: typer.Typer) -> None:
                                             "phidget_spatial_precision | mpu6050 | ideal "
                                             "(default: the robot's); with --backend serial "
                                             "the IMU device: phidget | mpu6050 | none "
-                                            "(default none)."),
-        port: str | None = typer.Option(None, "--port",
-                                        help="Serial: the servo bus port or a glob "
-                                             "(default $POLARIS_PORT or /dev/ttyUSB*)."),
-        baud: int | None = typer.Option(None, "--baud", min=1,
-                                        help="Serial: bus rate, bit/s (default 2000000)."),
-        protocol: str | None = typer.Option(None, "--protocol",
-                                            help="Serial: servo protocol, 1 or 2 "
-                                                 "(default 1)."),
-        imu_port: str | None = typer.Option(None, "--imu-port",
-                                            help="Serial: the MPU-6050 Arduino's port."),
+                                            "(default robot.toml [serial])."),
+        port: str | None = typer.Option(None, "--port", help=SERIAL_HELP["port"]),
+        baud: int | None = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"]),
+        protocol: str | None = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"]),
+        imu_port: str | None = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"]),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Walk open loop (thesis §3.4.1) and report distance, fall, torso tilt and slip.

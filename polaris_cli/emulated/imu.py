@@ -13,7 +13,6 @@ import pty
 import threading
 import time
 import tty
-from collections import deque
 
 import numpy as np
 
@@ -37,8 +36,9 @@ class EmulatedImu:
         self.path = ""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        #: readings a simulation fed, (acc g, gyro deg/s), sent one per line in order
-        self._fed: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=256)
+        self._noise: list[list[float]] = []
+        self._t0: float | None = None  # monotonic time of micros() = 0
+        self._fed_mode = False  # a simulation feeds the readings (feed)
 
     def start(self) -> EmulatedImu:
         self._master, self._slave = pty.openpty()
@@ -70,42 +70,55 @@ class EmulatedImu:
         self._silent_until = time.monotonic() + seconds
 
     def feed(self, acc_g: np.ndarray, gyro_dps: np.ndarray) -> None:
-        """Queue readings (rows of g and deg/s) to send in order, one per line; the
-        last one stays the reading once the queue is empty."""
-        for a, w in zip(np.atleast_2d(acc_g), np.atleast_2d(gyro_dps), strict=True):
-            self._fed.append((np.array(a, dtype=float), np.array(w, dtype=float)))
+        """Send readings (rows of g and deg/s) now, one line each, time-stamped one
+        period apart and ending now: a simulation's samples of one tick.  From the first
+        feed on, the free-running stream stops (the simulation is the clock)."""
+        acc, gyro = np.atleast_2d(acc_g), np.atleast_2d(gyro_dps)
+        n = len(acc)
+        now = time.monotonic()
+        if self._t0 is None:
+            self._t0 = now - 1.0  # stamps stay positive for the batch's earlier samples
+        self._fed_mode = True
+        period = 1.0 / self.rate_hz
+        for k, (a, w) in enumerate(zip(acc, gyro, strict=True)):
+            self.acc_g, self.gyro_dps = np.array(a, dtype=float), np.array(w, dtype=float)
+            self._emit(now - (n - 1 - k) * period)
+
+    def _emit(self, now: float) -> None:
+        """One line of the current reading (plus noise) stamped ``now``."""
+        if now < self._silent_until:
+            return
+        if not self._noise:  # noise in blocks: one numpy call per 256 lines, not per line
+            scale = np.array([1.0, 1.0, 1.0, 0.25, 0.25, 0.25]) * self.noise
+            self._noise = (self.rng.normal(0.0, 1.0, (256, 6)) * scale).tolist()
+        n = self._noise.pop()
+        ideal = (*(self.acc_g * 16384.0), *(self.gyro_dps * 131.0))
+        raw = tuple(max(-32768, min(32767, int(v + e))) for v, e in zip(ideal, n, strict=True))
+        t_us = int((now - (self._t0 or now)) * 1e6) & 0xFFFF_FFFF
+        line = mpu_line(t_us, raw)  # type: ignore[arg-type]
+        if self._corrupt > 0:
+            self._corrupt -= 1
+            line = line[:5] + b"9" + line[6:]
+        with contextlib.suppress(OSError, TypeError):
+            os.write(self._master, line)  # type: ignore[arg-type]
+        self.lines += 1
 
     def corrupt(self, lines: int) -> None:
         self._corrupt += lines
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz
-        noise: list[list[float]] = []
-        t0 = time.monotonic()
-        nxt = t0
+        self._t0 = self._t0 or time.monotonic()
+        nxt = self._t0
         while not self._stop.is_set():
             now = time.monotonic()
+            if self._fed_mode:
+                time.sleep(0.01)
+                continue
             if now < nxt:
                 time.sleep(min(nxt - now, 0.002))
                 continue
             nxt += period
             if nxt < now - 0.05:
                 nxt = now  # do not burst after a stall
-            if now < self._silent_until:
-                continue
-            if not noise:  # noise in blocks: one numpy call per 256 lines, not per line
-                scale = np.array([1.0, 1.0, 1.0, 0.25, 0.25, 0.25]) * self.noise
-                block = self.rng.normal(0.0, 1.0, (256, 6)) * scale
-                noise = block.tolist()
-            n = noise.pop()
-            if self._fed:
-                self.acc_g, self.gyro_dps = self._fed.popleft()
-            ideal = (*(self.acc_g * 16384.0), *(self.gyro_dps * 131.0))
-            raw = tuple(max(-32768, min(32767, int(v + e))) for v, e in zip(ideal, n, strict=True))
-            line = mpu_line(int((now - t0) * 1e6) & 0xFFFF_FFFF, raw)  # type: ignore[arg-type]
-            if self._corrupt > 0:
-                self._corrupt -= 1
-                line = line[:5] + b"9" + line[6:]
-            with contextlib.suppress(OSError, TypeError):
-                os.write(self._master, line)  # type: ignore[arg-type]
-            self.lines += 1
+            self._emit(now)
