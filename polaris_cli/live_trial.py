@@ -108,6 +108,7 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
         raise ParameterError(f"--timeout {timeout_s}: must be > 0 s")
     operator = operator or Operator(yes=True)
     robot = load_robot(spec.robot)
+    be = serial_backend(robot, serial, need_imu=True)  # nothing opens until reset
     options = dict(spec.options)
     surface = load_surface(spec.surface).name
     strategy = make_strategy(spec.strategy, spec.policy)
@@ -119,7 +120,6 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
     reactor = _Reactor(detector, strategy, math.nan)
     armed = _Armed(reactor, make_detector(options.get("detector", "accel"), cal))
     watch = _TiltWatch(robot.fall_tilt)
-    be = serial_backend(robot, serial, need_imu=True)
     timeline: list[tuple[float, str]] = []
     stopped: str | None = None
     t_detect: float | None = None
