@@ -67,7 +67,7 @@ from polaris_cli.imu import (
     make_detector,
 )
 from polaris_cli.paths import robot_dir
-from polaris_cli.types import ImuSample, State
+from polaris_cli.types import G, ImuSample, State
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -260,7 +260,7 @@ class FakeHold:
     """
 
     def __init__(self, backend: Any, robot: RobotSpec, surface: Any, seed: int,
-                 gravity: float = 9.81) -> None:
+                 gravity: float = G) -> None:
         self.be = backend
         self.be.reset(robot, surface, seed)
         self.noise = backend.noise  # None = ideal

@@ -109,9 +109,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from polaris_cli.errors import KinematicsError, ParameterError, UnknownNameError
-from polaris_cli.lipm import G, lipm_coefficients, omega
+from polaris_cli.lipm import lipm_coefficients, omega
 from polaris_cli.robot import RobotSpec
-from polaris_cli.types import StepPlan, WalkParams
+from polaris_cli.types import G, StepPlan, WalkParams
 
 SIDES = ("left", "right")
 _SIGN = {"left": 1.0, "right": -1.0}

@@ -126,6 +126,8 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
     end = 0.0
     steps_at_plan: int | None = None
     gait = None
+    loop: ControlLoop | None = None
+    stopped_at = 0.0
     try:
         operator.wait("stand the robot up on its feet and hold it; press Enter to switch "
                       "its servos on")
@@ -163,6 +165,7 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
             be.torque_off()  # before the robot lands on its servos
     except SafetyStop as exc:
         stopped = str(exc)
+        stopped_at = loop.obs.t if loop is not None and loop.obs is not None else 0.0
     finally:
         be.close()
     imu_fell = watch.fell_at is not None or stopped is not None
@@ -179,7 +182,7 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
     success = judge_success(not fell, acted, reacts=strategy.uses_imu)
     timeline += reactor.timeline
     if stopped is not None:
-        timeline.append((watch.fell_at or t_detect or 0.0, f"safety stop: {stopped}"))
+        timeline.append((stopped_at, f"safety stop: {stopped}"))
     if watch.fell_at is not None:
         timeline.append((watch.fell_at, f"fell (IMU tilt past {math.degrees(robot.fall_tilt):.0f}°)"
                                         "; torque off"))

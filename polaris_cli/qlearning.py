@@ -518,10 +518,3 @@ def config_dict(cfg: QConfig) -> dict[str, Any]:
 def config_from(d: dict[str, Any]) -> QConfig:
     names = {f.name for f in fields(QConfig)}
     return QConfig(**{k: v for k, v in d.items() if k in names})
-
-
-def wilson_low(k: int, n: int) -> float:
-    """Lower end of the Wilson 95% interval (0 for n = 0): :func:`stats.wilson`'s."""
-    from polaris_cli.stats import wilson
-
-    return wilson(k, n)[0]

@@ -48,9 +48,7 @@ class CapturePoint(Strategy):
 
         self.robot = robot
         self.kin = Kinematics(robot)
-        com = self.kin.com(robot.home_q)
-        sole_z = min(p.translation[2] for p in self.kin.sole_poses(robot.home_q).values())
-        self.omega = math.sqrt(G / float(com[2] - sole_z))
+        self.omega = math.sqrt(G / self.kin.home_com_height())
         self.slow = np.zeros(2)
         self.vel = np.zeros(2)
         self.t_last: float | None = None

@@ -230,10 +230,7 @@ class _RobotModel:
         c = kin.fk_com_fast(home)
         left, right = kin.sole_positions_fast()
         self.com_home_t = (float(c[0]), float(c[1]), float(c[2]))
-        self.z0 = float(c[2]) - min(float(left[2]), float(right[2]))
-        if not self.z0 > 0.0:
-            raise ParameterError(f"robot '{robot.name}': the home-pose CoM is not above the "
-                                 f"soles (height {self.z0:.4f} m); check [home_deg]")
+        self.z0 = kin.home_com_height()
         torso = kin.frame_pose(home, robot.frames["torso"])
         imu = kin.frame_pose(home, robot.frames["imu"])
         r_ti = torso.rotation.T @ imu.rotation  # IMU axes in the torso frame

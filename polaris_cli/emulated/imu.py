@@ -39,6 +39,10 @@ class EmulatedImu:
         self._noise: list[list[float]] = []
         self._t0: float | None = None  # monotonic time of micros() = 0
         self._fed_mode = False  # a simulation feeds the readings (feed)
+        self._last_emit = 0.0
+        #: s: fed, and nothing came for this long (a late simulation tick, 10 ms apart when
+        #: on time): repeat the last reading, under the host's 20 ms silence watchdog
+        self.keepalive_s = 0.015
 
     def start(self) -> EmulatedImu:
         self._master, self._slave = pty.openpty()
@@ -82,7 +86,7 @@ class EmulatedImu:
         period = 1.0 / self.rate_hz
         for k, (a, w) in enumerate(zip(acc, gyro, strict=True)):
             self.acc_g, self.gyro_dps = np.array(a, dtype=float), np.array(w, dtype=float)
-            self._emit(now - (n - 1 - k) * period)
+            self._emit(max(now - (n - 1 - k) * period, self._last_emit + 1e-6))
 
     def _emit(self, now: float) -> None:
         """One line of the current reading (plus noise) stamped ``now``."""
@@ -102,6 +106,7 @@ class EmulatedImu:
         with contextlib.suppress(OSError, TypeError):
             os.write(self._master, line)  # type: ignore[arg-type]
         self.lines += 1
+        self._last_emit = now
 
     def corrupt(self, lines: int) -> None:
         self._corrupt += lines
@@ -113,7 +118,11 @@ class EmulatedImu:
         while not self._stop.is_set():
             now = time.monotonic()
             if self._fed_mode:
-                time.sleep(0.01)
+                # the simulation is late (a loaded machine): the Arduino would keep
+                # streaming, so repeat the last reading rather than fall silent
+                if now - self._last_emit > self.keepalive_s:
+                    self._emit(now)
+                time.sleep(0.002)
                 continue
             if now < nxt:
                 time.sleep(min(nxt - now, 0.002))
