@@ -32,19 +32,13 @@ class Executor(Protocol):
 
 
 class SerialExecutor:
-    """In-process, one at a time: the reference every other executor must match.
-
-    ``order``: the indices in the order to run them (default: as given); a real robot's
-    eval runs its pushes in an order drawn from the seed."""
+    """In-process, one at a time: the reference every other executor must match."""
 
     workers = 1
 
-    def __init__(self, order: Sequence[int] | None = None) -> None:
-        self.order = None if order is None else list(order)
-
     def imap(self, fn: Callable[[T], R], items: Sequence[T]) -> Iterator[tuple[int, R]]:
-        for i in (range(len(items)) if self.order is None else self.order):
-            yield i, fn(items[i])
+        for i, item in enumerate(items):
+            yield i, fn(item)
 
 
 def _die_with_parent() -> None:

@@ -154,3 +154,25 @@ def test_paired_comparison_counts_discordant_pushes() -> None:
     bc = pairs[("b", "c")]
     assert (bc.a_only, bc.b_only) == (5, 15)
     assert mixed_cells(results) == 0  # every cell all-or-nothing here
+
+
+def test_a_device_that_stops_keeps_what_finished() -> None:
+    """A real robot's eval: a dead battery mid-run (a DeviceError) hands back every
+    finished push and the cause, so the command can save them for --resume."""
+    from polaris_cli.errors import DeviceError
+    from polaris_cli.executor import SerialExecutor
+    from polaris_cli.experiment import Interrupted
+
+    specs = thesis_protocol(["a"], ["concrete"], n=1, seed=3)
+
+    def trial(s: TrialSpec) -> TrialResult:
+        if s is specs[5]:
+            raise DeviceError("servo 3 supply 9.8 V, outside 10.5-16.8 V")
+        return _fake_result(s, True)
+
+    with pytest.raises(Interrupted) as stop:
+        run_specs(specs, trial, SerialExecutor(), stop_on=(DeviceError,))
+    assert sorted(stop.value.done) == [0, 1, 2, 3, 4]
+    assert isinstance(stop.value.cause, DeviceError)
+    with pytest.raises(DeviceError):  # not asked to stop on it: an error as before
+        run_specs(specs, trial, SerialExecutor())

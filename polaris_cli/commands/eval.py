@@ -102,8 +102,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     raises :class:`~polaris_cli.errors.RunInterrupted` (exit 130).
 
     ``serial`` (the serial flags): the robot is real; a person is told which side to
-    push and from where, one push after another in an order drawn from ``seed``
-    (live_trial.run_live_trial).  A device that stops (bus, battery: a
+    push and from where, one push after another in the protocol's order (shuffled
+    from ``seed``; live_trial.run_live_trial).  A device that stops (bus, battery: a
     :class:`~polaris_cli.errors.DeviceError` or ``SafetyStop``) saves what finished,
     like Ctrl-C, and the same command with ``--resume`` goes on after the battery change.
     """
@@ -157,15 +157,12 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     if serial is not None:
         import functools
 
-        import numpy as np
-
         from polaris_cli.errors import DeviceError, SafetyStop
         from polaris_cli.executor import SerialExecutor
         from polaris_cli.live_trial import run_live_trial
 
         workers = 1
-        executor: Any = SerialExecutor(np.random.default_rng([seed, 0x0DE5]).permutation(
-            len(specs)).tolist())
+        executor: Any = SerialExecutor()  # one robot; the protocol's order is shuffled
         fn = functools.partial(run_live_trial, serial=serial, timeout_s=timeout_s,
                                operator=operator)
         stop_on = (DeviceError, SafetyStop)
