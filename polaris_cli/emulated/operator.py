@@ -119,9 +119,13 @@ def follow(command: Sequence[str], sim: SimSession, timeout_s: float = 300.0,
            settle_s: float = 0.3) -> Followed:
     """Run ``command`` (a polaris command line, without "polaris") and act on its
     operator lines; ``settle_s``: how long a hold or a stand-up takes the "person"."""
+    # a virtual machine pauses whole processes for 30-70 ms now and then (measured:
+    # serve-sim's IMU stamps gap 34 ms, the host's tick 67 ms late, both at once); the
+    # real robot's 20 ms IMU watchdog would stop the emulated one for it
+    env = {"POLARIS_IMU_SILENCE_MS": "100", **os.environ, "COLUMNS": "200"}
     proc = subprocess.Popen([*_polaris(), *command], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            bufsize=1, env={**os.environ, "COLUMNS": "200"})
+                            bufsize=1, env=env)
     assert proc.stdin is not None and proc.stderr is not None and proc.stdout is not None
     out: list[str] = []
     threading.Thread(target=lambda: out.append(proc.stdout.read()),  # type: ignore[union-attr]

@@ -421,7 +421,18 @@ class SerialBackend(Backend):
             self._burst = ()
             return nan_sample(now - self._t0)
         got = self.imu.latest()
-        if got is None or now - got[1] > self.safety.imu_silence_s:
+        limit = self.safety.imu_silence_s
+        if got is None or now - got[1] > limit:
+            # after this process was not scheduled for a while the reader thread may not
+            # have read what waits in the port yet: silent means nothing came, so let it
+            grace = time.monotonic() + 0.005
+            while time.monotonic() < grace:
+                time.sleep(0.0005)
+                got = self.imu.latest()
+                if got is not None and time.monotonic() - got[1] <= limit:
+                    break
+            now = time.monotonic()
+        if got is None or now - got[1] > limit:
             age = "never" if got is None else f"{(now - got[1]) * 1e3:.0f} ms"
             self._trip(
                 f"IMU {self.imu.name} silent ({age}; "

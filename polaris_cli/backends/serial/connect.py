@@ -7,6 +7,8 @@ baud, IMU) and the flags only say what differs.
 
 from __future__ import annotations
 
+import os
+from dataclasses import replace
 from typing import Any
 
 from polaris_cli.errors import ConfigError, ParameterError
@@ -48,7 +50,7 @@ def serial_defaults(robot: RobotSpec) -> dict[str, Any]:
 def serial_backend(robot: RobotSpec, serial: dict[str, Any], need_imu: bool = False) -> Any:
     """A SerialBackend from the user's flags (``port``, ``baud``, ``protocol``, ``imu``,
     ``imu_port``; None: not given); robot.toml's ``[serial]`` gives the defaults."""
-    from polaris_cli.backends.serial.backend import SerialBackend
+    from polaris_cli.backends.serial.backend import SafetyConfig, SerialBackend
     from polaris_cli.backends.serial.imu import make_imu
 
     given = {**SERIAL_DEFAULTS, **serial_defaults(robot),
@@ -57,5 +59,9 @@ def serial_backend(robot: RobotSpec, serial: dict[str, Any], need_imu: bool = Fa
     if need_imu and imu is None:
         raise ParameterError("push trials on the serial backend need the IMU: add --imu "
                              "mpu6050 --imu-port PORT (or --imu phidget)")
+    safety = SafetyConfig()
+    silence = os.environ.get("POLARIS_IMU_SILENCE_MS")
+    if silence:  # emulation on a shared or virtual machine (see emulated/operator.py)
+        safety = replace(safety, imu_silence_s=float(silence) / 1000.0)
     return SerialBackend(port=given["port"], baud=int(given["baud"]),
-                         protocol=float(given["protocol"]), imu=imu)
+                         protocol=float(given["protocol"]), imu=imu, safety=safety)
