@@ -26,8 +26,8 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 def main() -> None:
     from polaris_cli.output import write_atomic
     from polaris_cli.paths import policy_path
+    from polaris_cli.reward_net import DEFAULT_NET, THESIS_NET
     from polaris_cli.training import TrainConfig, Trainer
-    from polaris_plugins.stepout_drl.net import DEFAULT_NET, THESIS_NET
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", type=Path,

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from polaris_cli import reward_net as netmod
 from polaris_cli.errors import ParameterError, PolicyError, RunInterrupted
 from polaris_cli.qlearning import (
     Grid,
@@ -108,8 +109,6 @@ class TrainConfig:
 
 def presets() -> dict[str, TrainConfig]:
     """``thesis``: §3.4.5 as written.  ``fast``: our default (see the README)."""
-    from polaris_plugins.stepout_drl.net import DEFAULT_NET, THESIS_NET
-
     thesis_q = QConfig(levels=11, n_explore=500, alpha=0.05, gamma=0.9, epsilon=0.05,
                        replay=0.25, start_box=1.0, include_nominal=False, early_stop=0)
     fast_q = QConfig(levels=11, n_explore=16, alpha=0.05, gamma=0.9, epsilon=0.05,
@@ -117,11 +116,11 @@ def presets() -> dict[str, TrainConfig]:
                      early_stop=12, widen=True)
     return {
         "thesis": TrainConfig(q=thesis_q, drl_q=thesis_q, iterations=10_000, batch=1,
-                              mirror=False, net=asdict(THESIS_NET), verify_share=0.0,
+                              mirror=False, net=asdict(netmod.THESIS_NET), verify_share=0.0,
                               drl_iterations=10_500),
         "fast": TrainConfig(q=fast_q, drl_q=replace(fast_q, n_explore=500, start_box=0.6),
                             iterations=None, batch=4, mirror=False, per_surface=True,
-                            budget=3600, net=asdict(DEFAULT_NET),
+                            budget=3600, net=asdict(netmod.DEFAULT_NET),
                             verify_share=0.2, drl_iterations=3000, step1_share=0.7,
                             phase="random"),
     }
@@ -467,8 +466,6 @@ class Trainer:
         return x.reshape(-1, 9), y
 
     def _train_nets(self) -> None:
-        from polaris_plugins.stepout_drl import net as netmod
-
         cfg = netmod.NetConfig(**self.cfg.net)
         nets: dict[str, Any] = {}
         timing: dict[str, float] = {}  # not in the policy: wall time differs run to run
@@ -518,15 +515,13 @@ class Trainer:
                               for k, e in nets.items()}}
 
     def _p(self, key: str, row: int) -> Callable[[tuple[int, ...]], float]:
-        from polaris_plugins.stepout_drl.net import forward_np
-
         e = self.state["net"][f"{key}/{row}"]
         cache: dict[tuple[int, ...], float] = {}
 
         def p(a: tuple[int, ...]) -> float:
             if a not in cache:
-                cache[a] = (e["constant"] if "constant" in e else
-                            float(forward_np(e["weights"], self.grid.normalised(a)[None])[0]))
+                cache[a] = (e["constant"] if "constant" in e else float(
+                    netmod.forward_np(e["weights"], self.grid.normalised(a)[None])[0]))
             return cache[a]
 
         return p

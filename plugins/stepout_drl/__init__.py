@@ -2,8 +2,9 @@
 
 The ``drl`` strategy plays its policy file exactly as ``rl`` does (a table of two-step
 plans per push state); what differs is how ``polaris train --strategy drl`` fills it:
-a reward network (net.py) trained on the RL stage's labelled pushes, then Q-learning
-reset and retrained against that network (see polaris_cli/training.py).
+a reward network (polaris_cli/reward_net.py) trained on the RL stage's labelled
+pushes, then Q-learning reset and retrained against that network (see
+polaris_cli/training.py).
 """
 
 from __future__ import annotations

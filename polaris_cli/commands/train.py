@@ -46,7 +46,7 @@ def build_config(strategy: str, preset: str, overrides: dict[str, Any]) -> Any:
 
 
 def _net_cfg(d: dict[str, Any]) -> Any:
-    from polaris_plugins.stepout_drl.net import NetConfig
+    from polaris_cli.reward_net import NetConfig
 
     return NetConfig(**d)
 

@@ -1,4 +1,4 @@
-"""The reward network (plugins/stepout_drl/net.py) and the ``drl`` strategy plugin."""
+"""The reward network (polaris_cli/reward_net.py) and the ``drl`` strategy plugin."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from polaris_cli import reward_net as net
 from polaris_cli.plugins import get_registry
 from polaris_cli.qlearning import PUSH_STATES, plan_entry, write_policy
 from polaris_cli.types import WalkParams
-from polaris_plugins.stepout_drl import net
 
 
 def test_thesis_architecture() -> None:
