@@ -15,6 +15,7 @@ from polaris_cli.robot import RobotSpec, load_robot
 def pytest_configure(config: pytest.Config) -> None:
     # also declared in pyproject; repeated so this folder runs on its own
     config.addinivalue_line("markers", "slow: long runs (soak tests, acceptance figures)")
+    config.addinivalue_line("markers", "e2e: end to end against serve-sim, in real time")
 
 
 @pytest.fixture(autouse=True)

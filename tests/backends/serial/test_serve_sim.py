@@ -69,6 +69,7 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     yield home
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("protocol", ["1", "2"])
 def test_push_on_the_serial_backend_reacts_and_is_judged_as_the_truth(
         calibrated: Path, protocol: str, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -90,6 +91,7 @@ def test_push_on_the_serial_backend_reacts_and_is_judged_as_the_truth(
     assert any("waiting for a push" in e["event"] for e in doc["timeline"])
 
 
+@pytest.mark.e2e
 def test_eval_on_the_serial_backend_runs_the_protocol_with_a_person(
         calibrated: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("POLARIS_HOME", str(calibrated))
