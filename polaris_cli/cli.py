@@ -1,8 +1,9 @@
 """The ``polaris`` command: thin typer commands that parse, call the library, render.
 
 Each command lives in ``polaris_cli/commands/<name>.py`` and exposes
-``register(app)``; this module only wires them and turns user errors into one line on
-stderr and exit status 2.
+``register(app)``; plugins then add theirs through the ``polaris_register_commands``
+hook (``polaris tune-cmp`` is the cmp plugin's).  This module only wires them and turns
+user errors into one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -14,15 +15,16 @@ import typer
 
 from polaris_cli import __version__
 from polaris_cli.errors import PolarisError, RunInterrupted
+from polaris_cli.plugins import register_commands
 
-#: command modules, in the order ``polaris --help`` lists them
+#: the core's command modules, in the order ``polaris --help`` lists them (plugins'
+#: commands follow)
 COMMAND_MODULES = [
     "push",
     "eval",
     "walk",
     "calibrate_imu",
     "train",
-    "tune_cmp",
     "bounds",
     "robot",
     "servo",
@@ -56,6 +58,7 @@ def _main(
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"polaris_cli.commands.{_name}").register(app)
+register_commands(app)
 
 
 def main() -> None:

@@ -13,7 +13,15 @@ one we test every day.  A plugin module provides::
         registry.add_backend("mysim", "my_pkg.sim:MySimBackend")  # lazy "module:attr"
         registry.add_robot("myrobot", Path(__file__).parent / "myrobot")
 
-A plugin that fails to import or to register is named in a warning; the rest still work.
+    @hookimpl
+    def polaris_register_commands(app):              # optional: commands of its own
+        @app.command("my-command")
+        def my_command(...): ...
+
+Commands come through a hook of their own (as ``llm``'s ``register_commands(cli)``), so
+the core never imports a plugin to offer its command: ``polaris tune-cmp`` is the cmp
+plugin's.  A plugin that fails to import or to register is named in a warning; the rest
+still work.
 """
 
 from __future__ import annotations
@@ -24,11 +32,14 @@ import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pluggy
 
 from polaris_cli.errors import PluginError, PolarisError, UnknownNameError
+
+if TYPE_CHECKING:
+    import typer
 
 PROJECT = "polaris"
 ENTRY_POINT_GROUP = "polaris"
@@ -42,6 +53,13 @@ class PolarisHookSpec:
     @hookspec
     def polaris_register(self, registry: Registry) -> None:
         """Add strategies, backends, robots and surfaces to ``registry``."""
+
+    @hookspec
+    def polaris_register_commands(self, app: typer.Typer) -> None:
+        """Add commands to the ``polaris`` typer ``app`` (``@app.command("name")``).
+
+        Called once, after the core's own commands are registered; a name the core or
+        an earlier plugin already has is refused with a warning (never replaced)."""
 
 
 @dataclass
@@ -171,23 +189,38 @@ def _warn(msg: str) -> None:
     print(f"polaris: warning: {msg}", file=sys.stderr)
 
 
-def build_registry() -> Registry:
-    """Load every entry-point plugin (and hand-registered ones) into a new registry."""
+#: entry-point plugins once loaded: (name, module or None, source, value, error)
+_loaded: list[tuple[str, Any, str, str, str | None]] | None = None
+
+
+def _load_entry_points() -> list[tuple[str, Any, str, str, str | None]]:
+    """Import every entry-point plugin once per process, naming each failure once (the
+    command line loads them for their commands, then again for the registry)."""
+    global _loaded
+    if _loaded is None:
+        _loaded = []
+        for ep in sorted(_entry_points(), key=lambda e: e.name):
+            dist = ep.dist
+            source = f"entry point of {dist.name} {dist.version}" if dist else "entry point"
+            try:
+                _loaded.append((ep.name, ep.load(), source, ep.value, None))
+            except Exception as exc:  # any import failure: name the plugin, keep going
+                _loaded.append((ep.name, None, source, ep.value, repr(exc)))
+                _warn(f"plugin '{ep.name}' ({ep.value}) failed to load: {exc!r}; "
+                      "other commands still work")
+    return _loaded
+
+
+def _plugin_manager(reg: Registry) -> pluggy.PluginManager:
+    """A plugin manager holding every plugin that loaded; each is listed in ``reg``."""
     pm = pluggy.PluginManager(PROJECT)
     pm.add_hookspecs(PolarisHookSpec)
-    reg = Registry()
     found: list[tuple[str, Any, str]] = []
-    for ep in sorted(_entry_points(), key=lambda e: e.name):
-        dist = ep.dist
-        source = f"entry point of {dist.name} {dist.version}" if dist else "entry point"
-        try:
-            module = ep.load()
-        except Exception as exc:  # any import failure: name the plugin, keep going
-            reg.plugins[ep.name] = PluginInfo(ep.name, source, ep.value, error=repr(exc))
-            _warn(f"plugin '{ep.name}' ({ep.value}) failed to load: {exc!r}; "
-                  "other commands still work")
-            continue
-        found.append((ep.name, module, source))
+    for name, module, source, value, error in _load_entry_points():
+        if error is not None:
+            reg.plugins[name] = PluginInfo(name, source, value, error=error)
+        else:
+            found.append((name, module, source))
     found += [(n, p, "registered in code") for n, p in _manual.items()]
     for name, module, source in found:
         if pm.has_plugin(name):
@@ -196,6 +229,13 @@ def build_registry() -> Registry:
         pm.register(module, name=name)
         mod_name = getattr(module, "__name__", type(module).__name__)
         reg.plugins[name] = PluginInfo(name, source, mod_name)
+    return pm
+
+
+def build_registry() -> Registry:
+    """Load every entry-point plugin (and hand-registered ones) into a new registry."""
+    reg = Registry()
+    pm = _plugin_manager(reg)
     for impl in reversed(pm.hook.polaris_register.get_hookimpls()):
         reg._current = impl.plugin_name
         try:
@@ -207,6 +247,43 @@ def build_registry() -> Registry:
             _warn(f"plugin '{impl.plugin_name}' failed to register: {exc!r}")
     reg._current = "<code>"
     return reg
+
+
+def _name_of(item: Any) -> str:
+    """The name typer gives a registered command or group: its own, else the function's
+    with ``_`` as ``-`` (typer's rule)."""
+    if getattr(item, "typer_instance", None) is not None:  # a group (app.add_typer)
+        return item.name or item.typer_instance.info.name or ""
+    return item.name or item.callback.__name__.lower().replace("_", "-")
+
+
+def register_commands(app: typer.Typer) -> None:
+    """Let every plugin add its commands to ``app`` (``polaris_register_commands``), in
+    plugin-name order, after the core's.  A plugin that fails is named in a warning and
+    the other commands still work; a command whose name is taken is dropped, so no
+    plugin can replace a core command."""
+    pm = _plugin_manager(Registry())
+    for impl in reversed(pm.hook.polaris_register_commands.get_hookimpls()):
+        lists = (app.registered_commands, app.registered_groups)
+        sizes = [len(items) for items in lists]
+        taken = {_name_of(item) for items in lists for item in items}
+        try:
+            impl.function(app=app)
+        except Exception as exc:  # one plugin must not take the command line down
+            for items, n in zip(lists, sizes, strict=True):
+                del items[n:]
+            _warn(f"plugin '{impl.plugin_name}' failed to add its commands: {exc!r}")
+            continue
+        for items, n in zip(lists, sizes, strict=True):
+            added, items[n:] = items[n:], []
+            for item in added:
+                name = _name_of(item)
+                if name in taken:
+                    _warn(f"plugin '{impl.plugin_name}' adds command '{name}', which "
+                          "polaris already has; the plugin's is ignored")
+                    continue
+                taken.add(name)
+                items.append(item)
 
 
 def get_registry() -> Registry:

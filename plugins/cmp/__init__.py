@@ -9,79 +9,30 @@ holds the command), and a team can ship its own (``--policy FILE``, or the table
 
 from __future__ import annotations
 
-import math
-import tomllib
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-from polaris_cli.errors import ConfigError
+from polaris_cli import cmp_table
+from polaris_cli.cmp_table import PUSH_STATES, apply_deltas, cmp_plan
 from polaris_cli.plugins import Registry, hookimpl
-from polaris_cli.robot import PARAM_UNITS, RobotSpec
-from polaris_cli.stepout import first_foot
+from polaris_cli.robot import RobotSpec
 from polaris_cli.strategy import Strategy
-from polaris_cli.types import Observation, PushEvent, State, StepPlan, WalkParams
+from polaris_cli.types import Observation, PushEvent, StepPlan
+from polaris_plugins.cmp.tune import HAND_TABLE
+
+if TYPE_CHECKING:
+    import typer
+
+__all__ = ["HAND_TABLE", "PUSH_STATES", "TABLE", "CmpStrategy", "apply_deltas", "cmp_plan",
+           "load_table"]
 
 TABLE = Path(__file__).with_name("table.toml")
-HAND_TABLE = Path(__file__).with_name("hand.toml")
-PUSH_STATES = [s.name for s in State.all() if s.kind == "push"]
-
-
-def _key_scale(key: str) -> tuple[str, float]:
-    """robot.toml-style key ('step_x_m') -> (parameter, factor to SI)."""
-    for name, unit in PARAM_UNITS.items():
-        if key == f"{name}_{unit}":
-            return name, (math.pi / 180 if unit == "deg" else 1.0)
-    choices = ", ".join(f"{n}_{u}" for n, u in PARAM_UNITS.items())
-    raise KeyError(f"'{key}' is not a parameter key (choose one of: {choices})")
 
 
 def load_table(path: Path = TABLE) -> dict[str, tuple[dict[str, float], ...]]:
-    """state name -> per-step deltas in SI.  A bad file is a ConfigError naming the key."""
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError as exc:
-        raise ConfigError(path, None, "file not found", "give a CMP table TOML file") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(path, None, f"malformed TOML ({exc})", "fix the syntax") from exc
-    states = data.get("states")
-    if not isinstance(states, dict):
-        raise ConfigError(path, "states", "missing table", "add [states.<state>] tables")
-    out: dict[str, tuple[dict[str, float], ...]] = {}
-    for state, entry in states.items():
-        if state not in PUSH_STATES:
-            raise ConfigError(path, f"states.{state}", "not a push state",
-                              f"use one of {', '.join(PUSH_STATES)}")
-        steps = []
-        for step_key in ("step1", "step2"):
-            deltas: dict[str, float] = {}
-            for key, value in (entry.get(step_key) or {}).items():
-                try:
-                    name, scale = _key_scale(key)
-                except KeyError as exc:
-                    raise ConfigError(path, f"states.{state}.{step_key}.{key}", str(exc.args[0]),
-                                      "fix the key") from exc
-                if isinstance(value, bool) or not isinstance(value, int | float):
-                    raise ConfigError(path, f"states.{state}.{step_key}.{key}",
-                                      f"{value!r} is not a number", "give a number")
-                deltas[name] = float(value) * scale
-            steps.append(deltas)
-        out[state] = tuple(steps)
-    return out
-
-
-def apply_deltas(robot: RobotSpec, deltas: dict[str, float]) -> WalkParams:
-    """The robot's walk with ``deltas`` added, clipped into its Table 3.4 ranges."""
-    base = robot.walk
-    changed = {n: getattr(base, n) + deltas.get(n, 0.0) for n in WalkParams.names()}
-    return robot.clip_params(WalkParams(**changed))
-
-
-def cmp_plan(robot: RobotSpec, entry: tuple[dict[str, float], ...], state: State,
-             note: str = "") -> StepPlan:
-    """A table entry (per-step deltas) as the plan the walking engine takes, first foot
-    by the thesis's rule; the strategy, the tuner and the benchmarks all build it here."""
-    return StepPlan(tuple(apply_deltas(robot, d) for d in entry), first_foot(state),
-                    note=note or f"cmp {state.name}")
+    """A CMP table (default: the shipped ``table.toml``); the format is the core's
+    (polaris_cli/cmp_table.py), which ``polaris train`` reads too."""
+    return cmp_table.load_table(path)
 
 
 class CmpStrategy(Strategy):
@@ -111,3 +62,12 @@ class CmpStrategy(Strategy):
 @hookimpl
 def polaris_register(registry: Registry) -> None:
     registry.add_strategy(CmpStrategy)
+
+
+@hookimpl
+def polaris_register_commands(app: typer.Typer) -> None:
+    """``polaris tune-cmp`` (command.py, imported here so that loading the strategy in
+    a worker process does not import the command line)."""
+    from polaris_plugins.cmp.command import register
+
+    register(app)

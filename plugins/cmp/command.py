@@ -3,6 +3,8 @@
 Thin: parses, runs :func:`polaris_plugins.cmp.tune.tune` on the executor, writes the
 table (TOML, atomically) where ``polaris push`` / ``polaris eval --strategy cmp`` look
 first (the robot's policy folder, as ``polaris train`` does), and prints the score.
+The cmp plugin contributes it through the ``polaris_register_commands`` hook, so the
+core's command line does not import the plugin.
 """
 
 from __future__ import annotations
@@ -24,13 +26,13 @@ def run_tune(cfg: Any, out: Path, workers: int, quiet: bool = False) -> dict[str
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from polaris_cli import __version__
+    from polaris_cli.cmp_table import load_table
     from polaris_cli.output import write_atomic
     from polaris_cli.plugins import get_registry
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
     from polaris_cli.training import make_pool
-    from polaris_plugins.cmp import HAND_TABLE, load_table
-    from polaris_plugins.cmp.tune import table_toml, tune
+    from polaris_plugins.cmp.tune import HAND_TABLE, table_toml, tune
 
     cfg.check()
     robot = load_robot(cfg.robot)

@@ -36,13 +36,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from polaris_cli.cmp_table import cmp_plan
 from polaris_cli.robot import PARAM_UNITS, RobotSpec
 from polaris_cli.types import Direction, State
 
+#: the hand-written table the search starts from (``--start`` default)
+HAND_TABLE = Path(__file__).with_name("hand.toml")
 KNOBS = ("step", "pace", "lean", "step2")
 STEP2_SHARES = (0.0, 0.5, 1.0)
 
@@ -169,7 +173,6 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
     from polaris_cli.robot import load_robot
     from polaris_cli.training import _train_trial
     from polaris_cli.trial import WINDOW
-    from polaris_plugins.cmp import cmp_plan
 
     robot = load_robot(cfg.robot)
     states = push_states()
@@ -232,7 +235,7 @@ def _entry_toml(deltas: dict[str, float]) -> str:
 
 
 def table_toml(cfg: TuneConfig, result: TuneResult, version: str) -> str:
-    """The tuned table as TOML that :func:`polaris_plugins.cmp.load_table` reads back."""
+    """The tuned table as TOML that :func:`polaris_cli.cmp_table.load_table` reads back."""
     from polaris_cli.robot import load_robot
 
     robot = load_robot(cfg.robot)

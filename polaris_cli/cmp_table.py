@@ -1,0 +1,82 @@
+"""The CMP look-up table format (thesis §3.4.2): push state -> per-step parameter changes.
+
+In the core, not in the cmp plugin, because two of its users are core code:
+``polaris train`` warm-starts Q-learning from the table's steps, and the cmp plugin
+(its strategy, ``polaris tune-cmp``) and the benchmarks read and apply tables too.  The
+table files themselves (``hand.toml``, ``table.toml``) stay with the plugin.
+
+A table is TOML: ``[states.<state>]`` with ``step1`` / ``step2`` inline tables of
+changes in the units their keys name (``step_x_m``, ``hip_pitch_deg``, ...), relative
+to the robot's ``[walk]`` and clipped to its ``[ranges]`` (plugins/cmp/README.md).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+from polaris_cli.errors import ConfigError
+from polaris_cli.robot import PARAM_UNITS, RobotSpec
+from polaris_cli.stepout import first_foot
+from polaris_cli.types import State, StepPlan, WalkParams
+
+PUSH_STATES = [s.name for s in State.all() if s.kind == "push"]
+
+
+def _key_scale(key: str) -> tuple[str, float]:
+    """robot.toml-style key ('step_x_m') -> (parameter, factor to SI)."""
+    for name, unit in PARAM_UNITS.items():
+        if key == f"{name}_{unit}":
+            return name, (math.pi / 180 if unit == "deg" else 1.0)
+    choices = ", ".join(f"{n}_{u}" for n, u in PARAM_UNITS.items())
+    raise KeyError(f"'{key}' is not a parameter key (choose one of: {choices})")
+
+
+def load_table(path: Path) -> dict[str, tuple[dict[str, float], ...]]:
+    """state name -> per-step deltas in SI.  A bad file is a ConfigError naming the key."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError as exc:
+        raise ConfigError(path, None, "file not found", "give a CMP table TOML file") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, None, f"malformed TOML ({exc})", "fix the syntax") from exc
+    states = data.get("states")
+    if not isinstance(states, dict):
+        raise ConfigError(path, "states", "missing table", "add [states.<state>] tables")
+    out: dict[str, tuple[dict[str, float], ...]] = {}
+    for state, entry in states.items():
+        if state not in PUSH_STATES:
+            raise ConfigError(path, f"states.{state}", "not a push state",
+                              f"use one of {', '.join(PUSH_STATES)}")
+        steps = []
+        for step_key in ("step1", "step2"):
+            deltas: dict[str, float] = {}
+            for key, value in (entry.get(step_key) or {}).items():
+                try:
+                    name, scale = _key_scale(key)
+                except KeyError as exc:
+                    raise ConfigError(path, f"states.{state}.{step_key}.{key}", str(exc.args[0]),
+                                      "fix the key") from exc
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ConfigError(path, f"states.{state}.{step_key}.{key}",
+                                      f"{value!r} is not a number", "give a number")
+                deltas[name] = float(value) * scale
+            steps.append(deltas)
+        out[state] = tuple(steps)
+    return out
+
+
+def apply_deltas(robot: RobotSpec, deltas: dict[str, float]) -> WalkParams:
+    """The robot's walk with ``deltas`` added, clipped into its Table 3.4 ranges."""
+    base = robot.walk
+    changed = {n: getattr(base, n) + deltas.get(n, 0.0) for n in WalkParams.names()}
+    return robot.clip_params(WalkParams(**changed))
+
+
+def cmp_plan(robot: RobotSpec, entry: tuple[dict[str, float], ...], state: State,
+             note: str = "") -> StepPlan:
+    """A table entry (per-step deltas) as the plan the walking engine takes, first foot
+    by the thesis's rule; the strategy, the tuner and the benchmarks all build it here."""
+    return StepPlan(tuple(apply_deltas(robot, d) for d in entry), first_foot(state),
+                    note=note or f"cmp {state.name}")
