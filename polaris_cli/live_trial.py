@@ -70,7 +70,11 @@ class _TiltWatch:
 
 @dataclass
 class _Armed:
-    """Runs the reactor only once armed (the walk's start-up is not a push)."""
+    """Runs the reactor only once armed (the walk's start-up is not a push).
+
+    Before that the detectors and the strategy still read every sample, unanswered:
+    the walk template's clock starts with the walk (as in simulation, where the
+    detector sees the walk from its first tick), not at the moment of arming."""
 
     reactor: _Reactor
     witness: Any  # a detector that times the push when the strategy reads no IMU
@@ -80,6 +84,11 @@ class _Armed:
 
     def __call__(self, obs: Observation, burst: tuple[ImuSample, ...]) -> StepPlan | None:
         if not self.armed:
+            if self.reactor.strategy.uses_imu:
+                self.reactor.strategy.observe(obs, burst)
+            for s in burst:
+                self.reactor.detector.update(s)
+                self.witness.update(s)
             return None
         if self.reactor.strategy.uses_imu:
             plan = self.reactor(obs, burst)
