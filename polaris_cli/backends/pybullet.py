@@ -97,31 +97,27 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from polaris_cli.backends.base import Backend
+from polaris_cli.backends.sim_common import FULL_SCALE, ImuUnit, imu_batch
+from polaris_cli.backends.sim_common import standing as _standing
 from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.servos import (
+    ARMATURE,
+    P_GAIN_DEFAULT,
+    PWM_MAX,
+    TICKS_PER_RAD,
+    ServoBank,
+    servo_gains,
+)
 from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
 
 
-#: Reflected rotor inertia (armature, kg·m²) per servo model: N² · I_rotor.  Robotis
-#: does not publish rotor inertias; these scale the 0.045 kg·m² that MuJoCo Menagerie's
-#: Robotis OP3 model uses for the XM430 (353:1) by the gear ratio squared: MX-106 225:1,
-#: MX-64 200:1, MX-28 193:1.  An estimate (uncertain by a factor of 2-4), and it
-#: dominates the leg joints' inertia.  Sensitivity, measured: with a quarter of it the
-#: walk at step-x 3 cm covers 1.96 m in 20 s instead of 1.57 m, neither falls, and the
-#: in-place walk on turf holds as well; the servo law stays stable at 500 Hz.
-ARMATURE = {"MX-106": 0.045 * (225 / 353) ** 2, "MX-64": 0.045 * (200 / 353) ** 2,
-            "MX-28": 0.045 * (193 / 353) ** 2}
-TICKS_PER_RAD = 4096.0 / (2.0 * math.pi)
-PWM_MAX = 885.0  # MX(2.0) PWM limit (100 % duty)
-#: IMU full-scale ranges (m/s², rad/s) the readings saturate at: PhidgetSpatial
-#: Precision ±8 g, ±2000 °/s (SPEC.md, §3.2.1.5); MPU-6050 at its power-on default
-#: ±2 g, ±250 °/s (PS-MPU-6000A-00; the thesis does not say how it was configured).
-FULL_SCALE = {"phidget_spatial_precision": (8 * 9.80665, math.radians(2000)),
-              "mpu6050": (2 * 9.80665, math.radians(250))}
+#: shared with backends/mujoco.py (re-exported here for the code that imports them)
+__all__ = ["ARMATURE", "FULL_SCALE", "P_GAIN_DEFAULT", "PWM_MAX", "TICKS_PER_RAD",
+           "PybulletBackend", "servo_gains"]
 GROUND_HALF = 50.0  # m, the ground is a 100 m x 100 m slab
-P_GAIN_DEFAULT = 850.0  # MX-106(2.0) factory Position P Gain (addr 84)
 
 
 def _import_pybullet():  # noqa: ANN202 - the module
@@ -143,20 +139,6 @@ def _import_pybullet():  # noqa: ANN202 - the module
         os.dup2(saved, 2)
         os.close(saved)
     return pybullet
-
-
-def servo_gains(stall_torque: float, p_gain: float, d_gain: float = 0.0) -> tuple[float, float]:
-    """(stiffness N·m/rad, D-term N·m·s/rad) of an MX(2.0) position loop.
-
-    Robotis e-manual (MX-106(2.0) control table): ``KPP = Position_P_Gain / 128`` and
-    ``KPD = Position_D_Gain / 16`` PWM counts per encoder pulse of error (per pulse/ms
-    for D, our reading), PWM limit 885 = 100 % duty.  Duty times stall torque gives
-    ``stiffness = τ_stall · (P/128) · ticks_per_rad / 885``.  Back-EMF damping
-    ``τ_stall/ω₀`` comes on top, in the motor model.
-    """
-    kp = stall_torque * (p_gain / 128.0) * TICKS_PER_RAD / PWM_MAX
-    kd = stall_torque * (d_gain / 16.0) * TICKS_PER_RAD / PWM_MAX * 1e-3
-    return kp, kd
 
 
 class PybulletBackend(Backend):
@@ -323,21 +305,11 @@ class PybulletBackend(Backend):
         self._add_armature(robot, names)
         apply_surface(p, cid, self.ground, self.body, self.foot_links, surface)
 
-        # servo models, one row per joint
-        kp, kd, stall, w0 = [], [], [], []
-        for i, j in enumerate(robot.joints):
-            m = robot.servo_models[j.servo_model]
-            ts = self.torque_scale
-            tau = m.stall_torque * (ts[i] if ts is not None and i < len(ts) else 1.0)
-            a, b = servo_gains(tau, self.p_gain, self.d_gain)
-            kp.append(a)
-            kd.append(b)
-            stall.append(tau)
-            w0.append(m.no_load_speed)
-        self.kp, self.kd = np.array(kp), np.array(kd)
-        self._has_kd = bool(np.any(self.kd > 0))
-        self.stall, self.w0 = np.array(stall), np.array(w0)
-        self.duty_gain = self.kp / self.stall  # duty per radian of error
+        # servo models, one row per joint (polaris_cli.servos.ServoBank, shared with mujoco)
+        self.servos = ServoBank(robot, self.p_gain, self.d_gain, self.torque_scale)
+        self.kp, self.kd = self.servos.kp, self.servos.kd
+        self.stall, self.w0 = self.servos.stall, self.servos.w0
+        self.duty_gain = self.servos.duty_gain  # duty per radian of error
         self.lower, self.upper = robot.lower, robot.upper
         # pybullet's default velocity motors off: the joints are ours
         n = len(self.jidx)
@@ -359,9 +331,8 @@ class PybulletBackend(Backend):
         self._pile_drag = float(surface.extra.get("pile_drag_ns_per_m", 0.0))
         self._pile_depth = float(surface.extra.get("pile_depth_m", 0.0))
 
-        self.noise = None  # the settle draws no random numbers
-        self.imu_every, self.imu_dt = 1, self.h
-        self._full_scale = None
+        self._imu_unit = ImuUnit.ideal(self.h)  # the settle draws no random numbers
+        self.noise, self.imu_every, self.imu_dt = None, 1, self.h
         self._imu_raw: list[tuple] = []
         self._since_read: list[ImuSample] = []
         self.torque = np.zeros(n)
@@ -390,21 +361,10 @@ class PybulletBackend(Backend):
         self.torque = np.zeros(len(self.jidx))
         # IMU: noise model, rate, one unit's bias from the seed
         self.rng = np.random.default_rng(self.seed)
-        self.noise = _noise_model(self.imu_model_opt or robot.imu_model, self.rng)
-        rate = float(self.imu_rate_opt or (self.noise.sample_rate if self.noise else 1000.0))
-        if rate <= 0 or not math.isfinite(rate):
-            raise ParameterError(f"imu_rate = {rate} Hz; it must be > 0")
-        self.imu_every = max(1, round(self.physics_hz / rate))
-        self.imu_dt = self.imu_every * self.h
-        if self.noise is not None:
-            # the finite difference averages over the sample period, so the bandwidth
-            # follows the rate: σ scales with sqrt(rate) at the sensor's noise density
-            self.noise = self.noise.at_rate(1.0 / self.imu_dt)
-            self._acc_sigma = np.array(self.noise.acc_noise)
-            self._gyro_sigma = np.array(self.noise.gyro_noise)
-            self._acc_bias = np.array(self.noise.acc_bias)
-            self._gyro_bias = np.array(self.noise.gyro_bias)
-        self._full_scale = FULL_SCALE.get(self.noise.name) if self.noise is not None else None
+        unit = ImuUnit.draw(self.imu_model_opt or robot.imu_model, self.rng, self.imu_rate_opt,
+                            self.physics_hz, self.h)
+        self._imu_unit = unit
+        self.noise, self.imu_every, self.imu_dt = unit.noise, unit.every, unit.dt
         self._wall0 = time.perf_counter()
         self._imu_raw = []
         ls = p.getLinkState(self.body, self.imu_link, computeLinkVelocity=1,
@@ -477,10 +437,7 @@ class PybulletBackend(Backend):
         ``u = clip(K/τ_stall · (q* − q), ±1)``; ``τ = τ_stall (u − q̇/ω₀) − K_D q̇``,
         clipped to ``±τ_stall · max(0, 1 − |q̇|/ω₀)``.
         """
-        u = np.clip(self.duty_gain * (self.goal - q), -1.0, 1.0)
-        tau = self.stall * (u - dq / self.w0) - self.kd * dq
-        lim = self.stall * np.maximum(0.0, 1.0 - np.abs(dq) / self.w0)
-        return np.clip(tau, -lim, lim)
+        return self.servos.torque(self.goal, q, dq)
 
     def step(self) -> None:
         """Advance one control period: ``substeps`` physics steps, the servo model and
@@ -491,29 +448,12 @@ class PybulletBackend(Backend):
         set_motors, sim_step, joint_states = (p.setJointMotorControlArray, p.stepSimulation,
                                               p.getJointStates)
         link_state, imu_link = p.getLinkState, self.imu_link
-        goal, dg, stall, w0, kd = self.goal, self.duty_gain, self.stall, self.w0, self.kd
-        n = len(jidx)
-        u, tau, lim, tmp = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        goal, servo = self.goal, self.servos.torque_into
+        tau = np.empty(len(jidx))
         q, dq = self.q, self.dq
         imu_raw = self._imu_raw
         for _ in range(self.substeps):
-            # servo model (see servo_torque), in place
-            np.subtract(goal, q, out=u)
-            u *= dg
-            np.minimum(u, 1.0, out=u)  # (np.clip is 5x slower on 20 numbers)
-            np.maximum(u, -1.0, out=u)
-            np.divide(dq, w0, out=tmp)
-            np.subtract(u, tmp, out=tau)
-            tau *= stall
-            if self._has_kd:
-                tau -= kd * dq
-            np.abs(tmp, out=lim)
-            np.subtract(1.0, lim, out=lim)
-            np.maximum(lim, 0.0, out=lim)
-            lim *= stall
-            np.minimum(tau, lim, out=tau)
-            np.negative(lim, out=lim)
-            np.maximum(tau, lim, out=tau)
+            servo(goal, q, dq, tau)  # the servo model (servo_torque), in place
             set_motors(body, jidx, torque_mode, forces=tau.tolist(), physicsClientId=cid)
             if self._pushes:
                 self._apply_pushes()
@@ -555,26 +495,10 @@ class PybulletBackend(Backend):
         R = np.array([mat(r[1]) for r in raw]).reshape(n, 3, 3)  # body -> world
         v = np.array([r[2] for r in raw])
         w = np.array([r[3] for r in raw])
-        a = np.empty_like(v)
-        if self.nstep:
-            a[0] = v[0] - self._imu_v_prev
-            a[1:] = v[1:] - v[:-1]
-            a *= 1.0 / self.imu_dt
-        else:
-            a[:] = 0.0
+        acc, gyro = self._imu_unit.readings(getattr(self, "rng", None), R, v, w,
+                                            self._imu_v_prev, bool(self.nstep))
         self._imu_v_prev = v[-1]
-        a[:, 2] += G
-        acc = (a[:, None, :] @ R)[:, 0, :]  # Rᵀ a, row-wise
-        gyro = (w[:, None, :] @ R)[:, 0, :]
-        if self.noise is not None:
-            noise = self.rng.standard_normal((2, n, 3))
-            acc += self._acc_bias + noise[0] * self._acc_sigma
-            gyro += self._gyro_bias + noise[1] * self._gyro_sigma
-            if self._full_scale is not None:  # the sensor saturates at its range
-                np.clip(acc, -self._full_scale[0], self._full_scale[0], out=acc)
-                np.clip(gyro, -self._full_scale[1], self._full_scale[1], out=gyro)
-        t = [r[0] for r in raw]
-        self._imu_batch = tuple(ImuSample(ti, acc[i], gyro[i]) for i, ti in enumerate(t))
+        self._imu_batch = imu_batch([r[0] for r in raw], acc, gyro)
         self._since_read.extend(self._imu_batch)
         self._imu_raw = []
 
@@ -763,28 +687,6 @@ class PybulletBackend(Backend):
                 self.p.disconnect(physicsClientId=self.cid)
             self.cid = None
             self._saved = None
-
-
-_STANDING: dict[tuple[str, str, float], np.ndarray] = {}
-
-
-def _standing(robot: RobotSpec, p_gain: float) -> np.ndarray:
-    """gait.standing_targets for this robot and P gain, computed once per process."""
-    key = (robot.name, str(robot.urdf_path), float(p_gain))
-    if key not in _STANDING:
-        from polaris_cli.gait import standing_targets
-
-        _STANDING[key] = standing_targets(robot, p_gain) if robot.ik else robot.home_q.copy()
-    return _STANDING[key]
-
-
-def _noise_model(name: str, rng: np.random.Generator):  # noqa: ANN202
-    """The IMU noise model ``name`` with one unit's bias drawn from ``rng``; None = ideal."""
-    if name in ("ideal", "none"):
-        return None
-    from polaris_cli.imu import noise_preset
-
-    return noise_preset(name).draw_unit(rng)
 
 
 def surface_colour(name: str) -> list[float]:
