@@ -40,7 +40,9 @@ from typing import Any
 import numpy as np
 
 from polaris_cli import reward_net as netmod
+from polaris_cli.cmp_table import apply_deltas
 from polaris_cli.errors import ParameterError, PolicyError, RunInterrupted
+from polaris_cli.plugins import get_registry
 from polaris_cli.qlearning import (
     Grid,
     ModelLearner,
@@ -343,9 +345,10 @@ class Trainer:
         nominal = tuple(int(v) for v in self.grid.nominal)
         rows: tuple[list[tuple[int, ...]], list[tuple[int, ...]]] = ([], [])
         if self.cfg.q.include_cmp:
-            from polaris_plugins.cmp import apply_deltas, load_table
-
-            entry = load_table().get(self.parts(key)[1], ({}, {}))
+            # the table the registered ``cmp`` strategy plays by default (the core reads
+            # the format, the plugin owns the file)
+            table = get_registry().get("strategy", "cmp")().table
+            entry = table.get(self.parts(key)[1], ({}, {}))
             for row in (0, 1):
                 d = entry[row] if row < len(entry) else {}
                 rows[row].append(tuple(int(v) for v in self.grid.nearest(
