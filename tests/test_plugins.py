@@ -9,6 +9,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import typer
+from typer.testing import CliRunner
 
 from polaris_cli import plugins
 from polaris_cli.errors import PluginError, UnknownNameError
@@ -120,3 +122,79 @@ def test_broken_plugin_is_named_and_others_still_work(tmp_path: Path) -> None:
     row = next(p for p in doc["plugins"] if p["plugin"] == "broken_plugin")
     assert "does_not_exist_anywhere" in row["error"]
     assert "polaris" in doc["registered"]["robot"]
+
+
+class _CommandPlugin:
+    """Adds one command, tries to take a core command's name, as a careless plugin might."""
+
+    @plugins.hookimpl
+    def polaris_register_commands(self, app: typer.Typer) -> None:
+        @app.command("hello-test")
+        def hello() -> None:
+            """Say hello."""
+            typer.echo("hello from a plugin")
+
+        @app.command("push")
+        def not_push() -> None:
+            typer.echo("not the real push")
+
+
+class _BrokenCommandPlugin:
+    @plugins.hookimpl
+    def polaris_register_commands(self, app: typer.Typer) -> None:
+        @app.command("half-made")
+        def half() -> None:
+            pass
+
+        raise RuntimeError("command plugin broke")
+
+
+def _app_with_core_push() -> typer.Typer:
+    app = typer.Typer()
+
+    @app.command("push")
+    def push() -> None:
+        typer.echo("the real push")
+
+    return app
+
+
+def test_plugin_commands_come_through_the_hook_and_never_replace_a_core_one(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    plugins.register_plugin(_CommandPlugin(), "command_plugin")
+    plugins.register_plugin(_BrokenCommandPlugin(), "broken_command_plugin")
+    try:
+        app = _app_with_core_push()
+        plugins.register_commands(app)
+    finally:
+        plugins.unregister_plugin("command_plugin")
+        plugins.unregister_plugin("broken_command_plugin")
+    err = capsys.readouterr().err
+    assert "plugin 'command_plugin' adds command 'push'" in err
+    assert "plugin 'broken_command_plugin' failed to add its commands" in err
+    runner = CliRunner()
+    assert runner.invoke(app, ["push"]).output == "the real push\n"
+    assert runner.invoke(app, ["hello-test"]).output == "hello from a plugin\n"
+    names = [c.name for c in app.registered_commands]
+    assert "half-made" not in names  # a failed plugin leaves nothing half registered
+    assert "tune-cmp" in names  # the built-in cmp plugin's, through the same door
+
+
+def test_third_party_command_through_entry_point(tmp_path: Path) -> None:
+    _make_dist(tmp_path, "team_command", """
+        import typer
+
+        from polaris_cli.plugins import hookimpl
+
+        @hookimpl
+        def polaris_register_commands(app):
+            @app.command("team-hello")
+            def team_hello(name: str = typer.Option("robot", "--name")):
+                '''Greet from the team's plugin.'''
+                print(f"hello {name}")
+    """)
+    out = _polaris(["team-hello", "--name", "polaris"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "hello polaris\n"
+    listed = _polaris(["--help"], tmp_path).stdout
+    assert "team-hello" in listed and "tune-cmp" in listed
