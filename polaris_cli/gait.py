@@ -111,6 +111,7 @@ import numpy as np
 from polaris_cli.errors import KinematicsError, ParameterError, UnknownNameError
 from polaris_cli.lipm import lipm_coefficients, omega
 from polaris_cli.robot import RobotSpec
+from polaris_cli.servos import servo_gains
 from polaris_cli.types import G, StepPlan, WalkParams
 
 SIDES = ("left", "right")
@@ -658,14 +659,12 @@ class SagCompensation:
     each foot's share of the weight as a vertical ground reaction under its ankle
     (all of it under the stance foot in single support, shared by the CoM reference's
     lateral position in double support).  ``K = τ_stall · (P/128) · 4096/(2π) / 885``
-    as in backends/pybullet.py; the real robot's servos have the same compliance, so
-    the same feed-forward serves hardware.
+    (servos.servo_gains, the backends' servo law); the real robot's servos have the
+    same compliance, so the same feed-forward serves hardware.
     """
 
     def __init__(self, spec: RobotSpec, kin: object, p_gain: float) -> None:
         import pinocchio as pin
-
-        from polaris_cli.backends.pybullet import servo_gains
 
         self.pin = pin
         self.kin = kin
