@@ -465,7 +465,7 @@ def paired_comparisons(results: Iterable[TrialResult]) -> list[PairedComparison]
 
 def push_sizes(impulses_ns: Iterable[float], mass: float, omega: float) -> list[dict[str, float]]:
     """A push as another robot can compare it: Δv = J / m (m/s) and the capture point's
-    jump Δv / ω (m); ``mass`` kg and ``omega`` 1/s are the robot's (lipm.robot_bounds)."""
+    jump Δv / ω (m); ``mass`` kg and ``omega`` 1/s are the robot's (bounds.robot_bounds)."""
     return [{"impulse_ns": j, "dv_m_s": j / mass, "cp_offset_m": j / mass / omega}
             for j in impulses_ns]
 

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.errors import KinematicsError, ParameterError
-from polaris_cli.lipm import convex_hull
+from polaris_cli.polygon import convex_hull
 from polaris_cli.robot import LEG_ROLES, LegDims, RobotSpec
 
 _SIDES = {"left": 1.0, "right": -1.0}

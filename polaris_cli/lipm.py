@@ -25,25 +25,25 @@ within ``l_max`` of the stance ankle; the CoP can jump anywhere in the foot.  Fo
 impulse the robot is taken to stand still with the CoM above the ankle when it is hit.
 
 Everything is SI (m, s, kg, N); the module is pure numpy and fast enough for a
-per-tick judge in the fake backend.
+per-tick judge in the fake backend.  The polygon geometry is polygon.py's, a robot's
+bounds (which need its kinematic model) bounds.py's.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
 from polaris_cli.errors import ParameterError
+
+# the polygon geometry is polygon.py's; the hull and the sole stay importable from here
+from polaris_cli.polygon import ArrayLike2, signed_distance
+from polaris_cli.polygon import convex_hull as convex_hull
+from polaris_cli.polygon import foot_rectangle as foot_rectangle
 from polaris_cli.types import G  # one gravity for every model (types.py)
-
-if TYPE_CHECKING:
-    from polaris_cli.robot import RobotSpec
-
-ArrayLike2 = Sequence[float] | np.ndarray
 
 
 def _positive(name: str, value: float, unit: str) -> float:
@@ -274,63 +274,7 @@ def min_steps_to_capture(
     return int(ok[0]) if ok.size else None
 
 
-# --------------------------------------------------------------------------- support polygon
-
-
-def convex_hull(points: ArrayLike2 | Sequence[ArrayLike2]) -> np.ndarray:
-    """Counter-clockwise convex hull (Andrew's monotone chain) of 2-D points, (k, 2)."""
-    pts = np.unique(np.asarray(points, dtype=float).reshape(-1, 2), axis=0)
-    if len(pts) < 3:
-        return pts
-
-    def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-        return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
-
-    lower: list[np.ndarray] = []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    upper: list[np.ndarray] = []
-    for p in pts[::-1]:
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
-
-
-def foot_rectangle(
-    center: ArrayLike2,
-    yaw: float = 0.0,
-    front: float = 0.1,
-    back: float = 0.05,
-    left: float = 0.04,
-    right: float = 0.04,
-) -> np.ndarray:
-    """Corners (4, 2) of a sole: distances from the ankle to each edge, rotated by yaw."""
-    local = np.array([[front, left], [-back, left], [-back, -right], [front, -right]])
-    c, s = math.cos(yaw), math.sin(yaw)
-    rot = np.array([[c, -s], [s, c]])
-    return local @ rot.T + np.asarray(center, dtype=float).reshape(2)
-
-
-def signed_distance(point: ArrayLike2, polygon: np.ndarray) -> float:
-    """Distance (m) from ``point`` to a convex polygon: negative inside, positive outside."""
-    poly = convex_hull(polygon)
-    p = np.asarray(point, dtype=float).reshape(2)
-    if len(poly) == 1:
-        return float(np.linalg.norm(p - poly[0]))
-    edges = np.roll(poly, -1, axis=0) - poly
-    # distance to each segment
-    rel = p - poly
-    lens2 = np.maximum(np.einsum("ij,ij->i", edges, edges), 1e-300)
-    tt = np.clip(np.einsum("ij,ij->i", rel, edges) / lens2, 0.0, 1.0)
-    nearest = poly + tt[:, None] * edges
-    dist = float(np.min(np.linalg.norm(p - nearest, axis=1)))
-    if len(poly) < 3:
-        return dist
-    inside = bool(np.all(edges[:, 0] * rel[:, 1] - edges[:, 1] * rel[:, 0] >= 0.0))
-    return -dist if inside else dist
+# --------------------------------------------------------------------------- capture
 
 
 @dataclass(frozen=True)
@@ -379,98 +323,3 @@ def is_capturable(
 ) -> bool:
     """True unless the capture point is beyond reach: see :func:`judge_capture`."""
     return judge_capture(com_xy, com_vel_xy, support, z0, n_steps, l_max, dt_step, g).capturable
-
-
-# --------------------------------------------------------------------------- a robot's bounds
-
-
-def ray_to_polygon(origin: ArrayLike2, direction: ArrayLike2, polygon: np.ndarray) -> float:
-    """Distance (m) from ``origin`` (inside a convex polygon) to its edge along ``direction``."""
-    poly = convex_hull(polygon)
-    o = np.asarray(origin, dtype=float).reshape(2)
-    u = np.asarray(direction, dtype=float).reshape(2)
-    u = u / np.linalg.norm(u)
-    best = math.inf
-    for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
-        e = b - a
-        den = u[0] * e[1] - u[1] * e[0]
-        if abs(den) < 1e-12:
-            continue
-        rel = a - o
-        t = (rel[0] * e[1] - rel[1] * e[0]) / den  # along the ray
-        s = (rel[0] * u[1] - rel[1] * u[0]) / den  # along the edge
-        if t >= 0 and -1e-12 <= s <= 1 + 1e-12:
-            best = min(best, t)
-    return 0.0 if best == math.inf else float(best)
-
-
-@dataclass(frozen=True)
-class RobotBounds:
-    """The N-step capturability limits of one robot, with the values they came from."""
-
-    robot: str
-    mass: float  # kg
-    z0: float  # m, CoM height above the soles in the walking stance
-    omega: float  # 1/s
-    dt_step: float  # s, the shortest step_pace in robot.toml
-    #: side hit -> r_max, l_max, J0, J1, J2, J_inf (instantaneous), finite_r_max,
-    #: finite_l_max, F0, F1, F2, F_inf (a force held push_duration)
-    by_direction: dict[str, dict[str, float]]
-    push_duration: float = 0.1  # s
-
-    def impulse(self, direction: str, n_steps: int | float) -> float:
-        key = "J_inf" if n_steps == math.inf else f"J{int(n_steps)}"
-        return self.by_direction[direction][key]
-
-
-def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
-                 push_duration: float = 0.1) -> RobotBounds:
-    """Largest impulse (N·s) Polaris-like ``spec`` survives with 0, 1, 2, ∞ steps, per side hit.
-
-    ``J*`` (instantaneous impulse): mass and the CoM from Pinocchio at the home pose;
-    ``r_max`` = distance from the CoM's ground point to the edge of the home support
-    polygon (both feet) along the push; ``l_max`` = how far the Table 3.4 step ranges
-    (step_x, step_y) reach along the push; ``dt_step`` = the shortest step_pace.
-    ``F*`` (the push we deliver: a force held ``push_duration`` s, CoP at the best edge
-    while it lasts, :func:`max_recoverable_push`): the step reach is the robot's
-    ``[reach]``; for side pushes the robot stands on one foot (walking), so ``r_max`` is
-    half the foot's width and the free foot steps out from the stance foot
-    (``2 y_offset`` + the lateral reach): the favourable case, the free foot on the
-    pushed side.  Standing start, point-mass LIPM at constant height: upper bounds.
-    """
-    from polaris_cli.kinematics import Kinematics
-    from polaris_cli.types import Direction, push_unit_vector
-
-    kin = Kinematics(spec)
-    q = spec.home_q
-    com = kin.com(q)
-    z0 = kin.home_com_height()
-    mass = kin.total_mass()
-    poly = kin.support_polygon(q)
-    w = omega(z0)
-    dt_step = spec.ranges["step_pace"][0]
-    sx = max(abs(v) for v in spec.ranges["step_x"])
-    sy = max(abs(v) for v in spec.ranges["step_y"])
-    # the finite push: the robot's reach, and one foot under it for side pushes (walking)
-    rx = max(abs(v) for v in spec.step_range("step_x"))
-    ry = 2.0 * spec.walk.y_offset + max(abs(v) for v in spec.step_range("step_y"))
-    half_width = 0.5 * spec.foot.width
-    out: dict[str, dict[str, float]] = {}
-    for d in Direction:
-        u = push_unit_vector(d.value)[:2]
-        r_max = ray_to_polygon(com[:2], u, poly)
-        l_max = min(sx / abs(u[0]) if abs(u[0]) > 1e-9 else math.inf,
-                    sy / abs(u[1]) if abs(u[1]) > 1e-9 else math.inf)
-        row = {"r_max_m": r_max, "l_max_m": l_max}
-        for n in (*steps, math.inf):
-            key = "J_inf" if n == math.inf else f"J{n}"
-            row[key] = max_recoverable_impulse(n, mass, z0, r_max, l_max, dt_step)
-        lateral = abs(u[1]) > abs(u[0])
-        fr = half_width if lateral else r_max
-        fl = ry if lateral else rx
-        row.update({"finite_r_max_m": fr, "finite_l_max_m": fl})
-        for n in (*steps, math.inf):
-            key = "F_inf" if n == math.inf else f"F{n}"
-            row[key] = max_recoverable_push(n, mass, z0, fr, fl, dt_step, push_duration)
-        out[d.label] = row
-    return RobotBounds(spec.name, mass, z0, w, dt_step, out, push_duration)

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from polaris_cli.lipm import ray_to_polygon, robot_bounds
+from polaris_cli.bounds import robot_bounds
+from polaris_cli.polygon import ray_to_polygon
 from polaris_cli.robot import load_robot
 from polaris_cli.testing import run_cli
 

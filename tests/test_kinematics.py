@@ -12,7 +12,7 @@ import pytest
 
 from polaris_cli.errors import KinematicsError
 from polaris_cli.kinematics import Kinematics, leg_ik, leg_ik_batch, sole_ik
-from polaris_cli.lipm import convex_hull
+from polaris_cli.polygon import convex_hull
 from polaris_cli.robot import RobotSpec, load_robot_folder
 
 SIDES = (("left", 1.0), ("right", -1.0))
@@ -209,7 +209,7 @@ def test_home_com_height_is_the_one_the_models_use(polaris_spec: RobotSpec,
     """The bounds, the fake backend and the capture-point strategy share one z0 (they
     each computed it once; this pins their copies to Kinematics.home_com_height)."""
     from polaris_cli.backends.fake import _model_for
-    from polaris_cli.lipm import robot_bounds
+    from polaris_cli.bounds import robot_bounds
     from polaris_cli.types import G
     from polaris_plugins.capture_point import CapturePoint
 

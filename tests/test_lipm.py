@@ -13,8 +13,6 @@ from polaris_cli.lipm import (
     capture_bound,
     capture_bounds,
     capture_point,
-    convex_hull,
-    foot_rectangle,
     is_capturable,
     judge_capture,
     lipm_coefficients,
@@ -22,8 +20,8 @@ from polaris_cli.lipm import (
     max_recoverable_impulse,
     min_steps_to_capture,
     omega,
-    signed_distance,
 )
+from polaris_cli.polygon import convex_hull, foot_rectangle, signed_distance
 from polaris_cli.types import G
 
 # z0 = g/16 gives ω = 4 /s exactly; a step time ln2/4 gives b = e^{-ωΔt} = 1/2

@@ -275,7 +275,7 @@ def test_sigint_to_a_pooled_eval_exits_130_with_one_line(tmp_path: Path) -> None
 
 
 def test_push_sizes_as_velocity_change(tmp_path: Path) -> None:
-    from polaris_cli.lipm import robot_bounds
+    from polaris_cli.bounds import robot_bounds
     from polaris_cli.robot import load_robot
 
     b = robot_bounds(load_robot("polaris"))

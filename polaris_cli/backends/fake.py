@@ -206,7 +206,7 @@ def _outside(edges: tuple[tuple[float, ...], ...], px: float, py: float
 
 def _foot_corners(x: float, y: float, yaw: float, toe: float, heel: float, half_w: float
                   ) -> list[tuple[float, float]]:
-    """Corners of a sole rectangle (as lipm.foot_rectangle), world x y."""
+    """Corners of a sole rectangle (as polygon.foot_rectangle), world x y."""
     c, s = math.cos(yaw), math.sin(yaw)
     out = []
     for lx, ly in ((toe, half_w), (-heel, half_w), (-heel, -half_w), (toe, -half_w)):
@@ -764,7 +764,7 @@ class FakeBackend(Backend):
     @property
     def capture_margin(self) -> float:
         """Signed distance (m) of ξ to the support polygon: negative inside (slow path)."""
-        from polaris_cli.lipm import signed_distance
+        from polaris_cli.polygon import signed_distance
 
         return signed_distance(self.capture_point, self.support_polygon())
 

@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
         mass, CoM height, feet and step ranges.  An upper bound: a real robot does worse.
         """
         from polaris_cli import __version__
-        from polaris_cli.lipm import robot_bounds
+        from polaris_cli.bounds import robot_bounds
         from polaris_cli.push import pendulum_impulse
         from polaris_cli.robot import load_robot
 

@@ -59,8 +59,8 @@ MAX_DV = 3.0
 
 def check_impulses(levels: list[float], robot: str, flag: str = "--impulses") -> list[float]:
     """Impulses (N·s) a push test can mean for this robot (exit 2 beyond Δv MAX_DV)."""
+    from polaris_cli.bounds import robot_bounds
     from polaris_cli.errors import ParameterError
-    from polaris_cli.lipm import robot_bounds
     from polaris_cli.robot import load_robot
 
     mass = robot_bounds(load_robot(robot)).mass
@@ -75,7 +75,7 @@ def check_impulses(levels: list[float], robot: str, flag: str = "--impulses") ->
 
 def dv_to_impulses(dvs: list[float], robot: str) -> list[float]:
     """Velocity changes (m/s) as the impulses (N·s) that give them to this robot, J = m Δv."""
-    from polaris_cli.lipm import robot_bounds
+    from polaris_cli.bounds import robot_bounds
     from polaris_cli.robot import load_robot
 
     mass = robot_bounds(load_robot(robot)).mass
@@ -109,6 +109,7 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    from polaris_cli.bounds import robot_bounds
     from polaris_cli.errors import ParameterError, RunInterrupted
     from polaris_cli.executor import make_executor
     from polaris_cli.experiment import (
@@ -118,7 +119,6 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
         sweep_protocol,
         thesis_protocol,
     )
-    from polaris_cli.lipm import robot_bounds
     from polaris_cli.output import check_out_dir
     from polaris_cli.plugins import get_registry
     from polaris_cli.robot import load_robot
@@ -235,7 +235,7 @@ class _EvalRun:
     workers: int
     backend: str
     spec: Any  # the RobotSpec
-    bounds: Any  # lipm.RobotBounds
+    bounds: Any  # bounds.RobotBounds
     pol: dict[str, str]
     opts: tuple[Any, ...]
     any_angle: bool

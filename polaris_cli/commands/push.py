@@ -74,7 +74,7 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
     if dv is not None:
         if not (math.isfinite(dv) and dv >= 0):
             raise ParameterError(f"--dv {dv}: use a velocity change >= 0 m/s")
-        from polaris_cli.lipm import robot_bounds
+        from polaris_cli.bounds import robot_bounds
         from polaris_cli.robot import load_robot
 
         impulse = dv * robot_bounds(load_robot(robot)).mass
