@@ -1,4 +1,5 @@
-"""The built-in backends, registered lazily so pybullet is imported only where used."""
+"""The built-in backends, registered lazily so pybullet and mujoco are imported only
+where used."""
 
 from polaris_cli.plugins import Registry, hookimpl
 
@@ -9,5 +10,8 @@ def polaris_register(registry: Registry) -> None:
                          "deterministic, no physics engine; for tests and demos")
     registry.add_backend("pybullet", "polaris_cli.backends.pybullet:PybulletBackend",
                          "pybullet physics: torque/speed-limited servo model, simulated IMU")
+    registry.add_backend("mujoco", "polaris_cli.backends.mujoco:MujocoBackend",
+                         "MuJoCo physics: the same servo model, IMU, surfaces and pushes "
+                         "(pip install 'polaris-cli[mujoco]')")
     registry.add_backend("serial", "polaris_cli.backends.serial.backend:SerialBackend",
                          "real robot: Dynamixel bus (dynamixel-sdk) and IMU")

@@ -1,0 +1,664 @@
+"""The MuJoCo backend: the second physics engine, with pybullet's servo, IMU and pushes.
+
+A figure that holds in one physics engine only is a property of that engine; this
+backend runs the same robot, servo model, IMU model, surfaces and pushes in MuJoCo
+(``pip install 'polaris-cli[mujoco]'``) so that a controller can be checked in both.
+
+What is the same as backends/pybullet.py (shared code, not a copy)
+------------------------------------------------------------------
+* The servo model: :class:`polaris_cli.servos.ServoBank` (duty ``clip(K/τ_stall · e,
+  ±1)``, back-EMF, the torque-speed envelope, ``servo_gains`` from the MX control
+  table), evaluated at every physics sub-step (default 500 Hz) on the joint state
+  after the previous one; the same ``p_gain`` / ``d_gain`` / ``torque_scale`` options.
+  The torque goes in as a generalised force on the joint (``qfrc_applied``; no MuJoCo
+  actuator, so no force range clips it, as pybullet's TORQUE_CONTROL does not).
+* The armature values :data:`polaris_cli.servos.ARMATURE`, the URDF's joint damping
+  (0.1 N·m·s/rad of gear friction), joint limits and masses (``mass_scale`` in the
+  same body order as pybullet's links), encoder quantisation of the reading.
+* The IMU: :class:`polaris_cli.backends.sim_common.ImuUnit` (finite difference of the
+  IMU link's world velocity over one sample period, ``f = Rᵀ (a − g)``, the seeded
+  unit's bias and noise, saturation), at the URDF's ``imu`` link.
+* The settle: ``settle`` s holding ``gait.standing_targets`` after placing the robot
+  on its soles in the home pose, then t = 0; resets restore the settled state.
+* Pushes: force in the torso frame, turned by the torso's yaw into the world and
+  kept horizontal, at the torso origin raised by ``push.height``, from ``t_start``
+  for ``duration``, every sub-step; pile drag on deep surfaces (turf).
+* Sim truth: torso origin pose, the torso's (CoM) velocity, whole-body CoM and its
+  velocity, foot contacts, anything else on the ground; :meth:`fallen` is the same
+  test (a body other than the feet on the ground, or tilt > ``fall_tilt``).
+
+The model: the URDF compiled by MuJoCo's own importer at load time (``MjSpec``, with
+``fusestatic`` off so that the ``imu`` and sole links stay bodies), a free joint on
+the torso, a ground plane, no self-collision (as in pybullet: the soles touch edge to
+edge at the default stance).
+
+Where it differs from pybullet, and why
+---------------------------------------
+Contact model.  MuJoCo's contacts are soft constraints: the solver drives each
+contact's acceleration toward ``aref = −B·v − K·d·r`` with a regulariser ``R =
+(1 − d)/d · Â`` (``d`` the impedance, ``Â`` MuJoCo's constant estimate of the
+contact's inverse inertia, from ``body_invweight0``).  Giving MuJoCo the surface's
+numbers as they stand (``solref = (−k, −c)``) would be wrong by units: MuJoCo's
+"direct" stiffness is an acceleration per metre (1/s²), not N/m.
+
+* Soft surfaces (``contact_stiffness`` > 0: carpet, turf).  pybullet turns the
+  per-body numbers into one spring-damper per contact point, solved implicitly
+  (Bullet's ERP/CFM: ``f = −k r_{n+1} − c v_{n+1}``), with ground and sole combined as
+  Bullet combines them: stiffness in series (k/2 when both bodies carry k) and
+  damping summed (2c) (btManifoldResult::calculateCombinedContactStiffness/Damping).
+  That is the surface the measured sinkages of surfaces.py describe (turf: 8 points
+  × 4e3 N/m × 2.2 mm = 70 N = Polaris's weight).  Here the same law is built into
+  MuJoCo's contact, exactly: with ``B = 1/h``, ``R = 1/(h (c' + h k'))`` and ``K·d =
+  k'/(h (c' + h k'))`` (k' = k/2, c' = 2c, h the time step) the solver's normal force
+  of each contact is ``−k' r_{n+1} − c' v_{n+1}``, Bullet's implicit spring-damper.
+  ``R`` fixes the impedance ``d = h(c'+hk')Â / (1 + h(c'+hk')Â)`` from the sole
+  bodies' ``Â`` (0.77 on turf, 0.83 on carpet at 500 Hz), given as a flat ``solimp``
+  (no depth dependence); ``solref = (−K d², −d/h)`` (MuJoCo divides by ``d²`` and
+  ``d``).  The calibration is for the soles; another body that touches the ground
+  (a fall) gets the same ``solref``, a stiffness scaled by its own ``Â``.
+* Rigid surfaces (concrete): MuJoCo's default contact (``solref`` 0.02 s, damping
+  ratio 1; ``solimp`` 0.9-0.95), the engine's own rigid contact, as pybullet's
+  concrete is Bullet's.  Neither is perfectly hard; see the measured sinkage below.
+* Contact points: box against plane, up to 4 corner points per foot, as Bullet's
+  box-box manifold; the ground is MuJoCo's infinite plane (cheap in MuJoCo; pybullet
+  uses a 100 m box for its broadphase).  A foot "touches" (``SimTruth.foot_contacts``)
+  when MuJoCo has a contact for it, that is when it penetrates; pybullet's contact
+  points also include those within its contact-breaking threshold (a few mm).
+
+Friction.  MuJoCo's elliptic cone, the Coulomb cone itself (pybullet: two
+independent friction directions, each limited to μ·f_n, a square cone up to √2
+wider on the diagonal); μ is the surface's ``lateral_friction`` (pybullet multiplies
+it by the feet's 1.0).  MuJoCo's friction is regularised too (a stuck contact
+creeps at ``R_t·f_t`` per step); ``impratio`` = 100 (``R_t = R/100``) makes it as
+near Bullet's hard friction constraint as the solver allows: a stuck sole under
+10 N of tangential load per corner creeps ≈ 0.1 mm/s on turf.  Rolling and spinning
+friction (2 mm on turf, 0.5 mm on carpet, per point) are not modelled (``condim`` 3):
+the four corner points already resist the sole's roll and spin with 5-11 cm of
+lever.  Restitution is not modelled (every built-in surface has 0).
+
+Solver and integrator.  MuJoCo's Newton solver (100 iterations, tolerance 1e-8, to
+convergence in practice) on the convex contact problem, against Bullet's projected
+Gauss-Seidel (50 iterations).  Semi-implicit Euler in both at the same step; MuJoCo
+integrates the joint damping implicitly (``eulerdamp``), Bullet explicitly (0.1
+N·m·s/rad: negligible either way next to the servo's 1.7 N·m·s/rad of back-EMF,
+which both evaluate explicitly in the servo model).
+
+Armature.  MuJoCo has the reflected rotor inertia itself (``dof_armature``: added to
+the joint's own diagonal of the mass matrix, the exact rotor model); pybullet adds it
+to the child link's inertia about the axis, which over-counts the coupling when the
+parent turns about the same axis.
+
+Pendulum body.  Not yet: ``--push-model pendulum`` needs the pybullet backend (the
+force model is the thesis protocol's).
+
+The Observation carries the quantised joint states, the IMU and, for judges only,
+:class:`SimTruth`; strategies see ``Observation.without_truth()`` (control.py).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from polaris_cli.backends.base import Backend
+from polaris_cli.backends.sim_common import ImuUnit, imu_batch, standing
+from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.servos import ARMATURE, P_GAIN_DEFAULT, TICKS_PER_RAD, ServoBank
+from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
+
+if TYPE_CHECKING:
+    from polaris_cli.robot import RobotSpec
+
+INSTALL_HINT = "install mujoco: pip install 'polaris-cli[mujoco]'"
+#: MuJoCo's friction regulariser ratio (elliptic cones): friction R = contact R / 100
+IMPRATIO = 100.0
+
+
+class MujocoMissing(DeviceError):
+    """The mujoco package is not installed (exit 2, one line)."""
+
+    def __init__(self) -> None:
+        super().__init__(INSTALL_HINT)
+
+
+def _import_mujoco() -> Any:
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise MujocoMissing() from exc
+    return mujoco
+
+
+def soft_contact(stiffness: float, damping: float, h: float,
+                 inv_weight: float) -> tuple[list[float], list[float]]:
+    """(solref, solimp) that make MuJoCo's contact Bullet's implicit spring-damper.
+
+    ``stiffness`` (N/m) and ``damping`` (N·s/m) are per contact point as Bullet
+    combines them (ground and sole together); ``h`` the time step; ``inv_weight`` the
+    Â MuJoCo uses for the contact (the sole body's ``body_invweight0[0]``).  The
+    normal force per point is then ``−k r_{n+1} − c v_{n+1}`` (module docstring).
+    """
+    k, c = float(stiffness), float(damping)
+    if k <= 0 or c < 0 or h <= 0 or inv_weight <= 0:
+        raise ParameterError(f"soft contact needs k > 0, c >= 0 (got k = {k}, c = {c})")
+    g = h * (c + h * k) * inv_weight  # = Â / R
+    d = g / (1.0 + g)
+    if not 1e-4 <= d <= 0.9999:
+        raise ParameterError(f"contact stiffness {k:g} N/m, damping {c:g} N·s/m at "
+                             f"{1 / h:g} Hz give MuJoCo impedance {d:.5f}, outside "
+                             "[0.0001, 0.9999]; choose another physics_hz")
+    kd = k / (h * (c + h * k))  # K·d of aref = −B v − K d r
+    return [-kd * d, -d / h], [d, d, 0.001, 0.5, 2.0]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (..., 3) arrays (np.cross is 10x slower on small ones)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+class MujocoBackend(Backend):
+    """Polaris in MuJoCo (no display); implements Pushable.
+
+    Options (all keyword, as the pybullet backend's): ``physics_hz`` (default 500);
+    ``imu_rate``, ``imu_model``; ``p_gain`` / ``d_gain``; ``quantise``; ``truth``;
+    ``settle``; ``mass_scale`` / ``torque_scale``; and ``impratio`` (friction
+    regulariser, default 100), ``solver_iterations`` (default 100, MuJoCo's).
+    """
+
+    name: ClassVar[str] = "mujoco"
+    description: ClassVar[str] = "MuJoCo physics, torque/speed-limited servo model, sim IMU"
+    model_label: ClassVar[str] = "MuJoCo rigid-body physics (MX servo model, armature)"
+    #: the servos are compliant: gaits should use their sag feed-forward at ``p_gain``
+    servo_sag: ClassVar[bool] = True
+
+    def __init__(self, physics_hz: float = 500.0, imu_rate: float | None = None,
+                 imu_model: str | None = None, p_gain: float = P_GAIN_DEFAULT,
+                 d_gain: float = 0.0, quantise: bool = True, truth: bool = True,
+                 settle: float = 0.5, mass_scale: Sequence[float] | None = None,
+                 torque_scale: Sequence[float] | None = None,
+                 impratio: float = IMPRATIO, solver_iterations: int = 100,
+                 gui: bool = False) -> None:
+        if gui:
+            raise ParameterError("--gui needs the pybullet backend (the mujoco backend "
+                                 "has no window)")
+        if physics_hz <= 0 or not math.isfinite(physics_hz):
+            raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
+        if p_gain <= 0 or d_gain < 0:
+            raise ParameterError(f"servo gains P = {p_gain}, D = {d_gain}; need P > 0, D >= 0")
+        if settle < 0 or not math.isfinite(settle):
+            raise ParameterError(f"settle = {settle} s; it must be >= 0")
+        if not (impratio >= 1 and math.isfinite(impratio)):
+            raise ParameterError(f"impratio = {impratio}; it must be >= 1")
+        self.mj = _import_mujoco()
+        self.physics_hz = float(physics_hz)
+        self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
+        self.p_gain, self.d_gain = float(p_gain), float(d_gain)
+        self.quantise, self.want_truth = quantise, truth
+        self.settle = float(settle)
+        self.impratio, self.solver_iterations = float(impratio), int(solver_iterations)
+        self.mass_scale = None if mass_scale is None else tuple(map(float, mass_scale))
+        self.torque_scale = None if torque_scale is None else tuple(map(float, torque_scale))
+        for name, sc in (("mass_scale", self.mass_scale), ("torque_scale", self.torque_scale)):
+            if sc is not None and any(not (math.isfinite(v) and v > 0) for v in sc):
+                raise ParameterError(f"{name} factors must be > 0")
+        self.m: Any = None
+        self.d: Any = None
+        self._key: tuple | None = None
+        self._saved: Any = None  # MjData of the settled world
+        self.robot: RobotSpec | None = None
+        self._pushes: list[Push] = []
+        self._imu_batch: tuple[ImuSample, ...] = ()
+        self._since_read: list[ImuSample] = []
+        self._burst: tuple[ImuSample, ...] = ()
+        self._stale = True
+        self.noise: Any = None  # the IMU unit's noise model, drawn at reset (None = ideal)
+        self.imu_dt = 1e-3
+
+    @property
+    def imu_rate(self) -> float:
+        """IMU samples per second (after reset: physics rate / samples' spacing)."""
+        return 1.0 / self.imu_dt
+
+    # ------------------------------------------------------------------ set-up
+    def reset(self, robot: RobotSpec, surface: Surface, seed: int) -> Observation:
+        """Robot in its settled home stance on ``surface`` at t = 0; the first reading.
+
+        The world is compiled and settled once per (robot, surface, options); later
+        resets with the same ones copy that settled state back (bit-identical)."""
+        key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz, self.settle,
+               self.p_gain, self.d_gain, self.mass_scale, self.torque_scale, self.impratio,
+               self.solver_iterations)
+        if self.m is not None and self._key == key:
+            self.mj.mj_copyData(self.d, self.m, self._saved)
+        else:
+            self._build(robot, surface)
+            self._key = key
+            self._saved = self.mj.MjData(self.m)
+            self.mj.mj_copyData(self._saved, self.m, self.d)
+        self.robot, self.surface, self.seed = robot, surface, int(seed)
+        self._episode()
+        return self.read()
+
+    def _compile(self, robot: RobotSpec, surface: Surface) -> None:
+        mj = self.mj
+        spec = mj.MjSpec.from_file(str(robot.urdf_path))
+        spec.compiler.fusestatic = False  # keep the imu and sole links as bodies
+        spec.compiler.discardvisual = True
+        opt = spec.option
+        opt.timestep = self.h
+        opt.gravity = [0.0, 0.0, -G]
+        opt.integrator = mj.mjtIntegrator.mjINT_EULER
+        opt.cone = mj.mjtCone.mjCONE_ELLIPTIC
+        opt.solver = mj.mjtSolver.mjSOL_NEWTON
+        opt.impratio = self.impratio
+        opt.iterations = self.solver_iterations
+        torso = spec.body(robot.frames["torso"])
+        if torso is None:
+            raise DeviceError(f"the URDF has no torso link '{robot.frames['torso']}'")
+        torso.add_freejoint()
+        for j in robot.joints:
+            js = spec.joint(j.name)
+            if js is None:
+                raise DeviceError(f"joint '{j.name}' of robot.toml is not in the URDF that "
+                                  "MuJoCo loaded")
+            js.armature = ARMATURE.get(j.servo_model, 0.0)
+            js.actfrclimited = mj.mjtLimited.mjLIMITED_FALSE  # torques: the servo model's
+        # no self-collision: robot geoms collide with the ground only
+        for g in spec.geoms:
+            g.contype, g.conaffinity = 2, 1
+        if self.mass_scale is not None:
+            bodies = [b for b in spec.bodies if b.name != "world"]
+            for k, b in enumerate(bodies):
+                if k >= len(self.mass_scale):
+                    break
+                f = self.mass_scale[k]
+                b.mass = b.mass * f
+                b.inertia = [v * f for v in b.inertia]
+        floor = spec.worldbody.add_geom()
+        floor.name = "ground"
+        floor.type = mj.mjtGeom.mjGEOM_PLANE
+        floor.size = [0.0, 0.0, 1.0]
+        floor.contype, floor.conaffinity = 1, 2
+        floor.priority = 1  # its friction and contact parameters decide every contact
+        floor.condim = 3
+        floor.friction = [surface.lateral_friction, 0.0, 0.0]
+        self._spec = spec
+        self.m = spec.compile()
+        if surface.contact_stiffness > 0:
+            # the ground's numbers as Bullet combines them with the sole's (docstring)
+            k, c = surface.contact_stiffness / 2.0, 2.0 * surface.contact_damping
+            soles = [self.m.body(robot.frames[s]).id for s in ("left_sole", "right_sole")]
+            feet = [int(self.m.body_parentid[b]) for b in soles]
+            inv_w = float(np.mean([self.m.body_invweight0[b, 0] for b in feet]))
+            solref, solimp = soft_contact(k, c, self.h, inv_w)
+            gid = self.m.geom("ground").id
+            self.m.geom_solref[gid] = solref
+            self.m.geom_solimp[gid] = solimp
+        self.d = mj.MjData(self.m)
+
+    def _build(self, robot: RobotSpec, surface: Surface) -> None:
+        """Compile the world, place the robot on its soles and let it settle."""
+        mj = self.mj
+        self.robot, self.surface = robot, surface
+        self.dt = 1.0 / robot.control_hz
+        self.substeps = max(1, round(self.physics_hz * self.dt))
+        self.h = self.dt / self.substeps
+        self._compile(robot, surface)
+        m, d = self.m, self.d
+        jid = [m.joint(j.name).id for j in robot.joints]
+        self.qadr = np.array([m.jnt_qposadr[i] for i in jid], dtype=np.intp)
+        self.vadr = np.array([m.jnt_dofadr[i] for i in jid], dtype=np.intp)
+        self.torso_id = m.body(robot.frames["torso"]).id
+        self.ground_id = m.geom("ground").id
+        self.sole_ids = tuple(m.body(robot.frames[s]).id for s in ("left_sole", "right_sole"))
+        # the collision bodies of the feet are the soles' parents (the sole is a frame)
+        self.foot_ids = tuple(int(m.body_parentid[b]) for b in self.sole_ids)
+        self.imu_id = m.body(robot.imu_link).id
+        b = self.imu_id
+        while b != self.torso_id:  # the IMU must be rigid with the torso (no joint between)
+            if m.body_jntnum[b] > 0 or b == 0:
+                raise DeviceError(f"IMU link '{robot.imu_link}' is not rigidly attached to "
+                                  "the torso")
+            b = int(m.body_parentid[b])
+        self.masses = m.body_mass[1:].copy()
+        self.mass = float(self.masses.sum())
+        self.servos = ServoBank(robot, self.p_gain, self.d_gain, self.torque_scale)
+        self.kp, self.kd = self.servos.kp, self.servos.kd
+        self.stall, self.w0 = self.servos.stall, self.servos.w0
+        self.duty_gain = self.servos.duty_gain
+        self.lower, self.upper = robot.lower, robot.upper
+        n = robot.dof
+
+        # home pose, standing with the soles on the ground
+        self.goal = robot.clamp(robot.home_q.copy())
+        mj.mj_resetData(m, d)
+        d.qpos[0:7] = [0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+        d.qpos[self.qadr] = self.goal
+        mj.mj_kinematics(m, d)
+        # the IMU link's pose in the torso frame (constant: rigid)
+        Rt = d.xmat[self.torso_id].reshape(3, 3)
+        self._imu_r = Rt.T @ (d.xpos[self.imu_id] - d.xpos[self.torso_id])
+        self._imu_R = Rt.T @ d.xmat[self.imu_id].reshape(3, 3)
+        rx, ry, rz = self._imu_r
+        # ω × r = C ω with C = −[r]×; stored transposed for row vectors
+        self._imu_cross_t = np.array([[0.0, rz, -ry], [-rz, 0.0, rx], [ry, -rx, 0.0]]).T
+        zmin = min(self._geom_bottom(g) for g in range(m.ngeom)
+                   if m.geom_bodyid[g] in self.foot_ids)
+        d.qpos[2] = 1.0 - zmin
+        mj.mj_forward(m, d)
+        self.t, self.nstep = 0.0, 0
+        self._pushes = []
+        self._xfrc_on = False
+        self._pile_drag = float(surface.extra.get("pile_drag_ns_per_m", 0.0))
+        self._pile_depth = float(surface.extra.get("pile_depth_m", 0.0))
+        self._imu_unit = ImuUnit.ideal(self.h)  # the settle draws no random numbers
+        self.noise, self.imu_every, self.imu_dt = None, 1, self.h
+        self._imu_raw: list[float] = []  # sample times; the states are in _rawbuf
+        self._rawbuf = np.empty((self.substeps + 1, 10))
+        self._since_read = []
+        self.torque = np.zeros(n)
+        self._read_joints()
+        self._imu_v_prev = self._imu_state()[2]
+        # settle into the stance holding the pose the walking engine starts from
+        if self.settle > 0:
+            self.goal = robot.clamp(standing(robot, self.p_gain))
+            for _ in range(round(self.settle / self.dt)):
+                self.step()
+
+    def _geom_bottom(self, g: int) -> float:
+        """Lowest world z of box or other geom ``g`` (its bounding box for non-boxes)."""
+        m, d = self.m, self.d
+        R = d.geom_xmat[g].reshape(3, 3)
+        if m.geom_type[g] == self.mj.mjtGeom.mjGEOM_BOX:
+            return float(d.geom_xpos[g][2] - np.abs(R[2]) @ m.geom_size[g])
+        return float(d.geom_xpos[g][2] - m.geom_rbound[g])
+
+    def _episode(self) -> None:
+        """Per-reset state: time, pushes, the seeded IMU unit, the first sample."""
+        robot = self.robot
+        assert robot is not None
+        self.t, self.nstep = 0.0, 0
+        self.d.time = 0.0
+        self._pushes = []
+        self._clear_xfrc()
+        self.goal = robot.clamp(standing(robot, self.p_gain)) if self.settle > 0 else \
+            robot.clamp(robot.home_q.copy())
+        self._read_joints()
+        self.torque = np.zeros(robot.dof)
+        self.rng = np.random.default_rng(self.seed)
+        unit = ImuUnit.draw(self.imu_model_opt or robot.imu_model, self.rng, self.imu_rate_opt,
+                            self.physics_hz, self.h)
+        self._imu_unit = unit
+        self.noise, self.imu_every, self.imu_dt = unit.noise, unit.every, unit.dt
+        self._imu_raw = []
+        self._imu_v_prev = self._imu_state()[2]
+        self._since_read = []
+        self._rawbuf[0, 0:4] = self.d.qpos[3:7]
+        self._rawbuf[0, 4:10] = self.d.qvel[0:6]
+        self._imu_raw.append(self.t)
+        self._flush_imu()  # the first reading: still, reads gravity
+        self._stale = True
+
+    # ------------------------------------------------------------------ the loop
+    def _require(self) -> RobotSpec:
+        if self.robot is None or self.m is None:
+            raise DeviceError("mujoco backend used before reset(); call reset(robot, surface, "
+                              "seed)")
+        return self.robot
+
+    def _read_joints(self) -> None:
+        self.q = self.d.qpos[self.qadr]
+        self.dq = self.d.qvel[self.vadr]
+
+    def read(self) -> Observation:
+        self._require()
+        self._burst = tuple(self._since_read)
+        self._since_read = []
+        q = self.q
+        if self.quantise:
+            q = np.round(q * TICKS_PER_RAD) / TICKS_PER_RAD
+        truth = self.truth() if self.want_truth else None
+        return Observation(self.t, q, self.dq.copy(), self._imu_batch[-1], truth)
+
+    def imu_samples(self) -> tuple[ImuSample, ...]:
+        """The IMU samples of the last step(), oldest first (reset's one before any)."""
+        return self._imu_batch
+
+    def imu_burst(self) -> tuple[ImuSample, ...]:
+        """IMU samples taken between the read() before the last one and the last one."""
+        return self._burst
+
+    def write(self, targets: JointTargets) -> None:
+        robot = self._require()
+        q = np.asarray(targets.q, dtype=float)
+        if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
+            raise ParameterError(f"joint targets must be {robot.dof} finite angles, got "
+                                 f"shape {q.shape}")
+        self.goal = np.clip(q, self.lower, self.upper)
+
+    def servo_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The torques the servo model gives at joint state (q, dq) for ``self.goal``
+        (the same ServoBank as the pybullet backend's)."""
+        return self.servos.torque(self.goal, q, dq)
+
+    def step(self) -> None:
+        """Advance one control period: ``substeps`` physics steps, the servo model at
+        every one on the state after the previous one, the IMU sampled every
+        ``imu_every``.  ``mj_step1`` / ``mj_step2`` (MuJoCo's split step) so that the
+        external forces see the current kinematics."""
+        self._require()
+        mj, m, d = self.mj, self.m, self.d
+        step1, step2 = mj.mj_step1, mj.mj_step2
+        qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
+        qadr, vadr = self.qadr, self.vadr
+        goal, servo = self.goal, self.servos.torque_into
+        tau = np.empty(len(qadr))
+        q, dq = self.q, self.dq
+        raw, every = self._imu_raw, self.imu_every
+        drag = self._pile_drag > 0.0
+        buf, k = self._rawbuf, len(raw)
+        nstep, h = self.nstep, self.h
+        for _ in range(self.substeps):
+            step1(m, d)
+            servo(goal, q, dq, tau)
+            qfrc[vadr] = tau
+            if self._pushes or drag or self._xfrc_on:
+                self._external_forces()
+            step2(m, d)
+            nstep += 1
+            self.nstep = nstep
+            q, dq = qpos[qadr], qvel[vadr]
+            if nstep % every == 0:  # the free joint's state: torso quaternion and
+                buf[k, 0:4] = qpos[3:7]  # origin velocity (world), angular (torso frame)
+                buf[k, 4:10] = qvel[0:6]
+                raw.append(nstep * h)
+                k += 1
+        self.t = nstep * h
+        self.q, self.dq, self.torque = q, dq, tau
+        self._stale = True
+        self._flush_imu()
+
+    # ------------------------------------------------------------------ forces
+    def _clear_xfrc(self) -> None:
+        self.d.xfrc_applied[:] = 0.0
+        self._xfrc_on = False
+
+    def _external_forces(self) -> None:
+        """Pushes and pile drag for the sub-step about to run (kinematics current)."""
+        d = self.d
+        xf = d.xfrc_applied
+        xf[:] = 0.0
+        self._xfrc_on = False
+        t = self.nstep * self.h  # the sub-step about to run covers [t, t + h)
+        if self._pushes:
+            live = []
+            for push in self._pushes:
+                if t + 1e-12 >= push.t_start + push.duration:
+                    continue
+                live.append(push)
+                if t + 1e-12 < push.t_start:
+                    continue
+                pos = d.qpos[0:3]
+                w, x, y, z = d.qpos[3:7]
+                yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+                f = push.force_vector()
+                c, s = math.cos(yaw), math.sin(yaw)
+                fw = np.array([c * f[0] - s * f[1], s * f[0] + c * f[1], 0.0])
+                at = np.array([pos[0], pos[1], pos[2] + push.height])
+                b = self.torso_id
+                xf[b, 0:3] += fw
+                xf[b, 3:6] += _cross(at - d.xipos[b], fw)
+                self._xfrc_on = True
+            self._pushes = live
+        if self._pile_drag > 0.0:
+            self._apply_pile_drag(xf)
+
+    def _apply_pile_drag(self, xf: np.ndarray) -> None:
+        """Deep pile (turf): a foot below the pile top is dragged against its horizontal
+        velocity, ``F = −c · v_h · immersion``, at the sole (as in pybullet)."""
+        mj, m, d = self.mj, self.m, self.d
+        vel = np.empty(6)
+        for sb in self.sole_ids:
+            z = d.xpos[sb][2]
+            if z >= self._pile_depth:
+                continue
+            imm = min(1.0, (self._pile_depth - z) / self._pile_depth)
+            mj.mj_objectVelocity(m, d, mj.mjtObj.mjOBJ_XBODY, sb, vel, 0)  # (rot, lin)
+            c = -self._pile_drag * imm
+            # on the sole body (welded to the foot) at its origin: no moment about it
+            xf[sb, 0] += c * vel[3]
+            xf[sb, 1] += c * vel[4]
+            self._xfrc_on = True
+
+    def apply_push(self, push: Push) -> None:
+        """Queue a push: force (torso frame) at the torso origin (+ ``height``, world z)
+        from ``t_start``."""
+        self._require()
+        if push.duration <= 0 or push.force < 0:
+            raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
+                                 "force >= 0 and duration > 0")
+        self._pushes.append(push)
+
+    # ------------------------------------------------------------------ IMU
+    def _imu_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(R link→world, world velocity, world angular velocity) of the IMU link now."""
+        state = np.concatenate([self.d.qpos[3:7], self.d.qvel[0:6]])[None, :]
+        R, v, w = self._imu_rows(state)
+        return R[0], v[0], w[0]
+
+    def _imu_rows(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """IMU link states from (n, 10) free-joint states (torso quaternion w x y z,
+        torso origin velocity in the world, angular velocity in the torso frame)."""
+        n = len(state)
+        Rt = np.empty((n, 9))
+        q2m = self.mj.mju_quat2Mat
+        for i in range(n):
+            q2m(Rt[i], state[i, 0:4])
+        Rt = Rt.reshape(n, 3, 3)  # torso -> world
+        w = (Rt @ state[:, 7:10, None])[:, :, 0]
+        # rigid: v = v_o + ω × (R r) = v_o + R (ω_torso × r), ω_torso × r = ω_torso @ Cᵀ
+        v = state[:, 4:7] + (Rt @ (state[:, 7:10] @ self._imu_cross_t)[:, :, None])[:, :, 0]
+        return Rt @ self._imu_R, v, w
+
+    def _flush_imu(self) -> None:
+        raw = self._imu_raw
+        if not raw:
+            return
+        R, v, w = self._imu_rows(self._rawbuf[: len(raw)])
+        acc, gyro = self._imu_unit.readings(getattr(self, "rng", None), R, v, w,
+                                            self._imu_v_prev, bool(self.nstep))
+        self._imu_v_prev = v[-1]
+        self._imu_batch = imu_batch(raw, acc, gyro)
+        self._since_read.extend(self._imu_batch)
+        self._imu_raw = []
+
+    @property
+    def imu_bias(self) -> tuple[np.ndarray, np.ndarray]:
+        """(accelerometer, gyroscope) bias of this simulated unit (judges and tests)."""
+        if self.noise is None:
+            return np.zeros(3), np.zeros(3)
+        return np.array(self.noise.acc_bias), np.array(self.noise.gyro_bias)
+
+    # ------------------------------------------------------------------ truth
+    def _sync(self) -> None:
+        """Kinematics, contacts and CoM velocity of the current state (after a step,
+        MuJoCo's are those of the state before its last sub-step).  Changes nothing
+        the next step uses: mj_step1 computes all of them again."""
+        if self._stale:
+            mj, m, d = self.mj, self.m, self.d
+            mj.mj_kinematics(m, d)
+            mj.mj_comPos(m, d)
+            mj.mj_collision(m, d)
+            mj.mj_comVel(m, d)
+            mj.mj_subtreeVel(m, d)
+            self._stale = False
+
+    def torso_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(torso origin in the world, quaternion xyzw): the URDF link frame."""
+        self._require()
+        w, x, y, z = self.d.qpos[3:7]
+        return self.d.qpos[0:3].copy(), np.array([x, y, z, w])
+
+    def sole_positions(self) -> np.ndarray:
+        """(2, 3) world positions of the left and right sole frames (sim truth)."""
+        self._require()
+        self._sync()
+        return np.array([self.d.xpos[b] for b in self.sole_ids])
+
+    def contacts(self) -> tuple[tuple[bool, bool], bool]:
+        """((left foot, right foot) touch the ground, anything else touches it)."""
+        self._require()
+        self._sync()
+        m, d = self.m, self.d
+        left = right = other = False
+        lf, rf = self.foot_ids
+        gnd = self.ground_id
+        if d.ncon:
+            geoms = d.contact.geom[: d.ncon]
+            for g1, g2 in geoms:
+                if g1 != gnd and g2 != gnd:
+                    continue
+                b = int(m.geom_bodyid[g2 if g1 == gnd else g1])
+                if b == lf:
+                    left = True
+                elif b == rf:
+                    right = True
+                else:
+                    other = True
+        return (left, right), other
+
+    def truth(self) -> SimTruth:
+        self._require()
+        self._sync()
+        d = self.d
+        pos, quat = self.torso_pose()
+        b = self.torso_id
+        Rt = d.xmat[b].reshape(3, 3)
+        ang = Rt @ d.qvel[3:6]
+        lin = d.qvel[0:3] + _cross(ang, d.xipos[b] - pos)  # the torso's CoM, as pybullet
+        com = d.subtree_com[b].copy()
+        com_vel = d.subtree_linvel[b].copy()
+        feet, other = self.contacts()
+        return SimTruth(pos, quat, lin, ang, com, com_vel, feet, other)
+
+    def tilt(self) -> float:
+        """Angle (rad) between the torso's z axis and the vertical."""
+        self._require()
+        _, x, y, _ = self.d.qpos[3:7]
+        return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
+
+    def fallen(self) -> bool:
+        """Sim-truth fall: a body other than the feet touches the ground, or the torso
+        tilts more than the robot's ``fall_tilt``."""
+        robot = self._require()
+        return self.contacts()[1] or self.tilt() > robot.fall_tilt
+
+    # ------------------------------------------------------------------ close
+    def close(self) -> None:
+        self.m = self.d = self._saved = None
+        self._key = None
