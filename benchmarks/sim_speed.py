@@ -1,14 +1,18 @@
 """Simulation speed: simulated seconds per wall second for walking, on one core.
 
-    python benchmarks/sim_speed.py [--seconds 20] [--physics-hz 500 1000] [--repeat 3]
+    python benchmarks/sim_speed.py [--backend pybullet mujoco] [--seconds 20]
+                                   [--physics-hz 500 1000] [--repeat 3]
 
-Walks open loop at step-x 3 cm (the single-step engine, DIRECT mode, no video) and
-prints, for each physics rate, the fastest of ``--repeat`` runs: the speed (simulated
-s / wall s), the share of wall time spent in our control code (gait, IK, sag
-feed-forward, clamp; the rest is the backend: physics, servo model, IMU, sim truth),
-and the same without sim truth; also per CPU second of this process, which other
-load on the machine does not inflate the way it does wall time.  Threads are pinned
-to one (OMP/OPENBLAS/MKL = 1) and the process to one CPU where the OS allows.
+Walks open loop at step-x 3 cm (the single-step engine, no display, no video) and
+prints, for each physics engine (``--backend``: pybullet and mujoco by default; mujoco
+is left out with a note where it is not installed) and physics rate, the fastest of
+``--repeat`` runs: the speed (simulated s / wall s), the share of wall time spent in
+our control code (gait, IK, sag feed-forward, clamp; the rest is the backend: physics,
+servo model, IMU, sim truth), and the same without sim truth; also per CPU second of
+this process, which other load on the machine does not inflate the way it does wall
+time; and the backend alone (simulated s per second spent in the backend's read and
+step).  Threads are pinned to one (OMP/OPENBLAS/MKL = 1) and the process to one CPU
+where the OS allows.
 """
 
 from __future__ import annotations
@@ -26,15 +30,21 @@ import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 
 
-def measure(physics_hz: float, seconds: float, surface: str, truth: bool) -> dict:
-    from polaris_cli.backends.pybullet import PybulletBackend
+def backend_class(name: str):  # noqa: ANN201 - a Backend class
+    from polaris_cli.plugins import get_registry
+
+    return get_registry().get("backend", name)
+
+
+def measure(backend: str, physics_hz: float, seconds: float, surface: str,
+            truth: bool) -> dict:
     from polaris_cli.control import ControlLoop, WalkJudge
     from polaris_cli.gait import SingleStepEngine
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
 
     spec = load_robot("polaris")
-    be = PybulletBackend(physics_hz=physics_hz, truth=truth)
+    be = backend_class(backend)(physics_hz=physics_hz, truth=truth)
     be.reset(spec, load_surface(surface), 0)
     gait = SingleStepEngine(spec, default=replace(spec.walk, step_x=0.03))
     judges = [WalkJudge(spec.fall_tilt)] if truth else []
@@ -43,11 +53,13 @@ def measure(physics_hz: float, seconds: float, surface: str, truth: bool) -> dic
     n = loop.run(seconds)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {
-        "physics_hz": physics_hz, "truth": truth, "sim_s": n * be.dt, "wall_s": wall,
+        "backend": backend, "physics_hz": physics_hz, "truth": truth, "sim_s": n * be.dt,
+        "wall_s": wall,
         "speed": n * be.dt / wall, "cpu_speed": n * be.dt / cpu,
         "control_share": loop.timing.control_share,
         "control_ms_per_tick": 1e3 * loop.timing.control / n,
         "backend_ms_per_tick": 1e3 * loop.timing.backend / n,
+        "backend_speed": n * be.dt / loop.timing.backend,
     }
     if judges:
         out["fell"] = judges[0].fell
@@ -57,6 +69,8 @@ def measure(physics_hz: float, seconds: float, surface: str, truth: bool) -> dic
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--backend", nargs="+", default=["pybullet", "mujoco"],
+                    help="physics engines to measure (default: both)")
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--physics-hz", type=float, nargs="+", default=[500.0, 1000.0])
     ap.add_argument("--surface", default="concrete")
@@ -68,29 +82,38 @@ def main() -> None:
     if hasattr(os, "sched_setaffinity"):
         with contextlib.suppress(OSError):
             os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    rows = []
-    for hz in args.physics_hz:
-        for truth in (True, False):
-            runs = [measure(hz, args.seconds, args.surface, truth)
-                    for _ in range(max(1, args.repeat))]
-            rows.append(max(runs, key=lambda r: r["speed"]))
+    rows, notes = [], []
+    for name in args.backend:
+        try:
+            backend_class(name)()  # a missing optional engine: a note, not a failure
+        except Exception as exc:  # noqa: BLE001 - PolarisError (mujoco not installed)
+            notes.append(f"{name}: not measured ({exc})")
+            continue
+        for hz in args.physics_hz:
+            for truth in (True, False):
+                runs = [measure(name, hz, args.seconds, args.surface, truth)
+                        for _ in range(max(1, args.repeat))]
+                rows.append(max(runs, key=lambda r: r["speed"]))
     if args.json:
-        print(json.dumps({"cpu": platform.processor() or platform.machine(), "rows": rows},
-                         indent=2))
+        print(json.dumps({"cpu": platform.processor() or platform.machine(), "rows": rows,
+                          "notes": notes}, indent=2))
         return
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"walking at step-x 3 cm on {args.surface}, {args.seconds:g} simulated s, one core "
           f"({platform.machine()}, load average {load:.2f}), best of {args.repeat}")
-    print(f"{'physics':>8} {'truth':>6} {'sim s / wall s':>15} {'sim s / CPU s':>14} "
-          f"{'control share':>14} {'control ms/tick':>16} {'backend ms/tick':>16}")
+    print(f"{'engine':>8} {'physics':>8} {'truth':>6} {'sim s / wall s':>15} "
+          f"{'sim s / CPU s':>14} {'backend alone':>14} {'control share':>14} "
+          f"{'control ms/tick':>16} {'backend ms/tick':>16}")
     for r in rows:
-        print(f"{r['physics_hz']:>6.0f}Hz {('yes' if r['truth'] else 'no'):>6} "
-              f"{r['speed']:>14.1f}x {r['cpu_speed']:>13.1f}x "
+        print(f"{r['backend']:>8} {r['physics_hz']:>6.0f}Hz {('yes' if r['truth'] else 'no'):>6} "
+              f"{r['speed']:>14.1f}x {r['cpu_speed']:>13.1f}x {r['backend_speed']:>13.1f}x "
               f"{100 * r['control_share']:>13.1f}% "
               f"{r['control_ms_per_tick']:>16.3f} {r['backend_ms_per_tick']:>16.3f}")
+    for note in notes:
+        print(note)
     print("(CPU-time speed: what one core gives this process; wall-time speed drops when "
           "other work shares the core)")
-    print("goal: >= 20x real time")
+    print("goals: >= 20x real time walking (pybullet); >= 100x (mujoco, issue 19)")
 
 
 if __name__ == "__main__":
