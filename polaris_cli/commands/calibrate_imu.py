@@ -15,7 +15,7 @@ from typing import Any
 
 import typer
 
-from polaris_cli.commands.push import SERIAL_HELP
+from polaris_cli.commands.options import SERIAL_HELP
 from polaris_cli.output import console, print_json
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
@@ -266,7 +266,7 @@ def register(app: typer.Typer) -> None:
             resolve_calibration,
             surface_calibration_name,
         )
-        from polaris_cli.commands.push import serial_flags
+        from polaris_cli.commands.options import serial_flags
         from polaris_cli.errors import ParameterError
         from polaris_cli.experiment import check_phase
         from polaris_cli.imu import ImuCalibration

@@ -11,7 +11,13 @@ from typing import Any
 
 import typer
 
-from polaris_cli.commands.push import GAIT_HELP, SERIAL_HELP, check_gait, serial_flags
+from polaris_cli.commands.options import (
+    GAIT_HELP,
+    SERIAL_HELP,
+    check_gait,
+    check_impulses,
+    serial_flags,
+)
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import console, print_json
 
@@ -50,27 +56,6 @@ def parse_impulses(text: str, flag: str = "--impulses", unit: str = "N·s") -> l
     if not vals or any(not math.isfinite(v) or v < 0 for v in vals):
         raise ParameterError(f"{flag} '{text}': levels must be >= 0 {unit}")
     return vals
-
-
-#: m/s: a push that changes the whole robot's velocity by more than this is no push
-#: test (10x what the 50 cm pendulum gives Polaris; above any N-step bound)
-MAX_DV = 3.0
-
-
-def check_impulses(levels: list[float], robot: str, flag: str = "--impulses") -> list[float]:
-    """Impulses (N·s) a push test can mean for this robot (exit 2 beyond Δv MAX_DV)."""
-    from polaris_cli.bounds import robot_bounds
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.robot import load_robot
-
-    mass = robot_bounds(load_robot(robot)).mass
-    for j in levels:
-        if not (math.isfinite(j) and 0 <= j <= MAX_DV * mass):
-            given = f"{j / mass:g} m/s" if flag.startswith("--dv") else f"{j:g} N·s"
-            raise ParameterError(f"{flag} {given}: give 0 to {MAX_DV * mass:.1f} N·s (a "
-                                 f"velocity change of at most {MAX_DV:g} m/s for the "
-                                 f"{mass:.1f} kg robot)")
-    return levels
 
 
 def dv_to_impulses(dvs: list[float], robot: str) -> list[float]:

@@ -9,51 +9,18 @@ from typing import Any
 import typer
 from rich.table import Table
 
+from polaris_cli.commands.options import (
+    GAIT_HELP,
+    SERIAL_HELP,
+    check_gait,
+    check_impulses,
+    serial_flags,
+)
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import console, print_json
 
-GAIT_HELP = ("Walking engine: feedback (swing foot placed from the state estimate, plans "
-             "act at once; default) | thesis (the thesis's open-loop engine, plans at the "
-             "next step boundary).")
 DIR_HELP = ("Side of the torso that is hit: front, back, left, right, or degrees "
             "(0 = back, 90 = right, 180 = front, 270 = left).")
-
-
-SERIAL_HELP = {
-    "port": "Serial: the servo bus port or a glob (default robot.toml [serial], "
-            "$POLARIS_PORT or /dev/ttyUSB*).",
-    "baud": "Serial: bus rate, bit/s (default robot.toml [serial], else 2000000).",
-    "protocol": "Serial: servo protocol, 1 or 2 (default robot.toml [serial], else 1).",
-    "imu": "Serial: the IMU, phidget | mpu6050 | none (default robot.toml [serial]).",
-    "imu_port": "Serial: the MPU-6050 Arduino's port.",
-}
-
-
-def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:
-    """The serial flags the user gave (None for the ones not given), or None when the
-    backend is not serial; serial flags on a simulator are a user error (exit 2)."""
-    from polaris_cli.errors import ParameterError
-
-    given = {k: v for k, v in flags.items() if v is not None}
-    if backend != "serial":
-        if given:
-            names = ", ".join("--" + k.replace("_", "-") for k in given)
-            raise ParameterError(f"{names}: only with --backend serial (not '{backend}')")
-        return None
-    if flags.get("protocol") is not None:
-        from polaris_cli.commands.servo import parse_protocols
-
-        flags["protocol"] = parse_protocols(str(flags["protocol"]), False)[0]
-    return flags
-
-
-def check_gait(gait: str) -> None:
-    """``--gait`` names one of the walking engine's modes (exit 2 otherwise)."""
-    from polaris_cli.errors import UnknownNameError
-    from polaris_cli.gait import GAIT_MODES
-
-    if gait not in GAIT_MODES:
-        raise UnknownNameError("gait mode", gait, list(GAIT_MODES))
 
 
 def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
@@ -79,8 +46,6 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
 
         impulse = dv * robot_bounds(load_robot(robot)).mass
     if impulse is not None:
-        from polaris_cli.commands.eval import check_impulses
-
         check_impulses([impulse], robot, "--dv" if dv is not None else "--impulse")
         dist_m = None
     elif dist is None or not 0 < dist < 140:

@@ -9,7 +9,7 @@ from typing import Any
 
 import typer
 
-from polaris_cli.commands.push import SERIAL_HELP
+from polaris_cli.commands.options import SERIAL_HELP
 from polaris_cli.output import console, print_json
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."

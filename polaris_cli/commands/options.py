@@ -1,0 +1,72 @@
+"""Flags and checks that several commands share (push, eval, walk, calibrate-imu).
+
+Their own module so that the command modules import it and not each other (push and
+eval did, both ways).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+GAIT_HELP = ("Walking engine: feedback (swing foot placed from the state estimate, plans "
+             "act at once; default) | thesis (the thesis's open-loop engine, plans at the "
+             "next step boundary).")
+
+
+SERIAL_HELP = {
+    "port": "Serial: the servo bus port or a glob (default robot.toml [serial], "
+            "$POLARIS_PORT or /dev/ttyUSB*).",
+    "baud": "Serial: bus rate, bit/s (default robot.toml [serial], else 2000000).",
+    "protocol": "Serial: servo protocol, 1 or 2 (default robot.toml [serial], else 1).",
+    "imu": "Serial: the IMU, phidget | mpu6050 | none (default robot.toml [serial]).",
+    "imu_port": "Serial: the MPU-6050 Arduino's port.",
+}
+
+
+def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:
+    """The serial flags the user gave (None for the ones not given), or None when the
+    backend is not serial; serial flags on a simulator are a user error (exit 2)."""
+    from polaris_cli.errors import ParameterError
+
+    given = {k: v for k, v in flags.items() if v is not None}
+    if backend != "serial":
+        if given:
+            names = ", ".join("--" + k.replace("_", "-") for k in given)
+            raise ParameterError(f"{names}: only with --backend serial (not '{backend}')")
+        return None
+    if flags.get("protocol") is not None:
+        from polaris_cli.commands.servo import parse_protocols
+
+        flags["protocol"] = parse_protocols(str(flags["protocol"]), False)[0]
+    return flags
+
+
+def check_gait(gait: str) -> None:
+    """``--gait`` names one of the walking engine's modes (exit 2 otherwise)."""
+    from polaris_cli.errors import UnknownNameError
+    from polaris_cli.gait import GAIT_MODES
+
+    if gait not in GAIT_MODES:
+        raise UnknownNameError("gait mode", gait, list(GAIT_MODES))
+
+
+#: m/s: a push that changes the whole robot's velocity by more than this is no push
+#: test (10x what the 50 cm pendulum gives Polaris; above any N-step bound)
+MAX_DV = 3.0
+
+
+def check_impulses(levels: list[float], robot: str, flag: str = "--impulses") -> list[float]:
+    """Impulses (N·s) a push test can mean for this robot (exit 2 beyond Δv MAX_DV)."""
+    from polaris_cli.bounds import robot_bounds
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.robot import load_robot
+
+    mass = robot_bounds(load_robot(robot)).mass
+    for j in levels:
+        if not (math.isfinite(j) and 0 <= j <= MAX_DV * mass):
+            given = f"{j / mass:g} m/s" if flag.startswith("--dv") else f"{j:g} N·s"
+            raise ParameterError(f"{flag} {given}: give 0 to {MAX_DV * mass:.1f} N·s (a "
+                                 f"velocity change of at most {MAX_DV:g} m/s for the "
+                                 f"{mass:.1f} kg robot)")
+    return levels
