@@ -97,7 +97,7 @@ def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any,
     """
     from polaris_cli.experiment import thesis_protocol
     from polaris_cli.qlearning import load_policy
-    from polaris_cli.training import _train_trial
+    from polaris_cli.training import train_trial
     from polaris_cli.trial import WINDOW, run_trial
 
     specs = thesis_protocol([strategy], ["concrete", "turf"], n, seed, backend=backend,
@@ -123,7 +123,7 @@ def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any,
         items.append((replace(sp, strategy="random", policy=None),
                       [p.to_array().tolist() for p in plan.steps], plan.first_foot,
                       WINDOW, 0.05))
-    ok = sum(int(r) for _, r in pool.imap(_train_trial, items))
+    ok = sum(int(r) for _, r in pool.imap(train_trial, items))
     return ok, len(items)
 
 

@@ -131,8 +131,9 @@ def presets() -> dict[str, TrainConfig]:
 # --------------------------------------------------------------------------- trials
 
 
-def _train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool:
-    """Worker: one push with a forced plan; True if it recovered (top-level: picklable)."""
+def train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool:
+    """Worker: one push with a forced plan; True if it recovered (top-level: picklable).
+    Public: the cmp plugin's tuner (``polaris tune-cmp``) runs its pushes through it too."""
     from polaris_cli.errors import KinematicsError
     from polaris_cli.trial import run_trial
     from polaris_cli.types import StepPlan as _SP
@@ -457,7 +458,7 @@ class Trainer:
     @staticmethod
     def _run_items(executor: Any, items: list[Any]) -> list[bool]:
         out: list[bool] = [False] * len(items)
-        for i, ok in executor.imap(_train_trial, items):
+        for i, ok in executor.imap(train_trial, items):
             out[i] = bool(ok)
         return out
 

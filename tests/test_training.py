@@ -272,12 +272,12 @@ def test_ctrl_c_in_the_first_round_leaves_a_checkpoint_to_resume(tmp_path: Path)
 def test_a_configuration_error_is_not_counted_as_a_fall() -> None:
     from polaris_cli.errors import UnknownNameError
     from polaris_cli.experiment import TrialSpec
-    from polaris_cli.training import _train_trial
+    from polaris_cli.training import train_trial
 
     spec = TrialSpec("open_loop", surface="ice", backend="fake")
     steps = [[0.0, 0.0, 0.03, 0.0, 0.06, 0.4, 0.3, 0.0, 0.0]] * 2
     with pytest.raises(UnknownNameError, match="surface 'ice'"):
-        _train_trial((spec, steps, "left", 1.0, 0.05))
+        train_trial((spec, steps, "left", 1.0, 0.05))
 
 
 def test_training_pushes_come_as_eval_releases_them_by_default(tmp_path: Path) -> None:
@@ -303,7 +303,7 @@ def test_only_an_unreachable_step_is_a_failed_push(monkeypatch: pytest.MonkeyPat
     failed push; a configuration error reaches the user instead of a 0% rate."""
     import polaris_cli.trial
     from polaris_cli.experiment import TrialSpec
-    from polaris_cli.training import _train_trial
+    from polaris_cli.training import train_trial
 
     def broken(*_a: object, **_k: object) -> None:
         raise exc
@@ -311,7 +311,7 @@ def test_only_an_unreachable_step_is_a_failed_push(monkeypatch: pytest.MonkeyPat
     monkeypatch.setattr(polaris_cli.trial, "run_trial", broken)
     item = (TrialSpec("open_loop", backend="fake"), [[0.0] * 9] * 2, "left", 1.0, 0.05)
     if counted_as_fall:
-        assert _train_trial(item) is False
+        assert train_trial(item) is False
     else:
         with pytest.raises(type(exc)):
-            _train_trial(item)
+            train_trial(item)

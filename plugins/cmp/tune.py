@@ -171,7 +171,7 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
          on_progress: Callable[[int], None] | None = None) -> TuneResult:
     """Coordinate search of the four knobs per state (module docstring)."""
     from polaris_cli.robot import load_robot
-    from polaris_cli.training import _train_trial
+    from polaris_cli.training import train_trial
     from polaris_cli.trial import WINDOW
 
     robot = load_robot(cfg.robot)
@@ -189,7 +189,7 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
                 items.append((sp, steps, plan.first_foot, WINDOW, 0.05))
                 owner.append(c)
         wins = [0] * len(cands)
-        for i, ok in executor.imap(_train_trial, items):
+        for i, ok in executor.imap(train_trial, items):
             wins[owner[i]] += int(ok)
             done += 1
             if on_progress is not None:
