@@ -88,8 +88,10 @@ the joint's own diagonal of the mass matrix, the exact rotor model); pybullet ad
 to the child link's inertia about the axis, which over-counts the coupling when the
 parent turns about the same axis.
 
-Pendulum body.  Not yet: ``--push-model pendulum`` needs the pybullet backend (the
-force model is the thesis protocol's).
+Pendulum body (``--push-model pendulum``): the same ball, rope and timing as
+pybullet's; the ball is added to the compiled model at its release (``MjSpec.
+recompile``), the rope a rigid rod on a ball joint, and the ball-torso contact is
+MuJoCo's default (rigid) contact, as pybullet's is Bullet's.
 
 The Observation carries the quantised joint states, the IMU and, for judges only,
 :class:`SimTruth`; strategies see ``Observation.without_truth()`` (control.py).
@@ -212,6 +214,8 @@ class MujocoBackend(Backend):
         self._saved: Any = None  # MjData of the settled world
         self.robot: RobotSpec | None = None
         self._pushes: list[Push] = []
+        self._pendulum: dict | None = None  # a swinging 2 kg body (push model "pendulum")
+        self.pendulum_impulse: float | None = None  # N*s it delivered to the robot
         self._imu_batch: tuple[ImuSample, ...] = ()
         self._since_read: list[ImuSample] = []
         self._burst: tuple[ImuSample, ...] = ()
@@ -233,6 +237,9 @@ class MujocoBackend(Backend):
         key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz, self.settle,
                self.p_gain, self.d_gain, self.mass_scale, self.torque_scale, self.impratio,
                self.solver_iterations)
+        if self._pendulum is not None or self.pendulum_impulse is not None:
+            self._key = None  # a pendulum body was added to this world: build it anew
+        self._pendulum, self.pendulum_impulse = None, None
         if self.m is not None and self._key == key:
             self.mj.mj_copyData(self.d, self.m, self._saved)
         else:
@@ -299,6 +306,7 @@ class MujocoBackend(Backend):
             gid = self.m.geom("ground").id
             self.m.geom_solref[gid] = solref
             self.m.geom_solimp[gid] = solimp
+            floor.solref, floor.solimp = solref, solimp  # kept by a recompile (pendulum)
         self.d = mj.MjData(self.m)
 
     def _build(self, robot: RobotSpec, surface: Surface) -> None:
@@ -472,6 +480,10 @@ class MujocoBackend(Backend):
             step2(m, d)
             nstep += 1
             self.nstep = nstep
+            if self._pendulum is not None:
+                self._pendulum_substep()
+                m, d = self.m, self.d  # the ball's release recompiles the model
+                qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied
             q, dq = qpos[qadr], qvel[vadr]
             if nstep % every == 0:  # the free joint's state: torso quaternion and
                 buf[k, 0:4] = qpos[3:7]  # origin velocity (world), angular (torso frame)
@@ -543,6 +555,95 @@ class MujocoBackend(Backend):
             raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
                                  "force >= 0 and duration > 0")
         self._pushes.append(push)
+
+    def apply_pendulum(self, push: Push, distance: float, mass: float = 2.0,
+                       rope: float = 1.4, hit_height: float | None = None,
+                       radius: float = 0.05) -> None:
+        """The second push model, as the pybullet backend's: a real ``mass`` kg ball on
+        a ``rope`` m rope released ``distance`` m (horizontal) from the torso so that it
+        hits at ``push.t_start`` (the exact pendulum quarter period), on the side
+        ``push.angle_deg`` at ``hit_height`` above the torso origin (default: the
+        torso's mid-height plus ``push.height``).  The rope is a rigid massless rod
+        (a ball joint at the fixed pivot; pybullet: a point-to-point constraint); the
+        ball is added to the model at its release (``MjSpec.recompile``, which keeps
+        the robot's state), collides with the robot only, and stops colliding after
+        its first contact ends.  :attr:`pendulum_impulse` is the sum of contact normal
+        forces × time.
+        """
+        self._require()
+        if not 0 < distance < rope:
+            raise ParameterError(f"pendulum release distance {distance} m must lie in (0, "
+                                 f"{rope}) m")
+        theta = math.asin(distance / rope)
+        k = math.sin(theta / 2)
+        a, b = 1.0, math.sqrt(1 - k * k)  # arithmetic-geometric mean -> K(k)
+        for _ in range(30):
+            a, b = (a + b) / 2, math.sqrt(a * b)
+        quarter = math.sqrt(rope / G) * math.pi / (2 * a)
+        depth = 0.5 * (0.12 if abs(math.cos(math.radians(push.angle_deg))) > 0.7 else 0.20)
+        self._pendulum = {"push": push, "theta": theta, "rope": rope, "mass": mass,
+                          "radius": radius, "release": push.t_start - quarter,
+                          "hit_height": (0.13 + push.height) if hit_height is None else hit_height,
+                          "standoff": depth + radius, "ball": None, "impulse": 0.0,
+                          "touched": False, "apart": 0}
+
+    def _pendulum_substep(self) -> None:
+        """After a sub-step: release the ball when its time comes, else add the contact
+        impulse it gave the robot in that sub-step."""
+        pd, mj = self._pendulum, self.mj
+        assert pd is not None
+        if pd["ball"] is None:
+            if self.nstep * self.h + 1e-12 < pd["release"]:
+                return
+            pos, quat = self.torso_pose()
+            x, y, z, w = quat
+            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+            a = math.radians(pd["push"].angle_deg) + yaw
+            u = np.array([math.cos(a), math.sin(a), 0.0])  # the way the ball moves the robot
+            hit = pos - u * pd["standoff"] + np.array([0, 0, pd["hit_height"]])
+            pivot = hit + np.array([0.0, 0.0, pd["rope"]])
+            start = pivot + pd["rope"] * (-u * math.sin(pd["theta"])
+                                          + np.array([0, 0, -math.cos(pd["theta"])]))
+            # the rope as a massless rigid rod: a body at the pivot on a ball joint, the
+            # ball at the rope's end (exact, no constraint to regularise)
+            spec = self._spec
+            body = spec.worldbody.add_body()
+            body.name, body.pos = "pendulum", pivot.tolist()
+            joint = body.add_joint()
+            joint.type = mj.mjtJoint.mjJNT_BALL
+            off = (start - pivot).tolist()
+            body.explicitinertial = True
+            body.mass, body.ipos = pd["mass"], off
+            body.inertia = [0.4 * pd["mass"] * pd["radius"] ** 2] * 3  # a solid ball
+            geom = body.add_geom()
+            geom.type = mj.mjtGeom.mjGEOM_SPHERE
+            geom.size, geom.pos = [pd["radius"], 0.0, 0.0], off
+            geom.contype, geom.conaffinity = 1, 2  # the robot's geoms, not the ground
+            self.m, self.d = spec.recompile(self.m, self.d)
+            pd["ball"] = self.m.body("pendulum").id
+            pd["geom"] = int(self.m.body_geomadr[pd["ball"]])
+            self._stale = True
+            return
+        m, d = self.m, self.d
+        force, f6 = 0.0, np.empty(6)
+        g = pd["geom"]
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if g in (c.geom1, c.geom2):
+                mj.mj_contactForce(m, d, i, f6)
+                force += f6[0]
+        if force > 0:
+            pd["impulse"] += force * self.h
+            pd["touched"] = True
+            pd["apart"] = 0
+        elif pd["touched"]:
+            pd["apart"] += 1
+            if pd["apart"] > 10:  # the first contact is over: take the ball away
+                m.geom_contype[g] = m.geom_conaffinity[g] = 0  # it swings on, apart
+                self.pendulum_impulse = pd["impulse"]
+                self._pendulum = None
+                return
+        self.pendulum_impulse = pd["impulse"]
 
     # ------------------------------------------------------------------ IMU
     def _imu_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -221,3 +221,37 @@ def test_imu_unit_is_drawn_from_the_seed(polaris_spec):
     assert not np.array_equal(oa.imu.acc, oc.imu.acc)
     a.close()
     b.close()
+
+
+# open loop: nothing to detect, so no MuJoCo IMU calibration is needed (none is shipped)
+@pytest.mark.filterwarnings("ignore:no IMU calibration")
+@pytest.mark.filterwarnings("ignore:IMU calibration .* was made on the pybullet backend")
+@pytest.mark.parametrize(("side", "dist"), [("front", 0.3), ("right", 0.4)])
+def test_pendulum_body_delivers_about_its_momentum(side: str, dist: float) -> None:
+    """The 2 kg ball on its 1.4 m rope (a rigid rod on a ball joint) hits when the force
+    model's push would start and hands over about its m·v (measured 1.29 and 2.14 N·s
+    for 1.60 and 2.14 N·s balls; pybullet 1.42 and 1.93)."""
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.push import pendulum_impulse
+    from polaris_cli.trial import run_trial
+
+    r = run_trial(TrialSpec(strategy="open_loop", backend="mujoco", direction=side,
+                            distance_m=dist, seed=0, options=(("push_model", "pendulum"),)),
+                  window=0.5)
+    assert r.delivered_impulse_ns is not None
+    assert 0.5 * pendulum_impulse(dist) < r.delivered_impulse_ns < 1.5 * pendulum_impulse(dist)
+    assert any("pendulum body delivered" in e for _, e in r.timeline)
+
+
+def test_a_reset_after_the_pendulum_rebuilds_the_world(polaris_spec):
+    be = MujocoBackend(imu_model="ideal")
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    nbody = be.m.nbody
+    be.apply_pendulum(Push(90.0, 0.0, 0.1, 0.45), 0.3)
+    for _ in range(60):
+        be.write(JointTargets(polaris_spec.home_q))
+        be.step()
+    assert be.m.nbody == nbody + 1 and be.pendulum_impulse is not None
+    be.reset(polaris_spec, load_surface("concrete"), 0)
+    assert be.m.nbody == nbody and be.pendulum_impulse is None
+    be.close()
