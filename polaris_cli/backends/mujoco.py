@@ -56,9 +56,13 @@ numbers as they stand (``solref = (−k, −c)``) would be wrong by units: MuJoC
   (no depth dependence); ``solref = (−K d², −d/h)`` (MuJoCo divides by ``d²`` and
   ``d``).  The calibration is for the soles; another body that touches the ground
   (a fall) gets the same ``solref``, a stiffness scaled by its own ``Â``.
-* Rigid surfaces (concrete): MuJoCo's default contact (``solref`` 0.02 s, damping
-  ratio 1; ``solimp`` 0.9-0.95), the engine's own rigid contact, as pybullet's
-  concrete is Bullet's.  Neither is perfectly hard; see the measured sinkage below.
+* Rigid surfaces (concrete): the stiffest contact MuJoCo resolves at the time step,
+  a critically damped time constant of 2 steps (``solref = (2h, 1)``, MuJoCo's stated
+  stability limit; default ``solimp`` 0.9-0.95).  MuJoCo's default time constant,
+  0.02 s, is a general-purpose soft contact: walking in place a footfall sank 2.5 mm
+  into it, deeper than into carpet (1.9 mm); with 2h the soles sink 0.02 mm standing
+  and 0.10 mm at most walking in place (pybullet's concrete: 0.01 and 0.15 mm).
+  Chosen on those depths, not on any walking or push outcome.
 * Contact points: box against plane, up to 4 corner points per foot, as Bullet's
   box-box manifold; the ground is MuJoCo's infinite plane (cheap in MuJoCo; pybullet
   uses a 100 m box for its broadphase).  A foot "touches" (``SimTruth.foot_contacts``)
@@ -93,6 +97,23 @@ pybullet's; the ball is added to the compiled model at its release (``MjSpec.
 recompile``), the rope a rigid rod on a ball joint, and the ball-torso contact is
 MuJoCo's default (rigid) contact, as pybullet's is Bullet's.
 
+Measured against pybullet (500 Hz, walking in place, ideal IMU)
+------------------------------------------------------------------
+========  ======================  ======================  ==========================
+surface   sole sinkage standing   deepest, walking        60 s walk in place (CLI)
+========  ======================  ======================  ==========================
+concrete  0.02 mm (pb 0.01)       0.10 mm (pb 0.15)       no fall, 0.95 m drift
+carpet    1.05 mm (pb 1.05)       1.91 mm (pb 1.91)       no fall, 1.09 m drift
+turf      2.00 mm (pb 1.97)       3.51 mm (pb 3.48)       no fall, 0.61 m drift
+========  ======================  ======================  ==========================
+
+Walking in place drifts forward about three times as far as in pybullet (0.26-0.39 m
+in 60 s there), with less foot slip (3-17 cm against 25-34 cm); torso tilt RMS is
+within 0.2° of pybullet's.  Speed, one core (``benchmarks/sim_speed.py``): about 2.4×
+pybullet's per CPU second at 500 Hz walking with sim truth; the physics step is
+13-16 µs, the servo model 5 µs per sub-step, so Python's share (servo law, IMU, truth)
+and our control code (≈ 0.1 ms per tick) set the pace, not MuJoCo.
+
 The Observation carries the quantised joint states, the IMU and, for judges only,
 :class:`SimTruth`; strategies see ``Observation.without_truth()`` (control.py).
 """
@@ -117,6 +138,8 @@ if TYPE_CHECKING:
 INSTALL_HINT = "install mujoco: pip install 'polaris-cli[mujoco]'"
 #: MuJoCo's friction regulariser ratio (elliptic cones): friction R = contact R / 100
 IMPRATIO = 100.0
+#: rigid ground: contact time constant in physics steps (MuJoCo: stable down to 2)
+RIGID_TIMECONST_STEPS = 2.0
 
 
 class MujocoMissing(DeviceError):
@@ -294,6 +317,9 @@ class MujocoBackend(Backend):
         floor.priority = 1  # its friction and contact parameters decide every contact
         floor.condim = 3
         floor.friction = [surface.lateral_friction, 0.0, 0.0]
+        # rigid: the stiffest contact the step resolves (time constant 2 h, critically
+        # damped; MuJoCo's default 0.02 s lets a footfall sink 2.5 mm: softer than carpet)
+        floor.solref = [RIGID_TIMECONST_STEPS * self.h, 1.0]
         self._spec = spec
         self.m = spec.compile()
         if surface.contact_stiffness > 0:

@@ -31,6 +31,9 @@ physics rate (every sub-step), not at the 100 Hz control rate:
   20 m/s² off gravity); with it the loop is stable at 500 Hz and 1 kHz.
 * Encoder quantisation (0.088°) is applied to the *reading*: ``q`` in the Observation
   is quantised to 4096 ticks/turn.  Backlash (0.33°) is not modelled.
+* The code of this model (:class:`polaris_cli.servos.ServoBank`, ``servo_gains``,
+  ``ARMATURE``) and of the IMU below (backends/sim_common.py) is shared with the
+  MuJoCo backend (backends/mujoco.py), so the two engines drive the same servos.
 
 Compliance is real: at the factory gain Polaris's crouched knees sag 4.8° standing
 and the torso tips back 6.9° (concrete, measured); the walking engine's feed-forward
