@@ -109,10 +109,16 @@ turf      2.00 mm (pb 1.97)       3.51 mm (pb 3.48)       no fall, 0.61 m drift
 
 Walking in place drifts forward about three times as far as in pybullet (0.26-0.39 m
 in 60 s there), with less foot slip (3-17 cm against 25-34 cm); torso tilt RMS is
-within 0.2° of pybullet's.  Speed, one core (``benchmarks/sim_speed.py``): about 2.4×
-pybullet's per CPU second at 500 Hz walking with sim truth; the physics step is
-13-16 µs, the servo model 5 µs per sub-step, so Python's share (servo law, IMU, truth)
-and our control code (≈ 0.1 ms per tick) set the pace, not MuJoCo.
+within 0.2° of pybullet's.  Pushes at 40 cm, push at a random gait phase (10 per
+side): dcm_step 8/10, 10/10, 8/10, 10/10 (front, back, left, right; pybullet 9, 10, 8,
+10), open_loop 8, 10, 5, 10 (pybullet 9, 10, 6, 9); at the thesis's fixed phase,
+front, 30 seeds: dcm_step 23/30 (pybullet 29/30), open_loop 0/30 in both.
+
+Speed, one core, quiet machine (``benchmarks/sim_speed.py``, walking at step-x 3 cm,
+sim truth on): 30× real time at 500 Hz (pybullet 13.5×), 22× at 1 kHz (pybullet
+8.8×); the backend alone 44× (pybullet 16×).  MuJoCo's step is 13-16 µs and the
+servo model 5 µs per sub-step, so Python (servo law, IMU, truth) and our control code
+(0.08 ms per tick, a ceiling of about 125× by itself) set the pace, not MuJoCo.
 
 The Observation carries the quantised joint states, the IMU and, for judges only,
 :class:`SimTruth`; strategies see ``Observation.without_truth()`` (control.py).
