@@ -133,10 +133,16 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from polaris_cli.backends.base import Backend
-from polaris_cli.backends.sim_common import ImuUnit, imu_batch, standing
+from polaris_cli.backends.sim_common import (
+    ImuUnit,
+    SimulatedBackend,
+    imu_batch,
+    pendulum_release,
+    standing,
+)
 from polaris_cli.errors import DeviceError, ParameterError
-from polaris_cli.servos import ARMATURE, P_GAIN_DEFAULT, TICKS_PER_RAD, ServoBank
-from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
+from polaris_cli.servos import ARMATURE, P_GAIN_DEFAULT, ServoBank
+from polaris_cli.types import G, ImuSample, Observation, Push, SimTruth, Surface
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -192,7 +198,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-class MujocoBackend(Backend):
+class MujocoBackend(SimulatedBackend, Backend):
     """Polaris in MuJoCo (no display); implements Pushable.
 
     Options (all keyword, as the pybullet backend's): ``physics_hz`` (default 500);
@@ -455,32 +461,6 @@ class MujocoBackend(Backend):
         self.q = self.d.qpos[self.qadr]
         self.dq = self.d.qvel[self.vadr]
 
-    def read(self) -> Observation:
-        self._require()
-        self._burst = tuple(self._since_read)
-        self._since_read = []
-        q = self.q
-        if self.quantise:
-            q = np.round(q * TICKS_PER_RAD) / TICKS_PER_RAD
-        truth = self.truth() if self.want_truth else None
-        return Observation(self.t, q, self.dq.copy(), self._imu_batch[-1], truth)
-
-    def imu_samples(self) -> tuple[ImuSample, ...]:
-        """The IMU samples of the last step(), oldest first (reset's one before any)."""
-        return self._imu_batch
-
-    def imu_burst(self) -> tuple[ImuSample, ...]:
-        """IMU samples taken between the read() before the last one and the last one."""
-        return self._burst
-
-    def write(self, targets: JointTargets) -> None:
-        robot = self._require()
-        q = np.asarray(targets.q, dtype=float)
-        if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
-            raise ParameterError(f"joint targets must be {robot.dof} finite angles, got "
-                                 f"shape {q.shape}")
-        self.goal = np.clip(q, self.lower, self.upper)
-
     def servo_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """The torques the servo model gives at joint state (q, dq) for ``self.goal``
         (the same ServoBank as the pybullet backend's)."""
@@ -579,15 +559,6 @@ class MujocoBackend(Backend):
             xf[sb, 1] += c * vel[4]
             self._xfrc_on = True
 
-    def apply_push(self, push: Push) -> None:
-        """Queue a push: force (torso frame) at the torso origin (+ ``height``, world z)
-        from ``t_start``."""
-        self._require()
-        if push.duration <= 0 or push.force < 0:
-            raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
-                                 "force >= 0 and duration > 0")
-        self._pushes.append(push)
-
     def apply_pendulum(self, push: Push, distance: float, mass: float = 2.0,
                        rope: float = 1.4, hit_height: float | None = None,
                        radius: float = 0.05) -> None:
@@ -603,21 +574,7 @@ class MujocoBackend(Backend):
         forces × time.
         """
         self._require()
-        if not 0 < distance < rope:
-            raise ParameterError(f"pendulum release distance {distance} m must lie in (0, "
-                                 f"{rope}) m")
-        theta = math.asin(distance / rope)
-        k = math.sin(theta / 2)
-        a, b = 1.0, math.sqrt(1 - k * k)  # arithmetic-geometric mean -> K(k)
-        for _ in range(30):
-            a, b = (a + b) / 2, math.sqrt(a * b)
-        quarter = math.sqrt(rope / G) * math.pi / (2 * a)
-        depth = 0.5 * (0.12 if abs(math.cos(math.radians(push.angle_deg))) > 0.7 else 0.20)
-        self._pendulum = {"push": push, "theta": theta, "rope": rope, "mass": mass,
-                          "radius": radius, "release": push.t_start - quarter,
-                          "hit_height": (0.13 + push.height) if hit_height is None else hit_height,
-                          "standoff": depth + radius, "ball": None, "impulse": 0.0,
-                          "touched": False, "apart": 0}
+        self._pendulum = pendulum_release(push, distance, mass, rope, hit_height, radius)
 
     def _pendulum_substep(self) -> None:
         """After a sub-step: release the ball when its time comes, else add the contact

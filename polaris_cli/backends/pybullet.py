@@ -100,7 +100,13 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from polaris_cli.backends.base import Backend
-from polaris_cli.backends.sim_common import FULL_SCALE, ImuUnit, imu_batch
+from polaris_cli.backends.sim_common import (
+    FULL_SCALE,
+    ImuUnit,
+    SimulatedBackend,
+    imu_batch,
+    pendulum_release,
+)
 from polaris_cli.backends.sim_common import standing as _standing
 from polaris_cli.errors import DeviceError, ParameterError
 from polaris_cli.servos import (
@@ -111,7 +117,7 @@ from polaris_cli.servos import (
     ServoBank,
     servo_gains,
 )
-from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
+from polaris_cli.types import G, ImuSample, Observation, Push, SimTruth, Surface
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -144,7 +150,7 @@ def _import_pybullet():  # noqa: ANN202 - the module
     return pybullet
 
 
-class PybulletBackend(Backend):
+class PybulletBackend(SimulatedBackend, Backend):
     """Polaris in pybullet, DIRECT mode unless ``gui``; implements Pushable.
 
     Options (all keyword): ``gui`` open a window; ``physics_hz`` physics rate (default
@@ -404,36 +410,6 @@ class PybulletBackend(Backend):
         self.q = np.fromiter((s[0] for s in st), float, len(st))
         self.dq = np.fromiter((s[1] for s in st), float, len(st))
 
-    def read(self) -> Observation:
-        self._require()
-        self._burst = tuple(self._since_read)
-        self._since_read = []
-        q = self.q
-        if self.quantise:
-            q = np.round(q * TICKS_PER_RAD) / TICKS_PER_RAD
-        truth = self.truth() if self.want_truth else None
-        return Observation(self.t, q, self.dq.copy(), self._imu_batch[-1], truth)
-
-    def imu_samples(self) -> tuple[ImuSample, ...]:
-        """The IMU samples of the last step(), oldest first (reset's one before any)."""
-        return self._imu_batch
-
-    def imu_burst(self) -> tuple[ImuSample, ...]:
-        """IMU samples taken between the read() before the last one and the last one.
-
-        A loop that reads once per tick gets ``imu_rate · dt`` samples, the last being
-        ``read().imu``; a second read() without a step() in between gets none.
-        """
-        return self._burst
-
-    def write(self, targets: JointTargets) -> None:
-        robot = self._require()
-        q = np.asarray(targets.q, dtype=float)
-        if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
-            raise ParameterError(f"joint targets must be {robot.dof} finite angles, got "
-                                 f"shape {q.shape}")
-        self.goal = np.clip(q, self.lower, self.upper)
-
     def servo_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """The torques the servo model gives at joint state (q, dq) for ``self.goal``.
 
@@ -565,15 +541,6 @@ class PybulletBackend(Backend):
         return self.contacts()[1] or self.tilt() > robot.fall_tilt
 
     # ------------------------------------------------------------------ pushes
-    def apply_push(self, push: Push) -> None:
-        """Queue a push: force (torso frame) at the torso origin (+ ``height``, world z)
-        from ``t_start``."""
-        self._require()
-        if push.duration <= 0 or push.force < 0:
-            raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
-                                 "force >= 0 and duration > 0")
-        self._pushes.append(push)
-
     def apply_pendulum(self, push: Push, distance: float, mass: float = 2.0,
                        rope: float = 1.4, hit_height: float | None = None,
                        radius: float = 0.05) -> None:
@@ -589,21 +556,7 @@ class PybulletBackend(Backend):
         cannot hit twice.
         """
         self._require()
-        if not 0 < distance < rope:
-            raise ParameterError(f"pendulum release distance {distance} m must lie in (0, "
-                                 f"{rope}) m")
-        theta = math.asin(distance / rope)
-        k = math.sin(theta / 2)
-        a, b = 1.0, math.sqrt(1 - k * k)  # arithmetic-geometric mean -> K(k)
-        for _ in range(30):
-            a, b = (a + b) / 2, math.sqrt(a * b)
-        quarter = math.sqrt(rope / G) * math.pi / (2 * a)
-        depth = 0.5 * (0.12 if abs(math.cos(math.radians(push.angle_deg))) > 0.7 else 0.20)
-        self._pendulum = {"push": push, "theta": theta, "rope": rope, "mass": mass,
-                          "radius": radius, "release": push.t_start - quarter,
-                          "hit_height": (0.13 + push.height) if hit_height is None else hit_height,
-                          "standoff": depth + radius, "ball": None, "impulse": 0.0,
-                          "touching": False, "touched": False, "apart": 0}
+        self._pendulum = pendulum_release(push, distance, mass, rope, hit_height, radius)
 
     def _pendulum_substep(self) -> None:
         pd, p, cid = self._pendulum, self.p, self.cid

@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from polaris_cli.errors import ParameterError
-from polaris_cli.types import G, ImuSample
+from polaris_cli.servos import TICKS_PER_RAD
+from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -123,3 +124,77 @@ class ImuUnit:
 def imu_batch(t: list[float], acc: np.ndarray, gyro: np.ndarray) -> tuple[ImuSample, ...]:
     """ImuSamples from the rows of :meth:`ImuUnit.readings`."""
     return tuple(ImuSample(ti, acc[i], gyro[i]) for i, ti in enumerate(t))
+
+
+class SimulatedBackend:
+    """What the physics backends share above the physics: the observation (encoder
+    quantised, truth on request), the IMU burst, goal checking and the push queue.
+
+    A backend that mixes it in keeps ``robot``, ``t``, ``q``, ``dq``, ``goal``,
+    ``lower`` / ``upper``, ``quantise``, ``want_truth``, ``_imu_batch``,
+    ``_since_read``, ``_burst`` and ``_pushes``, and has ``_require()`` and ``truth()``.
+    """
+
+    def read(self) -> Observation:
+        self._require()  # type: ignore[attr-defined]
+        self._burst = tuple(self._since_read)
+        self._since_read = []
+        q = self.q
+        if self.quantise:
+            q = np.round(q * TICKS_PER_RAD) / TICKS_PER_RAD
+        truth = self.truth() if self.want_truth else None
+        return Observation(self.t, q, self.dq.copy(), self._imu_batch[-1], truth)
+
+    def imu_samples(self) -> tuple[ImuSample, ...]:
+        """The IMU samples of the last step(), oldest first (reset's one before any)."""
+        return self._imu_batch
+
+    def imu_burst(self) -> tuple[ImuSample, ...]:
+        """IMU samples taken between the read() before the last one and the last one.
+
+        A loop that reads once per tick gets ``imu_rate · dt`` samples, the last being
+        ``read().imu``; a second read() without a step() in between gets none.
+        """
+        return self._burst
+
+    def write(self, targets: JointTargets) -> None:
+        robot = self._require()
+        q = np.asarray(targets.q, dtype=float)
+        if q.shape != (robot.dof,) or not np.all(np.isfinite(q)):
+            raise ParameterError(f"joint targets must be {robot.dof} finite angles, got "
+                                 f"shape {q.shape}")
+        self.goal = np.clip(q, self.lower, self.upper)
+
+
+    def apply_push(self, push: Push) -> None:
+        """Queue a push: force (torso frame) at the torso origin (+ ``height``, world z)
+        from ``t_start``."""
+        self._require()
+        if push.duration <= 0 or push.force < 0:
+            raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
+                                 "force >= 0 and duration > 0")
+        self._pushes.append(push)
+
+
+
+def pendulum_release(push: Push, distance: float, mass: float, rope: float,
+                     hit_height: float | None, radius: float) -> dict[str, Any]:
+    """The pendulum body's set-up: released ``distance`` m (horizontal) from the torso on
+    a ``rope`` m rope so that it hits at ``push.t_start`` (the exact quarter period,
+    ``√(l/g)·K(sin(θ₀/2))``), at ``hit_height`` above the torso origin (default the
+    torso's mid-height plus ``push.height``), ``radius`` m from the torso's side."""
+    if not 0 < distance < rope:
+        raise ParameterError(f"pendulum release distance {distance} m must lie in (0, "
+                             f"{rope}) m")
+    theta = math.asin(distance / rope)
+    k = math.sin(theta / 2)
+    a, b = 1.0, math.sqrt(1 - k * k)  # arithmetic-geometric mean -> K(k)
+    for _ in range(30):
+        a, b = (a + b) / 2, math.sqrt(a * b)
+    quarter = math.sqrt(rope / G) * math.pi / (2 * a)
+    depth = 0.5 * (0.12 if abs(math.cos(math.radians(push.angle_deg))) > 0.7 else 0.20)
+    return {"push": push, "theta": theta, "rope": rope, "mass": mass, "radius": radius,
+            "release": push.t_start - quarter,
+            "hit_height": (0.13 + push.height) if hit_height is None else hit_height,
+            "standoff": depth + radius, "ball": None, "impulse": 0.0,
+            "touching": False, "touched": False, "apart": 0}
