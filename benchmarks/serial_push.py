@@ -7,8 +7,9 @@ Each push is one fresh `polaris serve-sim --catch` (the pybullet robot in real t
 the emulated Dynamixel bus and MPU-6050) and one `polaris push --backend serial` whose
 operator lines a scripted person follows (polaris_cli.emulated.operator): stand the robot
 up, push it where told.  First one `calibrate-imu --backend serial` on the same bus
-(short: 600 still readings, 8 s walks, no pushes; the strength cuts are the shipped
-simulator's), as a user would.  Reported per protocol: recoveries with the Wilson 95%
+(short: 600 still readings, 8 s walks, ``--cal-pushes`` prompted pushes per side and
+distance to fit the strength cuts on this IMU; 0 keeps the simulator's), as a user
+would.  Reported per protocol: recoveries with the Wilson 95%
 interval, how often the IMU's verdict matched the simulator's truth, the detected state.
 The push meets the gait at whatever phase real time gives it, so runs do not repeat.
 """
@@ -31,14 +32,19 @@ from polaris_cli.emulated.operator import SimSession, follow  # noqa: E402
 from polaris_cli.stats import Rate  # noqa: E402
 
 
-def calibrate(home: Path, surface: str) -> None:
+def calibrate(home: Path, surface: str, pushes: int) -> dict:
     out = home / "polaris" / f"imu_calibration.{surface}.json"
     with SimSession(["--protocol", "1", "--surface", surface]) as sim:
         res = follow(["calibrate-imu", "--backend", "serial", "--imu", "mpu6050", "--surface",
-                      surface, "--samples", "600", "--pushes", "0", "--walk-seconds", "8",
-                      "--fp-seconds", "8", "--out", str(out), "--json", *sim.flags()], sim)
+                      surface, "--samples", "600", "--pushes", str(pushes), "--walk-seconds",
+                      "8", "--fp-seconds", "8", "--out", str(out), "--json", *sim.flags()],
+                     sim, timeout_s=1800)
     if res.rc != 0:
         raise SystemExit(f"calibrate-imu failed: {res.stderr[-1000:]}")
+    doc = json.loads(res.stdout)
+    return {k: doc.get("pushes", {}).get(k) for k in ("n_total", "detected",
+                                                     "direction_accuracy",
+                                                     "strength_accuracy")}
 
 
 def main() -> int:
@@ -49,6 +55,9 @@ def main() -> int:
     ap.add_argument("--dir", default="front")
     ap.add_argument("--dist", default="40")
     ap.add_argument("--surface", default="concrete")
+    ap.add_argument("--cal-pushes", type=int, default=3,
+                    help="pushes per side x distance in the calibration on the bus (0: the "
+                         "simulator's strength cuts)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     protocols = ["1", "2"] if a.protocol == "both" else [a.protocol]
@@ -56,7 +65,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="polaris-serial-push-") as tmp:
         home = Path(tmp)
         os.environ["POLARIS_HOME"] = str(home)
-        calibrate(home, a.surface)
+        cal = calibrate(home, a.surface, a.cal_pushes)
         rows = []
         for proto in protocols:
             for i in range(a.n):
@@ -92,6 +101,7 @@ def main() -> int:
            "backend": "serial against serve-sim (pybullet)", "robot": "polaris",
            "version": __version__, "python": platform.python_version(),
            "cpus": os.cpu_count(), "wall_s": time.perf_counter() - t0, "protocols": summary,
+           "calibration": {"pushes_per_cell": a.cal_pushes, **cal},
            "runs": rows}
     if a.json:
         print(json.dumps(doc, indent=2))
