@@ -55,6 +55,7 @@ def main() -> int:
     ap.add_argument("--dir", default="front")
     ap.add_argument("--dist", default="40")
     ap.add_argument("--surface", default="concrete")
+    ap.add_argument("--gait", default="feedback", help="feedback | thesis")
     ap.add_argument("--cal-pushes", type=int, default=3,
                     help="pushes per side x distance in the calibration on the bus (0: the "
                          "simulator's strength cuts)")
@@ -72,7 +73,8 @@ def main() -> int:
                 with SimSession(["--protocol", proto, "--surface", a.surface]) as sim:
                     res = follow(["push", "--backend", "serial", "--imu", "mpu6050",
                                   "--surface", a.surface, "--dir", a.dir, "--dist", a.dist,
-                                  "--strategy", a.strategy, "--json", *sim.flags()], sim)
+                                  "--strategy", a.strategy, "--gait", a.gait, "--json",
+                                  *sim.flags()], sim)
                     fell = any(e.get("event") == "fell" for e in sim.events)
                 row = {"protocol": proto, "i": i, "rc": res.rc, "sim_fell": fell}
                 if res.rc == 0:
@@ -96,7 +98,7 @@ def main() -> int:
                           "imu_agrees_with_truth": Rate(agree, len(mine)).to_dict(),
                           "safety_stops": sum(bool(r.get("stopped")) for r in mine),
                           "detected": sorted({str(r["detected"]) for r in mine})}
-    doc = {"benchmark": "serial_push", "strategy": a.strategy, "dir": a.dir,
+    doc = {"benchmark": "serial_push", "strategy": a.strategy, "gait": a.gait, "dir": a.dir,
            "dist_cm": float(a.dist), "surface": a.surface, "n_per_protocol": a.n,
            "backend": "serial against serve-sim (pybullet)", "robot": "polaris",
            "version": __version__, "python": platform.python_version(),
