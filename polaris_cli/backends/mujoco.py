@@ -139,6 +139,7 @@ from polaris_cli.backends.sim_common import (
     imu_batch,
     pendulum_release,
     standing,
+    world_scales,
 )
 from polaris_cli.errors import DeviceError, ParameterError
 from polaris_cli.servos import ARMATURE, P_GAIN_DEFAULT, ServoBank
@@ -238,11 +239,7 @@ class MujocoBackend(SimulatedBackend, Backend):
         self.quantise, self.want_truth = quantise, truth
         self.settle = float(settle)
         self.impratio, self.solver_iterations = float(impratio), int(solver_iterations)
-        self.mass_scale = None if mass_scale is None else tuple(map(float, mass_scale))
-        self.torque_scale = None if torque_scale is None else tuple(map(float, torque_scale))
-        for name, sc in (("mass_scale", self.mass_scale), ("torque_scale", self.torque_scale)):
-            if sc is not None and any(not (math.isfinite(v) and v > 0) for v in sc):
-                raise ParameterError(f"{name} factors must be > 0")
+        self.mass_scale, self.torque_scale = world_scales(mass_scale, torque_scale)
         self.m: Any = None
         self.d: Any = None
         self._key: tuple | None = None
@@ -667,13 +664,6 @@ class MujocoBackend(SimulatedBackend, Backend):
         self._since_read.extend(self._imu_batch)
         self._imu_raw = []
 
-    @property
-    def imu_bias(self) -> tuple[np.ndarray, np.ndarray]:
-        """(accelerometer, gyroscope) bias of this simulated unit (judges and tests)."""
-        if self.noise is None:
-            return np.zeros(3), np.zeros(3)
-        return np.array(self.noise.acc_bias), np.array(self.noise.gyro_bias)
-
     # ------------------------------------------------------------------ truth
     def _sync(self) -> None:
         """Kinematics, contacts and CoM velocity of the current state (after a step,
@@ -742,11 +732,6 @@ class MujocoBackend(SimulatedBackend, Backend):
         _, x, y, _ = self.d.qpos[3:7]
         return math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y))))
 
-    def fallen(self) -> bool:
-        """Sim-truth fall: a body other than the feet touches the ground, or the torso
-        tilts more than the robot's ``fall_tilt``."""
-        robot = self._require()
-        return self.contacts()[1] or self.tilt() > robot.fall_tilt
 
     # ------------------------------------------------------------------ close
     def close(self) -> None:

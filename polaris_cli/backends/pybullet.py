@@ -106,6 +106,7 @@ from polaris_cli.backends.sim_common import (
     SimulatedBackend,
     imu_batch,
     pendulum_release,
+    world_scales,
 )
 from polaris_cli.backends.sim_common import standing as _standing
 from polaris_cli.errors import DeviceError, ParameterError
@@ -192,11 +193,7 @@ class PybulletBackend(SimulatedBackend, Backend):
         self.settle = float(settle)
         # randomised worlds: per-link mass factors (base first, then URDF link order)
         # and per-servo stall-torque factors (joint order); extra entries are ignored
-        self.mass_scale = None if mass_scale is None else tuple(map(float, mass_scale))
-        self.torque_scale = None if torque_scale is None else tuple(map(float, torque_scale))
-        for name, sc in (("mass_scale", self.mass_scale), ("torque_scale", self.torque_scale)):
-            if sc is not None and any(not (math.isfinite(v) and v > 0) for v in sc):
-                raise ParameterError(f"{name} factors must be > 0")
+        self.mass_scale, self.torque_scale = world_scales(mass_scale, torque_scale)
         self.p = _import_pybullet()
         self.cid: int | None = None
         self._saved: tuple | None = None  # (key, pybullet state id) of the settled world
@@ -481,13 +478,6 @@ class PybulletBackend(SimulatedBackend, Backend):
         self._since_read.extend(self._imu_batch)
         self._imu_raw = []
 
-    @property
-    def imu_bias(self) -> tuple[np.ndarray, np.ndarray]:
-        """(accelerometer, gyroscope) bias of this simulated unit (judges and tests)."""
-        if self.noise is None:
-            return np.zeros(3), np.zeros(3)
-        return np.array(self.noise.acc_bias), np.array(self.noise.gyro_bias)
-
     # ------------------------------------------------------------------ truth
     def torso_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """(torso origin in the world, quaternion xyzw): the URDF link frame."""
@@ -534,11 +524,6 @@ class PybulletBackend(SimulatedBackend, Backend):
         R = self.p.getMatrixFromQuaternion(quat)
         return math.acos(max(-1.0, min(1.0, R[8])))
 
-    def fallen(self) -> bool:
-        """Sim-truth fall: a body other than the feet touches the ground, or the torso
-        tilts more than the robot's ``fall_tilt``."""
-        robot = self._require()
-        return self.contacts()[1] or self.tilt() > robot.fall_tilt
 
     # ------------------------------------------------------------------ pushes
     def apply_pendulum(self, push: Push, distance: float, mass: float = 2.0,

@@ -175,6 +175,19 @@ class SimulatedBackend:
                                  "force >= 0 and duration > 0")
         self._pushes.append(push)
 
+    @property
+    def imu_bias(self) -> tuple[np.ndarray, np.ndarray]:
+        """(accelerometer, gyroscope) bias of this simulated unit (judges and tests)."""
+        if self.noise is None:  # type: ignore[attr-defined]
+            return np.zeros(3), np.zeros(3)
+        return np.array(self.noise.acc_bias), np.array(self.noise.gyro_bias)
+
+    def fallen(self) -> bool:
+        """Sim-truth fall: a body other than the feet touches the ground, or the torso
+        tilts more than the robot's ``fall_tilt``."""
+        robot = self._require()  # type: ignore[attr-defined]
+        return self.contacts()[1] or self.tilt() > robot.fall_tilt
+
 
 
 def pendulum_release(push: Push, distance: float, mass: float, rope: float,
@@ -198,3 +211,15 @@ def pendulum_release(push: Push, distance: float, mass: float, rope: float,
             "hit_height": (0.13 + push.height) if hit_height is None else hit_height,
             "standoff": depth + radius, "ball": None, "impulse": 0.0,
             "touching": False, "touched": False, "apart": 0}
+
+
+def world_scales(mass_scale: Any, torque_scale: Any) -> tuple[tuple[float, ...] | None,
+                                                              tuple[float, ...] | None]:
+    """A randomised world's per-link mass and per-servo torque factors, checked (> 0)."""
+    out = []
+    for name, sc in (("mass_scale", mass_scale), ("torque_scale", torque_scale)):
+        v = None if sc is None else tuple(map(float, sc))
+        if v is not None and any(not (math.isfinite(x) and x > 0) for x in v):
+            raise ParameterError(f"{name} factors must be > 0")
+        out.append(v)
+    return out[0], out[1]
