@@ -80,3 +80,13 @@ def test_custom_surface_file(app, tmp_path: Path):
     f.write_text("[surface]\nname='ice'\nlateral_friction=0.05\n")
     out = _json(app, "--surface", str(f), "--seconds", "1")
     assert out["surface"] == "ice"
+
+
+def test_simulator_options_go_to_the_backends_that_take_them() -> None:
+    with pytest.raises(ParameterError, match="--physics-hz: backend 'fake' has no such option"):
+        walk_cmd.run_walk(backend="fake", seconds=0.1, physics_hz=1000.0)
+    with pytest.raises(ParameterError, match="--gui: backend 'fake'"):
+        walk_cmd.run_walk(backend="fake", seconds=0.1, gui=True)
+    pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
+    out = walk_cmd.run_walk(backend="mujoco", seconds=0.5, physics_hz=1000.0)
+    assert out["backend"] == "mujoco" and not out["fell"]

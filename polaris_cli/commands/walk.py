@@ -57,13 +57,17 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
         raise ParameterError(f"{flags}: only with --backend serial (not '{backend}')")
     elif imu_model is not None:
         kw["imu_model"] = imu_model
-    if backend == "pybullet":
-        kw["gui"] = gui
-        if physics_hz is not None:
-            kw["physics_hz"] = physics_hz
-    elif gui or physics_hz is not None:
-        raise ParameterError(f"--gui and --physics-hz need the pybullet backend "
-                             f"(not '{backend}')")
+    # simulator options go to the backends whose constructor takes them (pybullet, mujoco)
+    import inspect
+
+    takes = inspect.signature(cls).parameters if be is None else {}
+    for name, value, flag in (("gui", gui, "--gui"), ("physics_hz", physics_hz, "--physics-hz")):
+        if value is None or value is False:
+            continue
+        if name not in takes:
+            raise ParameterError(f"{flag}: backend '{backend}' has no such option (pybullet "
+                                 "and mujoco do)")
+        kw[name] = value
     be = be if be is not None else cls(**kw)
     rec = VideoRecorder(video) if video is not None else None
     judge = WalkJudge(spec.fall_tilt)
