@@ -157,13 +157,15 @@ class SimulatedRobot:
         if self.holding is not None:  # the torso static for a hold: give it its mass back
             be.p.changeDynamics(be.body, -1, mass=self._base_mass, physicsClientId=be.cid)
             self.holding = None
+        before = {"t": getattr(be, "t", 0.0), "max_tilt_deg": math.degrees(self.max_tilt),
+                  "fell": self.fell_at is not None}  # the episode that ends here
         be.reset(self.robot, self.surface, self.seed)
         self._stand = be.goal.copy()
         self.held, self.fell_at, self.max_tilt = True, None, 0.0
         self._limp = True
         self._publish()
         if announce:
-            self.emit({"event": "standing", "t": be.t})
+            self.emit({"event": "standing", "episode": before})
 
     def _publish(self) -> None:
         """Joint state to the servos' present registers, IMU samples to the IMU pty."""

@@ -107,7 +107,12 @@ def test_eval_on_the_serial_backend_runs_the_protocol_with_a_person(
     records = [json.loads(line) for line in (tmp_path / "eval.jsonl").read_text().splitlines()]
     assert len(records) == 12
     fell_client = sum(not r["survived"] for r in records)
-    assert fell_client == len(_falls(sim))  # the IMU judged every push as the truth did
+    # every fall the simulator saw, the IMU saw; a fall the IMU saw beyond those is a
+    # near-fall (the tilt estimate and the truth may sit either side of 50°), never a
+    # push the robot stood up to: at most the episodes whose true tilt passed 40°
+    episodes = [e["episode"] for e in sim.events if e.get("event") == "standing"]
+    near = sum(ep["max_tilt_deg"] > 40.0 for ep in episodes)
+    assert len(_falls(sim)) <= fell_client <= near, (fell_client, episodes)
 
 
 def _polaris(args: list[str], capsys: pytest.CaptureFixture[str],
