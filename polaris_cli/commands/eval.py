@@ -11,9 +11,9 @@ from typing import Any
 
 import typer
 
+from polaris_cli.commands import options
 from polaris_cli.commands.options import (
     GAIT_HELP,
-    SERIAL_HELP,
     check_gait,
     check_impulses,
     serial_flags,
@@ -365,11 +365,11 @@ def register(app: typer.Typer) -> None:
                                             "body on the rope, pybullet)"),
         gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
-        port: str | None = typer.Option(None, "--port", help=SERIAL_HELP["port"]),
-        baud: int | None = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"]),
-        protocol: str | None = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"]),
-        imu: str | None = typer.Option(None, "--imu", help=SERIAL_HELP["imu"]),
-        imu_port: str | None = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"]),
+        port: str | None = options.PORT,
+        baud: int | None = options.BAUD,
+        protocol: str | None = options.PROTOCOL,
+        imu: str | None = options.IMU,
+        imu_port: str | None = options.IMU_PORT,
         timeout: float = typer.Option(30.0, "--timeout",
                                       help="Serial: seconds to wait for each push."),
         yes: bool = typer.Option(False, "--yes", help="Serial: wait for no Enter: the "

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import typer
+
 GAIT_HELP = ("Walking engine: feedback (swing foot placed from the state estimate, plans "
              "act at once; default) | thesis (the thesis's open-loop engine, plans at the "
              "next step boundary).")
@@ -22,6 +24,15 @@ SERIAL_HELP = {
     "imu": "Serial: the IMU, phidget | mpu6050 | none (default robot.toml [serial]).",
     "imu_port": "Serial: the MPU-6050 Arduino's port.",
 }
+
+
+#: the serial flags' typer options, declared once for every serial command (``--imu``
+#: is declared by each command: on walk and calibrate-imu it also names a sim IMU model)
+PORT = typer.Option(None, "--port", help=SERIAL_HELP["port"])
+BAUD = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"])
+PROTOCOL = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"])
+IMU = typer.Option(None, "--imu", help=SERIAL_HELP["imu"])
+IMU_PORT = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"])
 
 
 def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:

@@ -9,9 +9,9 @@ from typing import Any
 import typer
 from rich.table import Table
 
+from polaris_cli.commands import options
 from polaris_cli.commands.options import (
     GAIT_HELP,
-    SERIAL_HELP,
     check_gait,
     check_impulses,
     serial_flags,
@@ -160,11 +160,11 @@ def register(app: typer.Typer) -> None:
         gui: bool = typer.Option(False, "--gui", help="Open the pybullet window."),
         video: Path | None = typer.Option(None, "--video", help="Write a .gif of the trial."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
-        port: str | None = typer.Option(None, "--port", help=SERIAL_HELP["port"]),
-        baud: int | None = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"]),
-        protocol: str | None = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"]),
-        imu: str | None = typer.Option(None, "--imu", help=SERIAL_HELP["imu"]),
-        imu_port: str | None = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"]),
+        port: str | None = options.PORT,
+        baud: int | None = options.BAUD,
+        protocol: str | None = options.PROTOCOL,
+        imu: str | None = options.IMU,
+        imu_port: str | None = options.IMU_PORT,
         timeout: float = typer.Option(30.0, "--timeout",
                                       help="Serial: seconds to wait for the push."),
         ask: bool = typer.Option(False, "--ask", help="Serial: ask the operator whether the "

@@ -9,7 +9,7 @@ from typing import Any
 
 import typer
 
-from polaris_cli.commands.options import SERIAL_HELP
+from polaris_cli.commands import options
 from polaris_cli.output import console, print_json
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
@@ -140,10 +140,10 @@ def register(app: typer.Typer) -> None:
                                             "(default: the robot's); with --backend serial "
                                             "the IMU device: phidget | mpu6050 | none "
                                             "(default robot.toml [serial])."),
-        port: str | None = typer.Option(None, "--port", help=SERIAL_HELP["port"]),
-        baud: int | None = typer.Option(None, "--baud", min=1, help=SERIAL_HELP["baud"]),
-        protocol: str | None = typer.Option(None, "--protocol", help=SERIAL_HELP["protocol"]),
-        imu_port: str | None = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"]),
+        port: str | None = options.PORT,
+        baud: int | None = options.BAUD,
+        protocol: str | None = options.PROTOCOL,
+        imu_port: str | None = options.IMU_PORT,
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Walk open loop (thesis §3.4.1) and report distance, fall, torso tilt and slip.
