@@ -175,9 +175,6 @@ class SingleStepEngine:
                  start_prep: float = 0.0, mode: str = "feedback") -> None:
         from polaris_cli.kinematics import Kinematics
 
-        if spec.ik is None:
-            raise ParameterError(f"robot '{spec.name}' declares no analytic leg IK "
-                                 "([ik] in robot.toml); the walking engine needs it")
         if not 0.0 <= double_support < 0.9:
             raise ParameterError(f"double_support = {double_support}; use a fraction in "
                                  "[0, 0.9)")
@@ -189,6 +186,7 @@ class SingleStepEngine:
         self.mode = mode
         self.spec = spec
         self.kin = kinematics or Kinematics(spec)
+        self._ankle_height = self.kin.geometry.ankle_height  # raises without leg roles
         self.double_support = float(double_support)
         if not 0.0 <= start_prep <= 4.0:
             raise ParameterError(f"start_prep = {start_prep}; use 0..4 step paces")
@@ -203,6 +201,8 @@ class SingleStepEngine:
             spec, self.kin, sag_compensation)
         self.load = {"left": 0.5, "right": 0.5}
         self._ankle_pitch_idx = [spec.index(f"{s}_ankle_pitch") for s in SIDES]
+        #: the URDF's sign of each ankle pitch axis (+1: about +y, as the formulas mean)
+        self._ankle_pitch_sign = [spec.joints[i].axis_sign for i in self._ankle_pitch_idx]
         self._leg_idx = {s: np.array(spec.leg_indices(s), dtype=np.intp) for s in SIDES}
         self.reset()
 
@@ -414,7 +414,7 @@ class SingleStepEngine:
         return np.array([cp * c[0] + sp * c[2], c[1]])
 
     def _z0(self, p: WalkParams) -> float:
-        return p.z_offset + self.spec.ik.ankle_height + float(self._com_torso[2])
+        return p.z_offset + self._ankle_height + float(self._com_torso[2])
 
     def _begin_step(self) -> None:
         planned = bool(self.queue)
@@ -472,13 +472,8 @@ class SingleStepEngine:
         limits: the target is pulled onto the leg's reach and the angles are clamped to
         the limits, as the servos' angle limits would stop them (``ik_clamped`` counts
         the ticks; the foot then lands where the clamped leg puts it)."""
-        from polaris_cli.kinematics import leg_ik
-
-        dims = self.spec.ik
         for side, a in zip(SIDES, ankles, strict=True):
-            idx = self._leg_idx[side]
-            sol = leg_ik(dims, side, _reachable(dims, side, a))
-            q[idx] = np.clip(sol, self.spec.lower[idx], self.spec.upper[idx])
+            q[self._leg_idx[side]] = self.kin.leg_ik_clamped(side, a)
         self.ik_clamped += 1
 
     # ------------------------------------------------------------------ output
@@ -588,8 +583,8 @@ class SingleStepEngine:
                 self._ik_clamped(q, ankles)
             torso = target - self._com_xy(q, pitch)
         self.torso = torso
-        for i in self._ankle_pitch_idx:
-            q[i] += -pitch - post.ankle_pitch
+        for i, sg in zip(self._ankle_pitch_idx, self._ankle_pitch_sign, strict=True):
+            q[i] += sg * (-pitch - post.ankle_pitch)
         if swing is not None:
             self._swing_leg(q, *swing)
         else:
@@ -604,10 +599,7 @@ class SingleStepEngine:
         """Feedback mode: the swing leg's joints that put its sole at ``rel`` (x, y) from
         the *measured* stance sole and ``height`` above it, in the level frame, with the
         sole level (the estimate's attitude, not the commanded torso tilt)."""
-        from polaris_cli.kinematics import leg_ik
-
         est = self.est
-        dims = self.spec.ik
         R = est.R  # type: ignore[attr-defined]
         stance = est.soles[_other(side)]  # type: ignore[attr-defined]
         want = np.array([rel[0], rel[1], height])
@@ -622,24 +614,10 @@ class SingleStepEngine:
         self._swing_want_prev = want.copy()
         corr = FOOT_KP * (want - meas) + FOOT_KD * (want_v - vel)
         corr[2] = 0.0  # horizontal only: pressing the foot down made it stamp (see FOOT_KP)
-        target = stance + want + corr + np.array([0.0, 0.0, dims.ankle_height])
-        ankle = R.T @ target
-        idx = self._leg_idx[side]
-        try:
-            sol = leg_ik(dims, side, ankle)
-        except KinematicsError:
-            sol = leg_ik(dims, side, _reachable(dims, side, tuple(ankle)))
-            self.ik_clamped += 1
-        # level the sole: R_foot(torso) = Rx(hr) Ry(dp) Rx(dr - hr) must equal Rᵀ
-        hr = sol[1]
-        c, sn = math.cos(hr), math.sin(hr)
-        rx_t = np.array([[1.0, 0.0, 0.0], [0.0, c, sn], [0.0, -sn, c]])  # Rx(-hr)
-        M = rx_t @ R.T
-        dp = math.atan2(-M[2, 0], M[0, 0])
-        dr = math.atan2(-M[1, 2], M[1, 1]) + hr
-        sol[4] += dp
-        sol[5] += dr
-        q[idx] = sol
+        target = stance + want + corr + np.array([0.0, 0.0, self._ankle_height])
+        sol, clamped = self.kin.swing_leg_ik(side, R.T @ target, R.T)  # sole level
+        self.ik_clamped += clamped
+        q[self._leg_idx[side]] = sol
 
 
 def _smooth(s: float) -> float:
@@ -676,6 +654,14 @@ class SagCompensation:
             self.fext.append(pin.Force.Zero())
         self.ankle_jid = {s: self.model.getJointId(spec.joints[spec.leg_indices(s)[-1]].name)
                           for s in SIDES}
+        # the ground reaction is vertical in the torso's axes; pin.Force takes it in the
+        # ankle joint's frame (the torso's own axes on Polaris, so no rotation there)
+        zero = kin.to_pin(np.zeros(spec.dof))  # type: ignore[attr-defined]
+        pin.forwardKinematics(self.model, self.data, zero)
+        self.up = {}
+        for s, jid in self.ankle_jid.items():
+            R0 = np.array(self.data.oMi[jid].rotation)
+            self.up[s] = None if np.allclose(R0, np.eye(3), atol=1e-12) else R0.T[:, 2].copy()
         leg = [i for s in SIDES for i in spec.leg_indices(s)]
         self.leg = np.array(leg, dtype=np.intp)
         self.v_cols = np.asarray(kin.v_index, dtype=np.intp)[self.leg]  # type: ignore[attr-defined]
@@ -693,24 +679,14 @@ class SagCompensation:
         qp[:3] = 0.0
         qp[3:7] = (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2))  # x y z w
         for side in SIDES:
+            f = load[side] * self.mass * G
+            up = self.up[side]
             self.fext[self.ankle_jid[side]] = pin.Force(
-                np.array([0.0, 0.0, load[side] * self.mass * G]), np.zeros(3))
+                np.array([0.0, 0.0, f]) if up is None else f * up, np.zeros(3))
         tau = pin.computeStaticTorque(self.model, self.data, qp, self.fext)
         out = np.zeros(len(q))
         out[self.leg] = tau[self.v_cols] * self.inv_k
         return out
-
-
-def _reachable(dims: object, side: str, ankle: tuple[float, float, float]
-               ) -> tuple[float, float, float]:
-    """``ankle`` pulled onto the leg's reach (99.9 % of thigh + shank) from the hip."""
-    hip = (0.0, _SIGN[side] * dims.thdy, -(dims.thdz + dims.hthfz))  # type: ignore[attr-defined]
-    d = [a - b for a, b in zip(ankle, hip, strict=True)]
-    n = math.sqrt(sum(x * x for x in d))
-    reach = 0.999 * (dims.thigh + dims.shank)  # type: ignore[attr-defined]
-    if n <= reach or n == 0.0:
-        return ankle
-    return tuple(h + x * reach / n for h, x in zip(hip, d, strict=True))  # type: ignore[return-value]
 
 
 def standing_targets(spec: RobotSpec, p_gain: float | None = P_GAIN_FOR_SAG,
@@ -796,18 +772,21 @@ class StrideEngine:
         self.set_stride(stride or StrideParams(hip_height=self._hip_height(spec.walk)))
 
     def _hip_height(self, p: WalkParams) -> float:
+        return p.z_offset - self._hip_drop()
+
+    def _hip_drop(self) -> float:
+        """Torso origin to the hip pitch axes, m (down)."""
         d = self.spec.ik
-        assert d is not None
-        return p.z_offset - d.thdz - d.hthfz
+        if d is not None:
+            return d.thdz + d.hthfz
+        return -self.engine.kin.geometry.hips["left"][2]  # type: ignore[attr-defined]
 
     def to_walk_params(self, s: StrideParams) -> WalkParams:
         """The per-step parameters one stride means (validated)."""
         if not (math.isfinite(s.frequency) and s.frequency > 0):
             raise ParameterError(f"walking frequency = {s.frequency} Hz; it must be > 0")
-        d = self.spec.ik
-        assert d is not None
         p = replace(self.spec.walk, hip_pitch=s.torso_tilt,
-                    z_offset=s.hip_height + d.thdz + d.hthfz, step_x=s.step_length,
+                    z_offset=s.hip_height + self._hip_drop(), step_x=s.step_length,
                     step_height=s.step_height, step_pace=0.5 * s.cycle_time)
         return self.spec.check_step(p)
 

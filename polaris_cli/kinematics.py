@@ -37,13 +37,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from polaris_cli.errors import KinematicsError, ParameterError
 from polaris_cli.polygon import convex_hull
-from polaris_cli.robot import LEG_ROLES, LegDims, RobotSpec
+from polaris_cli.types import LEG_ROLES, LegDims
+
+if TYPE_CHECKING:
+    from polaris_cli.robot import RobotSpec
 
 _SIDES = {"left": 1.0, "right": -1.0}
 #: slack on the law of cosines before a target counts as out of reach (float noise only)
@@ -63,17 +67,18 @@ def _side_sign(side: str) -> float:
 
 
 def leg_ik(dims: LegDims, side: str, ankle: np.ndarray | Sequence[float], yaw: float = 0.0,
-           limits: Limits | None = None) -> np.ndarray:
+           limits: Limits | None = None, signs: Sequence[int] | None = None) -> np.ndarray:
     """Joint angles (6,) in LEG_ROLES order that put the ankle point at ``ankle``.
 
     ``ankle`` is the intersection of the ankle pitch and roll axes in the torso frame;
     the sole ends parallel to the torso's x-y plane, turned by ``yaw`` about z.
     ``limits`` = (lower(6), upper(6)) in LEG_ROLES order makes angles outside them an
-    error too.  Unreachable targets raise KinematicsError, never NaN.
+    error too; ``signs`` (6) are the joints' URDF axis signs (``JointSpec.axis_sign``).
+    Unreachable targets raise KinematicsError, never NaN.
     """
     out = np.empty(6)
     _leg_ik_into(dims, _side_sign(side), float(ankle[0]), float(ankle[1]), float(ankle[2]),
-                 float(yaw), out, limits, side)
+                 float(yaw), out, limits, side, signs)
     return out
 
 
@@ -84,8 +89,12 @@ def sole_ik(dims: LegDims, side: str, sole: np.ndarray | Sequence[float], yaw: f
 
 
 def _leg_ik_into(dims: LegDims, s: float, x: float, y: float, z: float, yaw: float,
-                 out: np.ndarray | list[float], limits: Limits | None, side: str) -> None:
-    """Scalar core on ``math`` floats (faster than numpy for 6 numbers); fills ``out``."""
+                 out: np.ndarray | list[float], limits: Limits | None, side: str,
+                 signs: Sequence[int] | None = None) -> None:
+    """Scalar core on ``math`` floats (faster than numpy for 6 numbers); fills ``out``.
+
+    ``signs`` (6, the joints' ``axis_sign``) turns the formula's angles into the URDF's
+    convention where a joint's axis points the other way (limits apply after)."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(yaw)):
         raise KinematicsError(f"{side} leg target ({x}, {y}, {z}, yaw {yaw}) is not finite")
     c, sn = math.cos(yaw), math.sin(yaw)
@@ -113,6 +122,9 @@ def _leg_ik_into(dims: LegDims, s: float, x: float, y: float, z: float, yaw: flo
     out[3] = knee
     out[4] = -(pitch + knee)
     out[5] = -roll
+    if signs is not None:
+        for i in range(6):
+            out[i] *= signs[i]
     if limits is not None:
         lo, hi = limits
         for i in range(6):
@@ -172,6 +184,18 @@ def _rot_z(yaw: float) -> np.ndarray:
 # ------------------------------------------------------------------------ Pinocchio
 
 
+@dataclass(frozen=True)
+class LegGeometry:
+    """What the walking engine needs to know of a leg, whatever its layout (m, torso
+    frame, zero pose): each hip pitch axis point, the hip-to-ankle length of the
+    straight leg, and the ankle (roll axis) height above the sole."""
+
+    hips: dict[str, tuple[float, float, float]]
+    reach: float
+    ankle_height: float
+
+
+
 class Kinematics:
     """Pinocchio model of a robot with a free-flyer root, in the robot's joint order.
 
@@ -222,6 +246,14 @@ class Kinematics:
             for s, ix in self._leg_idx.items()}
         self._mass = float(sum(inert.mass for inert in self.model.inertias))
         self._ik_buf = [0.0] * 6
+        #: per leg: the joints' axis signs for the analytic formula, None when all +1
+        self._signs: dict[str, tuple[int, ...] | None] = {}
+        for side, ix in self._leg_idx.items():
+            sg = tuple(spec.joints[i].axis_sign for i in ix)
+            self._signs[side] = None if all(v == 1 for v in sg) else sg
+        self._analytic = spec.ik_kind == "analytic" and spec.ik is not None
+        self._num: dict[str, dict[str, Any]] = {}
+        self._geometry: LegGeometry | None = None
         self._geom: Any = None
         self._sole_offset: dict[str, Any] = {}
 
@@ -343,25 +375,181 @@ class Kinematics:
     def legs_ik_into(self, q: np.ndarray, left_ankle: Sequence[float],
                      right_ankle: Sequence[float], left_yaw: float = 0.0,
                      right_yaw: float = 0.0) -> np.ndarray:
-        """Both legs' analytic IK written into ``q`` (robot order) in place; returns ``q``."""
-        dims = self._dims()
-        buf = self._ik_buf
-        a = left_ankle
-        _leg_ik_into(dims, 1.0, float(a[0]), float(a[1]), float(a[2]), float(left_yaw), buf,
-                     self._leg_limits["left"], "left")
-        q[self._leg_idx["left"]] = buf
-        a = right_ankle
-        _leg_ik_into(dims, -1.0, float(a[0]), float(a[1]), float(a[2]), float(right_yaw), buf,
-                     self._leg_limits["right"], "right")
-        q[self._leg_idx["right"]] = buf
+        """Both legs' IK written into ``q`` (robot order) in place; returns ``q``.
+
+        The walking engine's hot path: soles parallel to the torso, turned by the yaws.
+        Analytic (thesis formula, with the URDF's axis signs) or, for ``ik = "numerical"``,
+        damped least squares warm-started from the leg's last solution (a few
+        iterations per tick).  Raises KinematicsError when a target is out of reach or
+        needs angles past the joint limits (:meth:`leg_ik_clamped` then gives the
+        nearest pose)."""
+        if not self._leg_idx:
+            raise KinematicsError(f"robot '{self.spec.name}' lacks the leg roles "
+                                  f"({', '.join(LEG_ROLES)}) that the walking engine needs")
+        for side, a, yaw in (("left", left_ankle, left_yaw), ("right", right_ankle, right_yaw)):
+            if self._analytic:
+                buf = self._ik_buf
+                _leg_ik_into(self.spec.ik, _SIDES[side], float(a[0]), float(a[1]),  # type: ignore[arg-type]
+                             float(a[2]), float(yaw), buf, self._leg_limits[side], side,
+                             self._signs[side])
+                q[self._leg_idx[side]] = buf
+            else:
+                rot = _rot_z(yaw) if yaw else None
+                q[self._leg_idx[side]] = self._num_ik(side, a, rot, strict=True)
         return q
 
-    def _dims(self) -> LegDims:
-        if self.spec.ik_kind != "analytic" or self.spec.ik is None:
-            raise KinematicsError(f"robot '{self.spec.name}' declares no analytic IK "
-                                  "(robot.toml [ik]); use leg_ik, which falls back to "
-                                  "numerical IK")
-        return self.spec.ik
+    # ------------------------------------------------------------- the gait's leg IK
+    @property
+    def geometry(self) -> LegGeometry:
+        """Hip points, reach and ankle height: from robot.toml [ik] (analytic) or
+        measured on the URDF at the zero pose (numerical)."""
+        if self._geometry is None:
+            self._geometry = self._measure_geometry()
+        return self._geometry
+
+    def _measure_geometry(self) -> LegGeometry:
+        spec = self.spec
+        if self._analytic:
+            d = spec.ik
+            assert d is not None
+            hips = {s: (0.0, sg * d.thdy, -(d.thdz + d.hthfz)) for s, sg in _SIDES.items()}
+            return LegGeometry(hips, d.thigh + d.shank, d.ankle_height)
+        if not self._leg_idx:
+            raise KinematicsError(f"robot '{spec.name}' lacks the leg roles "
+                                  f"({', '.join(LEG_ROLES)}) that the walking engine needs")
+        pin = self._pin
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, self.to_pin(np.zeros(spec.dof)))
+        hips, reach, height = {}, [], []
+        for side, ix in self._leg_idx.items():
+            joint = [data.oMi[self.model.getJointId(spec.joints[i].name)].translation
+                     for i in ix]
+            hips[side] = tuple(float(v) for v in joint[2])  # the hip pitch axis
+            reach.append(float(np.linalg.norm(joint[5] - joint[2])))
+            height.append(float(joint[5][2] - data.oMf[self._sole_fid[side]].translation[2]))
+        return LegGeometry(hips, min(reach), float(np.mean(height)))
+
+    def reachable(self, side: str, ankle: Sequence[float]) -> tuple[float, float, float]:
+        """``ankle`` pulled onto the leg's reach (99.9 % of the straight leg) from the hip."""
+        g = self.geometry
+        hip = g.hips[side]
+        d = [float(a) - b for a, b in zip(ankle, hip, strict=True)]
+        n = math.sqrt(sum(x * x for x in d))
+        reach = 0.999 * g.reach
+        if n <= reach or n == 0.0:
+            return (float(ankle[0]), float(ankle[1]), float(ankle[2]))
+        return tuple(h + x * reach / n for h, x in zip(hip, d, strict=True))  # type: ignore[return-value]
+
+    def leg_ik_clamped(self, side: str, ankle: Sequence[float],
+                       rot: np.ndarray | None = None) -> np.ndarray:
+        """The nearest pose the leg can take for an ankle target (sole parallel to the
+        torso, or at ``rot`` in the torso frame for numerical IK): the target pulled
+        onto the reach, the angles clamped to the joint limits, as the servos' angle
+        limits would stop them.  Joint convention, (6,) in LEG_ROLES order."""
+        a = self.reachable(side, ankle)
+        idx = self._leg_idx[side]
+        if self._analytic:
+            sol = self._analytic_canonical(side, a)
+            sg = self._signs[side]
+            if sg is not None:
+                sol = sol * np.asarray(sg)
+            return np.clip(sol, self.spec.lower[idx], self.spec.upper[idx])
+        return self._num_ik(side, a, rot, strict=False)
+
+    def _analytic_canonical(self, side: str, ankle: Sequence[float]) -> np.ndarray:
+        """The thesis formula's angles (every axis along +x/+y/+z), no limit check."""
+        return leg_ik(self.spec.ik, side, ankle)  # type: ignore[arg-type]
+
+    def swing_leg_ik(self, side: str, ankle: Sequence[float], level: np.ndarray
+                     ) -> tuple[np.ndarray, bool]:
+        """A swing leg's angles (joint convention) putting its ankle at ``ankle`` (torso
+        frame) with the sole at orientation ``level`` (torso frame, e.g. ``Rᵀ`` of the
+        measured attitude ``R`` for a level sole); True when the target was clamped."""
+        clamped = False
+        if not self._analytic:
+            try:
+                return self._num_ik(side, ankle, level, strict=True), False
+            except KinematicsError:
+                return self.leg_ik_clamped(side, ankle, level), True
+        try:
+            sol = self._analytic_canonical(side, ankle)
+        except KinematicsError:
+            sol = self._analytic_canonical(side, self.reachable(side, ankle))
+            clamped = True
+        # level the sole: R_foot(torso) = Rx(hr) Ry(dp) Rx(dr - hr) must equal ``level``
+        hr = sol[1]
+        c, sn = math.cos(hr), math.sin(hr)
+        rx_t = np.array([[1.0, 0.0, 0.0], [0.0, c, sn], [0.0, -sn, c]])  # Rx(-hr)
+        M = rx_t @ level
+        sol[4] += math.atan2(-M[2, 0], M[0, 0])
+        sol[5] += math.atan2(-M[1, 2], M[1, 1]) + hr
+        sg = self._signs[side]
+        return (sol if sg is None else sol * np.asarray(sg)), clamped
+
+    def _num_state(self, side: str) -> dict[str, Any]:
+        """Per-leg buffers of the numerical IK: its own pin.Data (the hot path's FK and
+        CoM in ``self.data`` stay untouched), the ankle joint, and the last solution."""
+        st = self._num.get(side)
+        if st is None:
+            pin = self._pin
+            idx = self._leg_idx[side]
+            jid = self.model.getJointId(self.spec.joints[idx[5]].name)
+            data = self.model.createData()
+            seed = self.spec.home_q.copy()
+            if not seed[idx].any():  # a straight leg is singular: start from mid-range
+                mid = 0.5 * (self.spec.lower[idx] + self.spec.upper[idx])
+                seed[idx] = np.clip(mid, -0.5 * math.pi, 0.5 * math.pi)
+            qp = self.to_pin(seed)
+            pin.forwardKinematics(self.model, data, self.to_pin(np.zeros(self.spec.dof)))
+            st = {"data": data, "qp": qp, "jid": jid, "qcols": self.q_index[idx],
+                  "vcols": self.v_index[idx], "lo": self.spec.lower[idx],
+                  "hi": self.spec.upper[idx], "R0": np.array(data.oMi[jid].rotation),
+                  "iters": 0, "calls": 0}
+            self._num[side] = st
+        return st
+
+    def _num_ik(self, side: str, ankle: Sequence[float], rot: np.ndarray | None,
+                strict: bool, max_iter: int = 25, tol: float = 1e-7) -> np.ndarray:
+        """Damped least squares for the ankle joint's placement (position ``ankle``,
+        orientation ``rot`` · its zero-pose one), warm-started from this leg's last
+        solution and clamped to the joint limits every step.  ``strict``: raise
+        KinematicsError unless it ends within 0.1 mm and 0.01 rad."""
+        pin = self._pin
+        st = self._num_state(side)
+        R = st["R0"] if rot is None else rot @ st["R0"]
+        target = pin.SE3(R, np.asarray(ankle, dtype=float))
+        model, data, qp, jid = self.model, st["data"], st["qp"], st["jid"]
+        qcols, vcols = st["qcols"], st["vcols"]
+        start = qp[qcols].copy()
+        eye = 1e-8 * np.eye(6)
+        n = 0
+        for n in range(1, max_iter + 1):  # noqa: B007 - n counts the iterations
+            pin.forwardKinematics(model, data, qp)
+            err = pin.log6(data.oMi[jid].actInv(target)).vector
+            if err.dot(err) < tol * tol:
+                break
+            jac = pin.computeJointJacobian(model, data, qp, jid)[:, vcols]
+            dq = np.linalg.solve(jac.T @ jac + eye, jac.T @ err)
+            qp[qcols] = np.clip(qp[qcols] + dq, st["lo"], st["hi"])
+        else:
+            pin.forwardKinematics(model, data, qp)
+        st["iters"] += n
+        st["calls"] += 1
+        cur = data.oMi[jid]
+        pos_err = float(np.linalg.norm(cur.translation - target.translation))
+        rot_err = float(np.linalg.norm(pin.log3(cur.rotation.T @ target.rotation)))
+        if strict and (pos_err > 1e-4 or rot_err > 1e-2):
+            qp[qcols] = start  # the next tick starts from a pose that was reachable
+            p = target.translation
+            raise KinematicsError(
+                f"{side} ankle target ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m not reached "
+                f"within the joint limits: {pos_err * 1000:.2f} mm, {rot_err:.4f} rad off")
+        return qp[qcols].copy()
+
+    def ik_iterations(self) -> float:
+        """Mean numerical-IK iterations per leg solve so far (0 for analytic IK)."""
+        calls = sum(st["calls"] for st in self._num.values())
+        return sum(st["iters"] for st in self._num.values()) / calls if calls else 0.0
 
     # ------------------------------------------------------------- inverse kinematics
     def leg_ik(self, side: str, ankle: np.ndarray | Sequence[float], yaw: float = 0.0,
@@ -374,8 +562,9 @@ class Kinematics:
         if not self._leg_idx:
             raise KinematicsError(f"robot '{self.spec.name}' lacks the leg roles "
                                   f"({', '.join(LEG_ROLES)}) that leg IK needs")
-        if self.spec.ik_kind == "analytic" and self.spec.ik is not None:
-            return leg_ik(self.spec.ik, side, ankle, yaw, self._leg_limits[side])
+        if self._analytic:
+            return leg_ik(self.spec.ik, side, ankle, yaw, self._leg_limits[side],  # type: ignore[arg-type]
+                          self._signs[side])
         rot = _rot_z(yaw)
         off = self._ankle_to_sole(side)
         target = self._pin.SE3(rot @ off.rotation, np.asarray(ankle, float) + rot @ off.translation)
@@ -492,3 +681,15 @@ class Kinematics:
                                        for x, y in self.support_polygon(home)],
         }
 
+
+
+def stance_pose(spec: RobotSpec) -> np.ndarray:
+    """The home pose a robot.toml without leg entries in ``[home_deg]`` gets: its arms as
+    given (or zero), its legs in the ``[walk]`` stance, ankles ``z_offset`` below the
+    torso origin and ``y_offset`` either side of it, soles flat (as Polaris's
+    ``[home_deg]`` was worked out by hand)."""
+    p = spec.walk
+    q = spec.clamp(spec.home_q.copy())
+    Kinematics(spec).legs_ik_into(q, (0.0, p.y_offset, -p.z_offset),
+                                  (0.0, -p.y_offset, -p.z_offset))
+    return q

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import tomllib
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -20,10 +20,10 @@ import numpy as np
 
 from polaris_cli.errors import ParameterError, PolarisError, RobotSpecError
 from polaris_cli.servos import KNOWN_SERVOS, ServoModel, servo_model
-from polaris_cli.types import WalkParams
+from polaris_cli.types import LEG_ROLES, LegDims, WalkParams
 
-#: joint roles the gait and the analytic IK look for
-LEG_ROLES = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
+__all__ = ["LEG_ROLES", "LegDims", "RobotSpec", "JointSpec", "load_robot", "load_robot_folder"]
+
 ARM_ROLES = ("shoulder_pitch", "shoulder_roll", "elbow")
 KNOWN_ROLES = (
     tuple(f"{s}_{r}" for s in ("left", "right") for r in LEG_ROLES + ARM_ROLES)
@@ -54,18 +54,10 @@ class JointSpec:
     upper: float  # rad
     effort: float  # N*m (URDF)
     velocity: float  # rad/s (URDF)
-
-
-@dataclass(frozen=True)
-class LegDims:
-    """Analytic-IK dimensions (thesis symbols thdy, thdz, hthfz, hlkz, kalz), m."""
-
-    thdy: float
-    thdz: float
-    hthfz: float
-    thigh: float
-    shank: float
-    ankle_height: float
+    #: +1 when the URDF axis points along the role's axis in the torso frame (yaw +z,
+    #: roll +x, pitch +y), -1 when it points the other way (a ROBOTIS-OP style flipped
+    #: pitch): the analytic IK's angles are multiplied by it
+    axis_sign: int = 1
 
 
 @dataclass(frozen=True)
@@ -76,6 +68,35 @@ class FootSpec:
     width: float
     toe: float
     heel: float
+
+
+#: robot.toml [push] scale values: "none" the pendulum as declared (default the
+#: thesis's), "delta_v" its mass scaled so each push changes this robot's velocity as
+#: much as it changes Polaris's (6.9 kg, the thesis's robot)
+PUSH_SCALES = ("none", "delta_v")
+
+
+@dataclass(frozen=True)
+class PushSpec:
+    """The pendulum the push protocol hits this robot with (robot.toml ``[push]``), SI.
+
+    A robot that declares no ``[push]`` gets the thesis's pendulum unchanged (§3.4.4,
+    Table 3.5): 2 kg on a 1.4 m rope released 30 / 40 / 50 cm (light / medium /
+    strong), so Polaris's figures stay the thesis's and another robot's results say
+    plainly that it took the thesis's pushes (often far beyond a smaller robot's
+    capturability: ``polaris bounds``).  A robot may declare its own pendulum
+    (``mass_kg``, ``rope_m``, ``distances_m``) and/or ``scale = "delta_v"``: the
+    pendulum's mass is then multiplied by ``M_robot / 6.9 kg`` so that each push gives
+    this robot the velocity change m·v/M it gives Polaris (equal Δv; polaris_cli.push.
+    robot_pendulum resolves it).  ``hit_height_m``: where the pendulum body meets the
+    torso, m above the torso origin (None: the torso link's collision box mid-height).
+    """
+
+    mass_kg: float = 2.0
+    rope_m: float = 1.4
+    distances_m: tuple[float, float, float] = (0.30, 0.40, 0.50)
+    hit_height_m: float | None = None
+    scale: str = "none"
 
 
 @dataclass(frozen=True)
@@ -106,6 +127,8 @@ class RobotSpec:
     #: m/s: the swing foot's average speed the leg delivers (the shortest swing over a
     #: distance d is d / swing_speed), robot.toml [reach] swing_speed_m_s
     swing_speed: float = 0.6
+    #: the pendulum the push protocol uses on this robot (robot.toml [push])
+    push: PushSpec = field(default_factory=PushSpec)
 
     # ------------------------------------------------------------------ lookups
     @property
@@ -244,6 +267,83 @@ class _Toml:
         return v
 
 
+def _rpy_matrix(r: float, p: float, y: float) -> np.ndarray:
+    """URDF ``rpy``: R = Rz(y) Ry(p) Rx(r)."""
+    cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
+                              math.cos(y), math.sin(y))
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])
+
+
+def _floats(raw: str | None, n: int, default: tuple[float, ...]) -> tuple[float, ...] | None:
+    if raw is None:
+        return default
+    try:
+        v = tuple(float(x) for x in raw.split())
+    except ValueError:
+        return None
+    return v if len(v) == n and all(math.isfinite(x) for x in v) else None
+
+
+def _joint_axes(root: ET.Element, path: Path, torso: str | None = None
+                ) -> dict[str, np.ndarray]:
+    """Every revolute joint's axis (unit, 3) in the torso link's frame at the zero pose.
+
+    The URDF gives each axis in its joint's frame; the frames chain through the joints'
+    ``<origin rpy>`` from the root link, so the axis a role means (a hip pitch about the
+    torso's y) is only visible after composing them.  ``torso`` None: the root link."""
+    parent_of: dict[str, tuple[str, np.ndarray]] = {}
+    local: dict[str, tuple[str, np.ndarray]] = {}
+    for j in root.iter("joint"):
+        name = j.get("name", "")
+        par, child = j.find("parent"), j.find("child")
+        if par is None or child is None:
+            continue
+        origin = j.find("origin")
+        rpy = _floats(origin.get("rpy") if origin is not None else None, 3, (0.0, 0.0, 0.0))
+        if rpy is None:
+            raise RobotSpecError(path, f"joint {name} origin", "rpy is not three numbers",
+                                 'write rpy="R P Y" in radians')
+        R = _rpy_matrix(*rpy)
+        parent_of[child.get("link", "")] = (par.get("link", ""), R)
+        if j.get("type") in ("revolute", "continuous"):
+            ax_el = j.find("axis")
+            axis = _floats(ax_el.get("xyz") if ax_el is not None else None, 3, (1.0, 0.0, 0.0))
+            if axis is None or math.hypot(*axis) < 1e-9:
+                raise RobotSpecError(path, f"joint {name} axis", "xyz is not a 3-vector",
+                                     'write <axis xyz="X Y Z"/> with a non-zero vector')
+            local[name] = (par.get("link", ""), R @ (np.array(axis) / math.hypot(*axis)))
+
+    def to_root(link: str) -> np.ndarray:
+        R, seen = np.eye(3), set()
+        while link in parent_of and link not in seen:
+            seen.add(link)
+            link, Rj = parent_of[link]
+            R = Rj @ R
+        return R
+
+    base = to_root(torso) if torso else np.eye(3)
+    return {n: base.T @ to_root(par) @ a for n, (par, a) in local.items()}
+
+
+#: the torso-frame axis index (0 x, 1 y, 2 z) each joint role turns about
+def role_axis(role: str) -> int | None:
+    """0, 1, 2 for the x, y, z axis ``role`` turns about; None for ``extra_`` roles."""
+    if role.startswith("extra_"):
+        return None
+    if role.endswith("yaw"):
+        return 2
+    if role.endswith("roll"):
+        return 0
+    return 1  # pitch, knee, elbow
+
+
+#: |cos| between a joint's URDF axis and its role's axis: numerical IK accepts tilted
+#: axes (a hip yaw leaning 25 deg still yaws), the analytic IK's formula needs them exact
+AXIS_COS = {"numerical": 0.9, "analytic": 1.0 - 1e-6}
+
+
 def _read_urdf(path: Path, toml_path: Path) -> tuple[dict[str, dict[str, float]], set[str]]:
     """Revolute joints with their limits, and all link names, from the URDF."""
     if not path.is_file():
@@ -331,6 +431,56 @@ def _param_table(t: _Toml, tbl: dict[str, Any], section: str, as_range: bool) ->
     return out
 
 
+def _axis_sign(t: _Toml, key: str, jname: str, role: str, axis: np.ndarray,
+               ik_kind: str) -> int:
+    """+1/-1: the joint's URDF axis along or against its role's torso axis; a joint
+    turning about another axis than its role says is an error (it would walk wrong
+    silently: a hip pitch about x is a hip roll)."""
+    i = role_axis(role)
+    if i is None:
+        return 1
+    c = float(axis[i])
+    if abs(c) < AXIS_COS[ik_kind]:
+        want = "xyz"[i]
+        got = ", ".join(f"{v:.3g}" for v in axis)
+        fix = (f"fix the joint's <axis> (or its <origin rpy>) in the URDF, or give it the "
+               f"role that turns about ({got})")
+        if ik_kind == "analytic" and abs(c) >= AXIS_COS["numerical"]:
+            fix = 'the analytic IK needs axes exactly along x, y, z; set ik = "numerical"'
+        raise t.err(f"{key}.role", f"joint '{jname}' turns about ({got}) in the torso "
+                    f"frame, not about {want} as role '{role}' needs", fix)
+    return 1 if c > 0 else -1
+
+
+def _push_spec(t: _Toml, tbl: dict[str, Any]) -> PushSpec:
+    """robot.toml ``[push]`` (optional): the robot's pendulum, defaults the thesis's."""
+    known = ("mass_kg", "rope_m", "distances_m", "hit_height_m", "scale")
+    unknown = sorted(set(tbl) - set(known))
+    if unknown:
+        raise t.err(f"push.{unknown[0]}", "is not a [push] key", f"use {', '.join(known)}")
+    d = PushSpec()
+    mass = t.number(tbl, "push", "mass_kg", d.mass_kg, positive=True)
+    rope = t.number(tbl, "push", "rope_m", d.rope_m, positive=True)
+    dists = tbl.get("distances_m", list(d.distances_m))
+    if (not isinstance(dists, list) or len(dists) != 3
+            or not all(isinstance(x, int | float) and not isinstance(x, bool)
+                       and math.isfinite(x) for x in dists)):
+        raise t.err("push.distances_m", f"{dists!r} is not three numbers",
+                    "set distances_m = [light, medium, strong] release distances in m")
+    dists = [float(x) for x in dists]
+    if not 0 < dists[0] < dists[1] < dists[2] < rope:
+        raise t.err("push.distances_m", f"{dists} must increase within (0, rope_m = "
+                    f"{rope:g}) m", "give light < medium < strong, each shorter than the rope")
+    height = None
+    if "hit_height_m" in tbl:
+        height = t.number(tbl, "push", "hit_height_m")
+    scale = tbl.get("scale", d.scale)
+    if scale not in PUSH_SCALES:
+        raise t.err("push.scale", f"{scale!r} is not a push scaling",
+                    f"use one of {', '.join(repr(s) for s in PUSH_SCALES)}")
+    return PushSpec(mass, rope, (dists[0], dists[1], dists[2]), height, scale)
+
+
 def load_robot_folder(folder: Path | str) -> RobotSpec:
     """Read and validate ``folder/robot.toml`` and the URDF it names."""
     folder = Path(folder)
@@ -370,6 +520,7 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
                       for k in ("length", "width", "toe", "heel")))
     imu = t.table("imu", required=False)
     fall = t.table("fall", required=False)
+    push = _push_spec(t, t.table("push", required=False))
     ranges = _param_table(t, t.table("ranges"), "ranges", as_range=True)
     reach: dict[str, tuple[float, float]] = {}
     reach_tbl = t.table("reach", required=False) or {}
@@ -385,6 +536,7 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
                     "use " + ", ".join(f"{n}_{PARAM_UNITS[n]}" for n in REACH_KEYS))
     walk = WalkParams(**_param_table(t, t.table("walk"), "walk", as_range=False))
 
+    axes = _joint_axes(ET.parse(urdf_path).getroot(), urdf_path, frames["torso"])
     raw_joints = data.get("joints")
     if not isinstance(raw_joints, list) or not raw_joints:
         raise t.err("joints", "no [[joints]] entries", "list each actuated joint as [[joints]]")
@@ -418,6 +570,7 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
             jname, role, sid, model, int(sign),
             math.radians(t.number(jt, key, "offset_deg", 0.0)),
             u["lower"], u["upper"], u["effort"], u["velocity"],
+            axis_sign=_axis_sign(t, key, jname, role, axes[jname], ik_kind),
         ))
     roles = [j.role for j in joints]
     dup = {r for r in roles if roles.count(r) > 1}
@@ -451,6 +604,7 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
         imu_model=str(imu.get("model", "phidget_spatial_precision")),
         imu_link=frames["imu"],
         fall_tilt=math.radians(t.number(fall, "fall", "tilt_deg", 50.0, positive=True)),
+        push=push,
         ranges=ranges, reach=reach, swing_speed=swing_speed, walk=walk, home_q=home,
         joints=tuple(joints),
         servo_models={m: servo_model(m, voltage) for m in sorted(set(j.servo_model
@@ -460,6 +614,17 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
         spec.check_params(walk)
     except PolarisError as exc:
         raise t.err("walk", str(exc), "choose [walk] values inside [ranges]") from exc
+    legs = {j.name for j in joints
+            if any(j.role == f"{s}_{r}" for s in ("left", "right") for r in LEG_ROLES)}
+    if len(legs) == 2 * len(LEG_ROLES) and not legs & set(home_tbl):
+        from polaris_cli.kinematics import stance_pose
+
+        try:
+            spec = replace(spec, home_q=stance_pose(spec))
+        except PolarisError as exc:
+            raise t.err("home_deg", f"the [walk] stance has no leg pose ({exc})",
+                        "set the leg joints in [home_deg] or bring [walk] z_offset_m and "
+                        "y_offset_m within the legs' reach") from exc
     return spec
 
 

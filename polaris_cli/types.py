@@ -19,6 +19,24 @@ from typing import Any
 
 import numpy as np
 
+# --------------------------------------------------------------------------- legs
+
+#: joint roles of one leg, hip to foot: what the gait and the leg IK look for
+LEG_ROLES = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll")
+
+
+@dataclass(frozen=True)
+class LegDims:
+    """Analytic-IK dimensions (thesis symbols thdy, thdz, hthfz, hlkz, kalz), m."""
+
+    thdy: float
+    thdz: float
+    hthfz: float
+    thigh: float
+    shank: float
+    ankle_height: float
+
+
 # --------------------------------------------------------------------------- sensing
 
 

@@ -13,7 +13,7 @@ import pytest
 from polaris_cli.errors import KinematicsError
 from polaris_cli.kinematics import Kinematics, leg_ik, leg_ik_batch, sole_ik
 from polaris_cli.polygon import convex_hull
-from polaris_cli.robot import RobotSpec, load_robot_folder
+from polaris_cli.robot import RobotSpec, load_robot, load_robot_folder
 
 SIDES = (("left", 1.0), ("right", -1.0))
 N_TARGETS = 1000  # per leg
@@ -192,8 +192,14 @@ def test_numerical_robot_uses_dls(robot_copy: Path) -> None:
             pose = kin.sole_poses(q_with_leg(spec, side, leg))[side]
             ep, er = pose_error(pose, a - [0, 0, dims["ankle_height_m"]], yaw)
             assert ep < POS_TOL and er < ROT_TOL
-    with pytest.raises(KinematicsError, match="analytic"):
-        kin.legs_ik_into(spec.home_q.copy(), (0, 0.05, -0.4), (0, -0.05, -0.4))
+    # the walking engine's per-tick path gives the analytic answer too, warm-started
+    analytic = Kinematics(load_robot("polaris"))
+    for x in np.linspace(-0.05, 0.05, 6):
+        la, ra = (x, 0.06, -0.39), (-x, -0.05, -0.40)
+        q_num = kin.legs_ik_into(spec.home_q.copy(), la, ra)
+        q_ana = analytic.legs_ik_into(spec.home_q.copy(), la, ra)
+        assert np.abs(q_num - q_ana).max() < 1e-5
+    assert 0 < kin.ik_iterations() < 6  # warm starts: a few iterations per solve
 
 
 # ------------------------------------------------------------------ FK, CoM, mass

@@ -47,7 +47,7 @@ def standing(robot: RobotSpec, p_gain: float) -> np.ndarray:
     if key not in _STANDING:
         from polaris_cli.gait import standing_targets
 
-        _STANDING[key] = standing_targets(robot, p_gain) if robot.ik else robot.home_q.copy()
+        _STANDING[key] = standing_targets(robot, p_gain)
     return _STANDING[key]
 
 
