@@ -648,10 +648,13 @@ class Kinematics:
         return convex_hull(np.vstack(pts)[:, :2])
 
     def standing_height(self) -> float:
-        """Zero pose, feet flat: top of the highest collision box minus the lowest sole, m."""
+        """Zero pose, feet flat: top of the highest collision shape minus the lowest sole, m."""
+        from polaris_cli.urdf import resolved_urdf  # package:// and relative mesh paths
+
         pin = self._pin
         if self._geom is None:
-            self._geom = pin.buildGeomFromUrdf(self.model, self._path, pin.GeometryType.COLLISION)
+            self._geom = pin.buildGeomFromUrdf(self.model, str(resolved_urdf(self.spec)),
+                                               pin.GeometryType.COLLISION)
         gdata = pin.GeometryData(self._geom)
         qp = self.to_pin(np.zeros(self.spec.dof))
         pin.framesForwardKinematics(self.model, self.data, qp)
@@ -662,6 +665,9 @@ class Kinematics:
             g = obj.geometry
             if hasattr(g, "halfSide"):
                 pts = (pose.rotation @ (signs * np.asarray(g.halfSide)).T).T + pose.translation
+                top = max(top, float(pts[:, 2].max()))
+            elif hasattr(g, "vertices") and g.num_vertices > 0:  # a mesh: its highest vertex
+                pts = (pose.rotation @ np.asarray(g.vertices()).T).T + pose.translation
                 top = max(top, float(pts[:, 2].max()))
             else:  # other shapes: their bounding box
                 g.computeLocalAABB()

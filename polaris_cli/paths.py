@@ -25,3 +25,10 @@ def robot_dir(robot_name: str) -> Path:
 def policy_path(robot_name: str, strategy: str) -> Path:
     """Where ``polaris train --strategy <strategy>`` puts its policy by default."""
     return robot_dir(robot_name) / "policies" / f"{strategy}.json"
+
+
+def cache_dir() -> Path:
+    """``<home>/.cache``: files the toolchain derives from others and rebuilds when they
+    are missing (URDF copies with resolved mesh paths, :mod:`polaris_cli.urdf`); safe
+    to delete at any time.  Hidden, so that no robot's folder can be called the same."""
+    return polaris_home() / ".cache"

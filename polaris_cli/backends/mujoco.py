@@ -285,7 +285,9 @@ class MujocoBackend(SimulatedBackend, Backend):
 
     def _compile(self, robot: RobotSpec, surface: Surface) -> None:
         mj = self.mj
-        spec = mj.MjSpec.from_file(str(robot.urdf_path))
+        from polaris_cli.urdf import resolved_urdf  # package:// and relative mesh paths
+
+        spec = mj.MjSpec.from_file(str(resolved_urdf(robot, "mujoco")))
         spec.compiler.fusestatic = False  # keep the imu and sole links as bodies
         spec.compiler.discardvisual = True
         opt = spec.option

@@ -269,7 +269,10 @@ class PybulletBackend(SimulatedBackend, Backend):
         self.ground = p.createMultiBody(0, col, vis, basePosition=[0, 0, -0.5],
                                         physicsClientId=cid)
 
-        self.body = p.loadURDF(str(robot.urdf_path), [0, 0, 1.0], useFixedBase=False,
+        from polaris_cli.urdf import resolved_urdf  # package:// and relative mesh paths
+
+        self.body = p.loadURDF(str(resolved_urdf(robot, "pybullet")), [0, 0, 1.0],
+                               useFixedBase=False,
                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid)
         names: dict[str, int] = {}
         links: dict[str, int] = {}
