@@ -41,14 +41,16 @@ import json
 import math
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from polaris_cli.errors import ConfigError, ParameterError
+from polaris_cli import imu_models
+from polaris_cli.errors import ConfigError, ParameterError, UnknownNameError
 from polaris_cli.output import write_atomic
 from polaris_cli.types import (
     FALL,
@@ -178,47 +180,56 @@ def corrupt(
     return model.corrupt(acc_true, gyro_true, gen)
 
 
-#: PhidgetSpatial Precision 3/3/3 High Resolution (1044_0), the thesis's final IMU.
-#: Noise: Phidgets 1044_0 product page, high-precision range (±2 g, ±400 °/s X/Y) that the
-#: board switches to for small signals: accelerometer white noise σ 280 µg, gyroscope
-#: white noise σ 0.095 °/s, bandwidth 497 Hz; read at 1000 samples/s (thesis §3.4.2).
-#: The bias ranges are our estimate (the page gives no offset tolerance, only drift).
-PHIDGET_SPATIAL_PRECISION = ImuNoiseModel(
-    name="phidget_spatial_precision",
-    sample_rate=1000.0,
-    acc_noise=(280 * MICRO_G,) * 3,
-    gyro_noise=(0.095 * DEG,) * 3,
-    acc_bias_range=(5000 * MICRO_G,) * 3,  # ±5 mg, our estimate
-    gyro_bias_range=(0.5 * DEG,) * 3,  # ±0.5 °/s, our estimate
-    source="Phidgets 1044_0 spec (280 ug, 0.095 deg/s white noise); bias ranges estimated",
-)
+# The presets are data: one TOML file per IMU in polaris_cli/data/imus (noise per axis,
+# bias ranges, sample rate, full scale, source), resolved by name through the plugin
+# registry's ``imu`` kind (polaris_cli/imu_models.py reads the files; a team's plugin
+# adds an IMU with ``registry.add_imu(name, path)``).  Shipped: the thesis's two IMUs
+# (the constants below) and the Bosch BNO055.
 
-#: InvenSense MPU-6050 (the thesis's first IMU, on an Arduino Nano).  Product
-#: specification PS-MPU-6000A-00: accelerometer noise density 400 µg/√Hz, gyroscope
-#: 0.005 °/s/√Hz; zero offsets ±50 mg (x, y), ±80 mg (z) and ±20 °/s.  Per-sample σ is
-#: density × sqrt(bandwidth) with the digital low-pass at DLPF_CFG = 2 (accel 94 Hz,
-#: gyro 98 Hz), which gives the datasheet's 0.05 °/s-rms total gyro noise.
-MPU6050 = ImuNoiseModel(
-    name="mpu6050",
-    sample_rate=1000.0,
-    acc_noise=(400 * MICRO_G * math.sqrt(94.0),) * 3,
-    gyro_noise=(0.005 * DEG * math.sqrt(98.0),) * 3,
-    acc_bias_range=(50e3 * MICRO_G, 50e3 * MICRO_G, 80e3 * MICRO_G),
-    gyro_bias_range=(20.0 * DEG,) * 3,
-    source="InvenSense PS-MPU-6000A-00: 400 ug/rtHz, 0.005 deg/s/rtHz, DLPF 94/98 Hz",
-)
 
-NOISE_PRESETS: dict[str, ImuNoiseModel] = {m.name: m for m in (PHIDGET_SPATIAL_PRECISION, MPU6050)}
+@lru_cache(maxsize=64)
+def _preset(path: str, mtime_ns: int) -> ImuNoiseModel:
+    return ImuNoiseModel(**imu_models.read_imu_file(path).noise)
+
+
+def read_noise_model(path: Path | str) -> ImuNoiseModel:
+    """The noise model of IMU file ``path`` (cached until the file changes)."""
+    f = imu_models.read_imu_file(path)
+    return _preset(str(f.path), f.path.stat().st_mtime_ns)
+
+
+#: PhidgetSpatial Precision 3/3/3 High Resolution (1044_0), the thesis's final IMU:
+#: σ 280 µg and 0.095 °/s per sample at 1000 Hz (data/imus/phidget_spatial_precision.toml).
+PHIDGET_SPATIAL_PRECISION = read_noise_model(imu_models.DATA / "phidget_spatial_precision.toml")
+
+#: InvenSense MPU-6050 (the thesis's first IMU, on an Arduino Nano): 400 µg/√Hz and
+#: 0.005 °/s/√Hz through the DLPF's 94 / 98 Hz, at 1000 Hz (data/imus/mpu6050.toml).
+MPU6050 = read_noise_model(imu_models.DATA / "mpu6050.toml")
+
+
+class _Presets(Mapping[str, ImuNoiseModel]):
+    """IMU name -> noise model, for every registered IMU file."""
+
+    def __getitem__(self, name: str) -> ImuNoiseModel:
+        try:
+            return noise_preset(name)
+        except UnknownNameError:
+            raise KeyError(name) from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(imu_models.imu_names())
+
+    def __len__(self) -> int:
+        return len(imu_models.imu_files())
+
+
+NOISE_PRESETS: Mapping[str, ImuNoiseModel] = _Presets()
 
 
 def noise_preset(name: str) -> ImuNoiseModel:
-    """A preset by name (robot.toml ``[imu] model``)."""
-    try:
-        return NOISE_PRESETS[name]
-    except KeyError:
-        from polaris_cli.errors import UnknownNameError
-
-        raise UnknownNameError("IMU model", name, NOISE_PRESETS) from None
+    """A preset by name (robot.toml ``[imu] model``); an unknown name lists the IMUs."""
+    f = imu_models.imu_file(name)
+    return _preset(str(f.path), f.path.stat().st_mtime_ns)
 
 
 # --------------------------------------------------------------------------- thresholds

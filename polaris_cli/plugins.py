@@ -12,6 +12,8 @@ one we test every day.  A plugin module provides::
         registry.add_strategy(MyStrategy)            # a class with a ``name``
         registry.add_backend("mysim", "my_pkg.sim:MySimBackend")  # lazy "module:attr"
         registry.add_robot("myrobot", Path(__file__).parent / "myrobot")
+        registry.add_servo("XH430-W350", Path(__file__).parent / "xh430_w350.toml")
+        registry.add_imu("icm42688", Path(__file__).parent / "icm42688.toml")
 
     @hookimpl
     def polaris_register_commands(app):              # optional: commands of its own
@@ -52,7 +54,7 @@ class PolarisHookSpec:
 
     @hookspec
     def polaris_register(self, registry: Registry) -> None:
-        """Add strategies, backends, robots and surfaces to ``registry``."""
+        """Add strategies, backends, robots, surfaces, servo and IMU models to ``registry``."""
 
     @hookspec
     def polaris_register_commands(self, app: typer.Typer) -> None:
@@ -100,7 +102,7 @@ class PluginInfo:
     error: str | None = None
 
 
-KINDS = ("strategy", "backend", "robot", "surface")
+KINDS = ("strategy", "backend", "robot", "surface", "servo", "imu")
 
 
 class Registry:
@@ -146,6 +148,17 @@ class Registry:
     def add_surface(self, name: str, toml_path: Path | str, description: str = "") -> None:
         """A surface TOML file under a name for ``--surface NAME``."""
         self._add("surface", name, Path(toml_path), description)
+
+    def add_servo(self, name: str, toml_path: Path | str, description: str = "") -> None:
+        """A servo model's TOML file (``[datasheet]`` and control tables, as
+        ``polaris_cli/data/servos/mx28.toml``) under its name for robot.toml's
+        ``servo = NAME``; the file's ``model`` must be the same name."""
+        self._add("servo", name, Path(toml_path), description)
+
+    def add_imu(self, name: str, toml_path: Path | str, description: str = "") -> None:
+        """An IMU noise model's TOML file (as ``polaris_cli/data/imus/mpu6050.toml``)
+        under its name for robot.toml's ``[imu] model = NAME`` and ``--imu-model``."""
+        self._add("imu", name, Path(toml_path), description)
 
     # -- what the core calls ---------------------------------------------------------
     def names(self, kind: str) -> list[str]:

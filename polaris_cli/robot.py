@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.errors import ParameterError, PolarisError, RobotSpecError
-from polaris_cli.servos import KNOWN_SERVOS, ServoModel, servo_model
+from polaris_cli.servos import ServoModel, servo_model, servo_names
 from polaris_cli.types import LEG_ROLES, LegDims, WalkParams
 
 __all__ = ["LEG_ROLES", "LegDims", "RobotSpec", "JointSpec", "load_robot", "load_robot_folder"]
@@ -519,6 +519,12 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
     foot = FootSpec(*(t.number(ft, "foot", f"{k}_m", positive=True)
                       for k in ("length", "width", "toe", "heel")))
     imu = t.table("imu", required=False)
+    imu_model = str(imu.get("model", "phidget_spatial_precision"))
+    from polaris_cli.imu_models import imu_model_names  # the registry's imu kind, "ideal"
+
+    if imu_model not in (imu_known := imu_model_names()):
+        raise t.err("imu.model", f"unknown IMU model '{imu_model}'",
+                    f"use one of {', '.join(imu_known)}")
     fall = t.table("fall", required=False)
     push = _push_spec(t, t.table("push", required=False))
     ranges = _param_table(t, t.table("ranges"), "ranges", as_range=True)
@@ -553,9 +559,9 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
             raise t.err(f"{key}.role", f"unknown role '{role}'",
                         f"use one of {', '.join(KNOWN_ROLES)} or extra_<anything>")
         model = t.string(jt, key, "servo")
-        if model not in KNOWN_SERVOS:
+        if model not in (known := servo_names()):  # the registry's servo kind
             raise t.err(f"{key}.servo", f"unknown servo model '{model}'",
-                        f"use one of {', '.join(KNOWN_SERVOS)}")
+                        f"use one of {', '.join(known)}")
         sid = jt.get("servo_id")
         if not isinstance(sid, int) or isinstance(sid, bool) or not 0 <= sid <= 252:
             raise t.err(f"{key}.servo_id", f"{sid!r} is not a Dynamixel id", "use 0..252")
@@ -601,7 +607,7 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
         description=str(head.get("description", "")),
         control_hz=t.number(head, "robot", "control_hz", 100.0, positive=True),
         servo_voltage=voltage, ik_kind=ik_kind, ik=dims, frames=frames, foot=foot,
-        imu_model=str(imu.get("model", "phidget_spatial_precision")),
+        imu_model=imu_model,
         imu_link=frames["imu"],
         fall_tilt=math.radians(t.number(fall, "fall", "tilt_deg", 50.0, positive=True)),
         push=push,

@@ -1,24 +1,38 @@
-"""Servo models the toolchain knows: the datasheet figures the simulator and safety use.
+"""Servo models as data: the datasheet figures the simulator and safety use.
 
-Robotis e-manual, MX series (SPEC.md): stall torque and no-load speed at 12 V and
-14.8 V, mass.  A robot.toml names one of these per joint; an unknown name is a user
-error that lists the known ones.
+Each servo model is one TOML file, ``polaris_cli/data/servos/<model>.toml``: its
+``[datasheet]`` table (stall torque and no-load speed per supply voltage, mass, gear
+ratio, armature, encoder resolution, PWM limit, factory Position P gain, backlash) next
+to its Dynamixel control tables (``[protocol1]``, ``[protocol2]``, read by
+backends/serial/control_table.py).  Names resolve through the plugin registry's
+``servo`` kind: the core's built-in plugin (backends/builtin.py) registers the shipped
+files, and a team's plugin adds a model by shipping a file of its own
+(``registry.add_servo("XH430-W350", path)``).  A robot.toml names one model per joint;
+an unknown name is a user error that lists the known ones.
+
+The shipped figures: Robotis e-manual (MX series, SPEC.md; X series, docs/en/dxl/x/).
 """
 
 from __future__ import annotations
 
 import math
+import tomllib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from functools import lru_cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from polaris_cli.errors import ParameterError
+from polaris_cli.errors import ConfigError, UnknownNameError
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
 
 RPM = 2.0 * math.pi / 60.0
+#: the servo files that ship with Polaris (the built-in plugin registers them)
+DATA = Path(__file__).parent / "data" / "servos"
 
 
 @dataclass(frozen=True)
@@ -33,54 +47,233 @@ class ServoModel:
     voltage: float  # V
     backlash: float = math.radians(0.33)
     resolution: float = 2.0 * math.pi / 4096  # 12-bit contactless encoder
+    gear_ratio: float = 0.0
+    armature: float = 0.0  # kg*m^2, reflected rotor inertia
+    pwm_max: float = 885.0  # PWM register value at 100 % duty
+    p_gain_default: float = 850.0  # factory Position P Gain
+    ticks_per_rev: int = 4096
 
     def torque_limit(self, omega: float) -> float:
         """The most torque the servo can give at joint speed ``omega`` (rad/s)."""
         return max(0.0, self.stall_torque * (1.0 - abs(omega) / self.no_load_speed))
 
 
-#: (stall N*m, no-load rpm) by voltage, and mass (kg)
-_DATASHEET: dict[str, tuple[dict[float, tuple[float, float]], float]] = {
-    "MX-106": ({12.0: (8.4, 45.0), 14.8: (10.0, 55.0)}, 0.153),
-    "MX-64": ({12.0: (6.0, 63.0), 14.8: (7.3, 78.0)}, 0.126),
-    "MX-28": ({12.0: (2.5, 55.0), 14.8: (3.1, 67.0)}, 0.072),
-}
+@dataclass(frozen=True)
+class ServoDatasheet:
+    """A servo file's ``[datasheet]``: every voltage it is rated at."""
 
-KNOWN_SERVOS = tuple(_DATASHEET)
+    name: str
+    path: Path
+    ratings: tuple[tuple[float, float, float], ...]  # (V, stall N*m, no-load rpm)
+    mass: float  # kg
+    gear_ratio: float
+    armature: float  # kg*m^2
+    ticks_per_rev: int
+    pwm_max: float
+    p_gain_default: float
+    backlash: float  # rad
+    protocols: tuple[float, ...]  # the protocols the file has a control table for
+    description: str = ""
+
+    def at(self, voltage: float) -> ServoModel:
+        """The model at the tabulated voltage nearest ``voltage``."""
+        v, stall, rpm = min(self.ratings, key=lambda r: abs(r[0] - voltage))
+        return ServoModel(self.name, stall, rpm * RPM, self.mass, v,
+                          backlash=self.backlash, resolution=2.0 * math.pi / self.ticks_per_rev,
+                          gear_ratio=self.gear_ratio, armature=self.armature,
+                          pwm_max=self.pwm_max, p_gain_default=self.p_gain_default,
+                          ticks_per_rev=self.ticks_per_rev)
+
+
+#: armature when a file gives none: MuJoCo Menagerie's OP3 XM430 figure scaled by N^2
+REFERENCE_ARMATURE, REFERENCE_GEAR_RATIO = 0.045, 353
+
+
+def armature_estimate(gear_ratio: float) -> float:
+    """Reflected rotor inertia (kg·m²) by the rule every shipped file follows:
+    0.045 · (N / 353)², MuJoCo Menagerie's Robotis OP3 XM430 (353:1) figure scaled by
+    the gear ratio squared (Robotis publishes no rotor inertias)."""
+    return REFERENCE_ARMATURE * (gear_ratio / REFERENCE_GEAR_RATIO) ** 2
+
+
+def _number(path: Path, tbl: dict[str, Any], key: str, default: float | None = None,
+            positive: bool = True, where: str = "datasheet") -> float:
+    value = tbl.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) \
+            or not math.isfinite(value) or (positive and value <= 0) or value < 0:
+        raise ConfigError(path, f"{where}.{key}",
+                          "missing value" if value is None else f"{value!r} is not a number "
+                          + ("> 0" if positive else ">= 0"),
+                          f"set {key} = <number> (see polaris_cli/data/servos/mx28.toml)")
+    return value
+
+
+@lru_cache(maxsize=64)
+def _parse(path: str, mtime_ns: int) -> dict[str, Any]:
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(path, None, f"malformed TOML ({exc})", "fix the file's syntax") from None
+
+
+def read_servo_toml(path: Path | str) -> dict[str, Any]:
+    """The parsed servo file (cached until the file changes)."""
+    path = Path(path)
+    try:
+        mtime = path.stat().st_mtime_ns
+    except OSError:
+        raise ConfigError(path, None, "servo file not found",
+                          "register an existing .toml file (registry.add_servo)") from None
+    return _parse(str(path), mtime)
+
+
+def file_model_name(path: Path | str) -> str:
+    """The ``model = "..."`` a servo file names itself by."""
+    name = read_servo_toml(path).get("model")
+    if not isinstance(name, str) or not name:
+        raise ConfigError(path, "model", f"{name!r} is not a name", 'set model = "..." at the top')
+    return name
+
+
+def read_datasheet(path: Path | str, name: str | None = None) -> ServoDatasheet:
+    """The ``[datasheet]`` of servo file ``path`` (cached until the file changes); errors
+    name the file and the key.  ``name``: the name it is registered under, which must be
+    the file's own ``model``."""
+    path = Path(path)
+    read_servo_toml(path)  # file-not-found first
+    return _datasheet(str(path), path.stat().st_mtime_ns, name)
+
+
+@lru_cache(maxsize=64)
+def _datasheet(path_str: str, mtime_ns: int, name: str | None) -> ServoDatasheet:
+    path = Path(path_str)
+    raw = _parse(path_str, mtime_ns)
+    model = file_model_name(path)
+    if name is not None and name != model:
+        raise ConfigError(path, "model", f"the file names itself '{model}' but is registered "
+                          f"as '{name}'", f'register it as "{model}" or set model = "{name}"')
+    ds = raw.get("datasheet")
+    if not isinstance(ds, dict):
+        raise ConfigError(path, "datasheet", "missing [datasheet] table",
+                          "add one (see polaris_cli/data/servos/mx28.toml)")
+    rows = ds.get("ratings")
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError(path, "datasheet.ratings", "no ratings",
+                          "list { voltage_v, stall_torque_nm, no_load_speed_rpm } per voltage")
+    ratings = []
+    for i, row in enumerate(rows):
+        if not isinstance(row, dict):
+            raise ConfigError(path, f"datasheet.ratings[{i}]", "not a table",
+                              "write { voltage_v = 12.0, stall_torque_nm = ..., "
+                              "no_load_speed_rpm = ... }")
+        ratings.append(tuple(_number(path, row, k, where=f"datasheet.ratings[{i}]") for k in
+                             ("voltage_v", "stall_torque_nm", "no_load_speed_rpm")))
+    gear = _number(path, ds, "gear_ratio")
+    ticks = ds.get("ticks_per_rev", 4096)
+    if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks <= 0:
+        raise ConfigError(path, "datasheet.ticks_per_rev", f"{ticks!r} is not a count",
+                          "set ticks_per_rev = <integer>, e.g. 4096")
+    armature = ds.get("armature_kg_m2")
+    return ServoDatasheet(
+        name=model, path=path, ratings=tuple(ratings),  # type: ignore[arg-type]
+        mass=_number(path, ds, "mass_kg"), gear_ratio=gear,
+        armature=armature_estimate(gear) if armature is None
+        else _number(path, ds, "armature_kg_m2", positive=False),
+        ticks_per_rev=ticks, pwm_max=float(_number(path, ds, "pwm_max", 885)),
+        p_gain_default=float(_number(path, ds, "position_p_gain", 850)),
+        backlash=math.radians(_number(path, ds, "backlash_deg", 0.0, positive=False)),
+        protocols=tuple(p for p in (1.0, 2.0) if f"protocol{int(p)}" in raw),
+        description=str(ds.get("description", "")),
+    )
+
+
+def shipped_servos() -> dict[str, Path]:
+    """Model name -> file, for the files in ``polaris_cli/data/servos``."""
+    return {file_model_name(p): p for p in sorted(DATA.glob("*.toml"))}
+
+
+def servo_files() -> dict[str, Path]:
+    """Every servo model name and its file: the registry's ``servo`` kind (the built-in
+    plugin registers the shipped files; a team's plugin adds its own), and the shipped
+    files where nothing registered them (a source tree run without entry points)."""
+    from polaris_cli.plugins import get_registry
+
+    reg = get_registry()
+    files = shipped_servos()
+    files.update({n: Path(reg.get("servo", n)) for n in reg.names("servo")})
+    return files
+
+
+def servo_names() -> list[str]:
+    """Every servo model name a robot.toml may use."""
+    return sorted(servo_files())
+
+
+def servo_file(name: str) -> Path:
+    """The TOML file of servo model ``name``; an unknown name lists the known ones."""
+    files = servo_files()
+    if name not in files:
+        raise UnknownNameError("servo model", name, files)
+    return files[name]
+
+
+def datasheet(name: str) -> ServoDatasheet:
+    """The datasheet of servo model ``name``."""
+    return read_datasheet(servo_file(name), name)
 
 
 def servo_model(name: str, voltage: float = 14.8) -> ServoModel:
     """The datasheet model of servo ``name`` at the nearest tabulated voltage."""
-    if name not in _DATASHEET:
-        raise ParameterError(
-            f"unknown servo model '{name}' (choose one of: {', '.join(KNOWN_SERVOS)})"
-        )
-    by_voltage, mass = _DATASHEET[name]
-    v = min(by_voltage, key=lambda k: abs(k - voltage))
-    stall, rpm = by_voltage[v]
-    return ServoModel(name, stall, rpm * RPM, mass, v)
+    return datasheet(name).at(voltage)
 
 
 # --------------------------------------------------------------------------- simulation
 # The servo model the physics backends (backends/pybullet.py, backends/mujoco.py) drive
 # every joint with; the derivation and its sources are in backends/pybullet.py's docstring.
 
-#: Reflected rotor inertia (armature, kg·m²) per servo model: N² · I_rotor.  Robotis
-#: does not publish rotor inertias; these scale the 0.045 kg·m² that MuJoCo Menagerie's
-#: Robotis OP3 model uses for the XM430 (353:1) by the gear ratio squared: MX-106 225:1,
-#: MX-64 200:1, MX-28 193:1.  An estimate (uncertain by a factor of 2-4), and it
-#: dominates the leg joints' inertia.  Sensitivity, measured (pybullet): with a quarter
-#: of it the walk at step-x 3 cm covers 1.96 m in 20 s instead of 1.57 m, neither falls,
-#: and the in-place walk on turf holds as well; the servo law stays stable at 500 Hz.
-ARMATURE = {"MX-106": 0.045 * (225 / 353) ** 2, "MX-64": 0.045 * (200 / 353) ** 2,
-            "MX-28": 0.045 * (193 / 353) ** 2}
-TICKS_PER_RAD = 4096.0 / (2.0 * math.pi)
-PWM_MAX = 885.0  # MX(2.0) PWM limit (100 % duty)
-P_GAIN_DEFAULT = 850.0  # MX-106(2.0) factory Position P Gain (addr 84)
+
+class _Armature(Mapping[str, float]):
+    """servo model name -> armature (kg·m²), read from the servo files."""
+
+    def __getitem__(self, name: str) -> float:
+        try:
+            return datasheet(name).armature
+        except UnknownNameError:
+            raise KeyError(name) from None
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(servo_names())
+
+    def __len__(self) -> int:
+        return len(servo_files())
+
+    def __repr__(self) -> str:
+        return repr(dict(self))
 
 
-def servo_gains(stall_torque: float, p_gain: float, d_gain: float = 0.0) -> tuple[float, float]:
-    """(stiffness N·m/rad, D-term N·m·s/rad) of an MX(2.0) position loop.
+#: Reflected rotor inertia (armature, kg·m²) per servo model: N² · I_rotor, each file's
+#: ``armature_kg_m2``.  Robotis does not publish rotor inertias; the shipped files scale
+#: the 0.045 kg·m² that MuJoCo Menagerie's Robotis OP3 model uses for the XM430 (353:1)
+#: by the gear ratio squared (:func:`armature_estimate`): MX-106 225:1, MX-64 200:1,
+#: MX-28 193:1.  An estimate (uncertain by a factor of 2-4), and it dominates the leg
+#: joints' inertia.  Sensitivity, measured (pybullet): with a quarter of it the walk at
+#: step-x 3 cm covers 1.96 m in 20 s instead of 1.57 m, neither falls, and the in-place
+#: walk on turf holds as well; the servo law stays stable at 500 Hz.
+ARMATURE: Mapping[str, float] = _Armature()
+
+#: The MX(2.0) figures the backends default to (MX-106's file): encoder ticks per
+#: radian, the PWM limit (100 % duty) and the factory Position P Gain (addr 84).  Each
+#: model's own are in its :class:`ServoModel`.
+_MX106 = read_datasheet(DATA / "mx106.toml")
+TICKS_PER_RAD = _MX106.ticks_per_rev / (2.0 * math.pi)
+PWM_MAX = _MX106.pwm_max
+P_GAIN_DEFAULT = _MX106.p_gain_default
+
+
+def servo_gains(stall_torque: float, p_gain: float, d_gain: float = 0.0, *,
+                ticks_per_rad: float = TICKS_PER_RAD,
+                pwm_max: float = PWM_MAX) -> tuple[float, float]:
+    """(stiffness N·m/rad, D-term N·m·s/rad) of an MX(2.0) or X position loop.
 
     Robotis e-manual (MX-106(2.0) control table): ``KPP = Position_P_Gain / 128`` and
     ``KPD = Position_D_Gain / 16`` PWM counts per encoder pulse of error (per pulse/ms
@@ -88,8 +281,8 @@ def servo_gains(stall_torque: float, p_gain: float, d_gain: float = 0.0) -> tupl
     ``stiffness = τ_stall · (P/128) · ticks_per_rad / 885``.  Back-EMF damping
     ``τ_stall/ω₀`` comes on top, in the motor model.
     """
-    kp = stall_torque * (p_gain / 128.0) * TICKS_PER_RAD / PWM_MAX
-    kd = stall_torque * (d_gain / 16.0) * TICKS_PER_RAD / PWM_MAX * 1e-3
+    kp = stall_torque * (p_gain / 128.0) * ticks_per_rad / pwm_max
+    kd = stall_torque * (d_gain / 16.0) * ticks_per_rad / pwm_max * 1e-3
     return kp, kd
 
 
@@ -109,7 +302,9 @@ class ServoBank:
             m = robot.servo_models[j.servo_model]
             ts = torque_scale
             tau = m.stall_torque * (ts[i] if ts is not None and i < len(ts) else 1.0)
-            a, b = servo_gains(tau, p_gain, d_gain)
+            a, b = servo_gains(tau, p_gain, d_gain,
+                               ticks_per_rad=m.ticks_per_rev / (2.0 * math.pi),
+                               pwm_max=m.pwm_max)
             kp.append(a)
             kd.append(b)
             stall.append(tau)

@@ -56,6 +56,52 @@ def test_fixture_plugin_registered_and_removed(fixture_plugin: str) -> None:
     assert "echo_test" not in plugins.get_registry().names("strategy")
 
 
+def test_builtin_plugin_registers_the_shipped_servo_and_imu_files() -> None:
+    reg = plugins.get_registry()
+    assert {"servo", "imu"} <= set(plugins.KINDS)
+    assert {"MX-28", "MX-64", "MX-106", "XM430-W350", "XM540-W270",
+            "XL430-W250"} <= set(reg.names("servo"))
+    assert {"phidget_spatial_precision", "mpu6050", "bno055"} <= set(reg.names("imu"))
+    mx = reg.entries["servo"]["MX-106"]
+    assert mx.plugin == reg.entries["backend"]["fake"].plugin  # the core's own plugin
+    assert Path(mx.load()).name == "mx106.toml" and "MX-106" in mx.description
+    assert Path(reg.get("imu", "bno055")).name == "bno055.toml"
+    with pytest.raises(UnknownNameError, match="choose one of: .*XM430-W350"):
+        reg.get("servo", "AX-12")
+    with pytest.raises(UnknownNameError, match="choose one of: bno055, mpu6050"):
+        reg.get("imu", "nope")
+
+
+def test_add_servo_and_add_imu_are_listed(tmp_path: Path) -> None:
+    class Files:
+        @plugins.hookimpl
+        def polaris_register(self, registry: plugins.Registry) -> None:
+            registry.add_servo("TEAM-S", tmp_path / "s.toml", "a servo")
+            registry.add_imu("team_i", tmp_path / "i.toml", "an IMU")
+
+    plugins.register_plugin(Files(), "files_plugin")
+    try:
+        reg = plugins.get_registry()
+        assert reg.plugins["files_plugin"].registers == ["servo:TEAM-S", "imu:team_i"]
+        assert reg.get("servo", "TEAM-S") == tmp_path / "s.toml"
+        assert reg.entries["imu"]["team_i"].description == "an IMU"
+    finally:
+        plugins.unregister_plugin("files_plugin")
+
+
+def test_plugins_command_lists_servos_and_imus() -> None:
+    out = run_cli("plugins", "--json", timeout=120)
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["registered"]["servo"]["XM430-W350"]["plugin"] == "backends"
+    assert doc["registered"]["imu"]["bno055"]["plugin"] == "backends"
+    row = next(p for p in doc["plugins"] if p["plugin"] == "backends")
+    assert "servo:MX-106" in row["registers"] and "imu:mpu6050" in row["registers"]
+    human = run_cli("plugins", timeout=120, env={"COLUMNS": "80"})
+    assert human.returncode == 0, human.stderr
+    assert "servo:XL430-W250" in human.stdout + human.stderr
+
+
 def test_unknown_name_lists_choices() -> None:
     with pytest.raises(UnknownNameError, match="choose one of: .*fake"):
         plugins.get_registry().get("backend", "nope")

@@ -10,28 +10,53 @@ ServoBank`.  The IMU model is described in backends/pybullet.py's docstring.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from polaris_cli.errors import ParameterError
+from polaris_cli import imu_models
+from polaris_cli.errors import ParameterError, UnknownNameError
 from polaris_cli.servos import TICKS_PER_RAD
 from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
 
-#: IMU full-scale ranges (m/s², rad/s) the readings saturate at: PhidgetSpatial
+
+class _FullScale(Mapping[str, tuple[float, float]]):
+    """IMU name -> (m/s², rad/s) full scale, read from the IMU files; an IMU whose file
+    gives none is absent (its readings never saturate)."""
+
+    def __getitem__(self, name: str) -> tuple[float, float]:
+        try:
+            fs = imu_models.full_scale(name)
+        except UnknownNameError:
+            raise KeyError(name) from None
+        if fs is None:
+            raise KeyError(name)
+        return fs
+
+    def __iter__(self) -> Iterator[str]:
+        return iter([n for n in imu_models.imu_names() if imu_models.full_scale(n) is not None])
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
+#: IMU full-scale ranges (m/s², rad/s) the readings saturate at, from each IMU file's
+#: ``full_scale_g`` / ``full_scale_deg_s`` (polaris_cli/data/imus): PhidgetSpatial
 #: Precision ±8 g, ±2000 °/s (SPEC.md, §3.2.1.5); MPU-6050 at its power-on default
-#: ±2 g, ±250 °/s (PS-MPU-6000A-00; the thesis does not say how it was configured).
-FULL_SCALE = {"phidget_spatial_precision": (8 * 9.80665, math.radians(2000)),
-              "mpu6050": (2 * 9.80665, math.radians(250))}
+#: ±2 g, ±250 °/s (PS-MPU-6000A-00; the thesis does not say how it was configured);
+#: BNO055 at its defaults, ±4 g, ±2000 °/s.
+FULL_SCALE: Mapping[str, tuple[float, float]] = _FullScale()
 
 
 def noise_model(name: str, rng: np.random.Generator) -> Any:
-    """The IMU noise model ``name`` with one unit's bias drawn from ``rng``; None = ideal."""
-    if name in ("ideal", "none"):
+    """The IMU noise model ``name`` (an IMU file's, polaris_cli/data/imus or a plugin's)
+    with one unit's bias drawn from ``rng``; None = ideal."""
+    if name in imu_models.IDEAL_NAMES:
         return None
     from polaris_cli.imu import noise_preset
 

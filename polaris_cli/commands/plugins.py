@@ -14,7 +14,10 @@ def register(app: typer.Typer) -> None:
     def plugins_cmd(
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
-        """List every plugin, what it registers and where it came from."""
+        """List every plugin, what it registers and where it came from.
+
+        Kinds: strategy, backend, robot, surface, servo and imu (servo and IMU models
+        are TOML files; the core's built-in plugin registers the shipped ones)."""
         reg = get_registry()
         rows = [
             {"plugin": p.name, "source": p.source, "module": p.module,
@@ -28,7 +31,7 @@ def register(app: typer.Typer) -> None:
             return
         table = Table(title="polaris plugins")
         for col in ("plugin", "registers", "source", "status"):
-            table.add_column(col)
+            table.add_column(col, overflow="fold")  # long model names wrap, never cut
         for r in rows:
             status = f"[red]failed: {r['error']}[/red]" if r["error"] else "ok"
             table.add_row(r["plugin"], "\n".join(r["registers"]) or "-", r["source"], status)

@@ -1,20 +1,24 @@
-"""Dynamixel control tables, loaded from ``polaris_cli/data/servos/*.toml``.
+"""Dynamixel control tables, loaded from the servo files (``polaris_cli/data/servos``).
 
 The addresses live in data so that a team with another servo model adds a file, not
-code.  One :class:`ControlTable` is one model under one protocol's firmware; the same
-register *name* means the same quantity in both protocols, so the backend is written
-once against names.
+code: the same file as the model's ``[datasheet]`` (polaris_cli/servos.py), found by
+name through the plugin registry's ``servo`` kind, so a plugin's
+``registry.add_servo(name, path)`` gives the serial backend its table too.  One
+:class:`ControlTable` is one model under one protocol's firmware (``[protocol1]``,
+``[protocol2]``; the X series ships only the latter); the same register *name* means
+the same quantity in both protocols, so the backend is written once against names.
 """
 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from functools import cache
-from importlib import resources
+from pathlib import Path
+from typing import Any
 
-from polaris_cli.errors import ConfigError, UnknownNameError
+from polaris_cli.errors import ConfigError, ParameterError, UnknownNameError
+from polaris_cli.servos import file_model_name, read_servo_toml, servo_files
 
 PROTOCOLS = (1.0, 2.0)
 
@@ -117,71 +121,97 @@ def _encode(units: int, encoding: str, size: int) -> int:
     return units & ((1 << (8 * size)) - 1)
 
 
-def _data_root():  # noqa: ANN202 - a Traversable
-    """``polaris_cli/data/servos`` (package data; no ``__init__`` needed)."""
-    return resources.files("polaris_cli").joinpath("data", "servos")
-
-
-def _data_files() -> list[str]:
-    return sorted(p.name for p in _data_root().iterdir() if p.name.endswith(".toml"))
+def _section_table(model: str, proto: float, sec: dict[str, Any]) -> ControlTable:
+    regs = {
+        n: Register(
+            n,
+            int(r["addr"]),
+            int(r["size"]),
+            "w" in r["access"],
+            r["area"] == "eeprom",
+            r.get("default"),
+        )
+        for n, r in sec["registers"].items()
+    }
+    return ControlTable(
+        model=model,
+        protocol=proto,
+        model_number=int(sec["model_number"]),
+        registers=regs,
+        ticks_per_rev=int(sec["ticks_per_rev"]),
+        centre_tick=int(sec["centre_tick"]),
+        speed_encoding=sec["speed_encoding"],
+        speed_unit_rpm=float(sec["speed_unit_rpm"]),
+        load_encoding=sec["load_encoding"],
+        load_unit=float(sec["load_unit"]),
+        voltage_unit=float(sec["voltage_unit"]),
+        torque_limit_register=sec.get("torque_limit_register", "torque_limit"),
+        torque_limit_max=int(sec["torque_limit_max"]),
+        eeprom_locked_under_torque=bool(sec["eeprom_locked_under_torque"]),
+        baud={int(k): int(v) for k, v in sec["baud"].items()},
+    )
 
 
 @cache
-def _load_all() -> dict[tuple[str, float], ControlTable]:
-    out: dict[tuple[str, float], ControlTable] = {}
-    root = _data_root()
-    for name in _data_files():
-        raw = tomllib.loads(root.joinpath(name).read_text())
-        model = raw["model"]
-        for proto in PROTOCOLS:
-            sec = raw.get(f"protocol{int(proto)}")
-            if sec is None:
-                continue
-            regs = {
-                n: Register(
-                    n,
-                    int(r["addr"]),
-                    int(r["size"]),
-                    "w" in r["access"],
-                    r["area"] == "eeprom",
-                    r.get("default"),
-                )
-                for n, r in sec["registers"].items()
-            }
-            out[(model, proto)] = ControlTable(
-                model=model,
-                protocol=proto,
-                model_number=int(sec["model_number"]),
-                registers=regs,
-                ticks_per_rev=int(sec["ticks_per_rev"]),
-                centre_tick=int(sec["centre_tick"]),
-                speed_encoding=sec["speed_encoding"],
-                speed_unit_rpm=float(sec["speed_unit_rpm"]),
-                load_encoding=sec["load_encoding"],
-                load_unit=float(sec["load_unit"]),
-                voltage_unit=float(sec["voltage_unit"]),
-                torque_limit_register=sec.get("torque_limit_register", "torque_limit"),
-                torque_limit_max=int(sec["torque_limit_max"]),
-                eeprom_locked_under_torque=bool(sec["eeprom_locked_under_torque"]),
-                baud={int(k): int(v) for k, v in sec["baud"].items()},
-            )
+def _file_tables(model: str, path: str, mtime_ns: int) -> dict[float, ControlTable]:
+    """protocol -> table, for one servo file (parsed once per file version)."""
+    raw = read_servo_toml(path)
+    out: dict[float, ControlTable] = {}
+    for proto in PROTOCOLS:
+        sec = raw.get(f"protocol{int(proto)}")
+        if sec is None:
+            continue
+        try:
+            out[proto] = _section_table(model, proto, sec)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(path, f"protocol{int(proto)}", f"bad control table ({exc!r})",
+                              "give every key polaris_cli/data/servos/mx28.toml has") from None
     return out
 
 
-def models() -> list[str]:
-    return sorted({m for m, _ in _load_all()})
+def _tables(model: str, path: Path) -> dict[float, ControlTable]:
+    file_model_name(path)  # the file names its model (and exists)
+    return _file_tables(model, str(path), path.stat().st_mtime_ns)
+
+
+def _load_all() -> dict[tuple[str, float], ControlTable]:
+    """(model, protocol) -> table, for every servo file the registry knows."""
+    return {(model, proto): table
+            for model, path in servo_files().items()
+            for proto, table in _tables(model, path).items()}
+
+
+def models(protocol: float | None = None) -> list[str]:
+    """The servo models that have a control table under ``protocol`` (None: either)."""
+    return sorted({m for m, p in _load_all() if protocol is None or p == float(protocol)})
 
 
 def load_table(model: str, protocol: float) -> ControlTable:
-    """The control table of ``model`` (e.g. "MX-106") under ``protocol`` (1.0 or 2.0)."""
+    """The control table of ``model`` (e.g. "MX-106") under ``protocol`` (1.0 or 2.0).
+
+    An unknown model lists the known ones; a model without a table for ``protocol``
+    (the X series under 1.0) is a :class:`ParameterError` that says which it speaks."""
     protocol = float(protocol)
     if protocol not in PROTOCOLS:
         raise UnknownNameError("Dynamixel protocol", f"{protocol:g}", ["1", "2"])
-    key = (model.upper(), protocol)
-    table = _load_all().get(key)
-    if table is None:
+    files = servo_files()
+    name = model if model in files else next(
+        (n for n in files if n.upper() == model.upper()), None)
+    if name is None:
         raise UnknownNameError(f"servo model (protocol {protocol:g})", model, models())
-    return table
+    tables = _tables(name, files[name])
+    if not tables:
+        raise ConfigError(files[name], None, f"servo model {name} has no control table",
+                          "add a [protocol2] table (see polaris_cli/data/servos/mx28.toml)")
+    if protocol not in tables:
+        other = max(tables)
+        raise ParameterError(
+            f"servo model {name} speaks Dynamixel protocol {other:.1f} only, not "
+            f"{protocol:.1f} ({files[name].name} has no [protocol{int(protocol)}] control "
+            f"table); set [serial] protocol = {int(other)} in robot.toml or pass "
+            f"--protocol {int(other)}"
+        )
+    return tables[protocol]
 
 
 def table_for_number(model_number: int, protocol: float) -> ControlTable | None:
