@@ -189,12 +189,11 @@ def test_package_dirs_order(tmp_path: Path, polaris_dir: Path,
 def test_a_package_xml_names_the_robot_folder(tmp_path: Path, polaris_dir: Path) -> None:
     robot = make_robot(tmp_path, polaris_dir, "package://mybot_description/meshes/{file}",
                        name="checkout")
-    spec = load_robot_folder(robot)
     with pytest.raises(RobotSpecError, match="no package 'mybot_description'"):
-        resolved_urdf(spec)
+        load_robot_folder(robot)  # the robot loads only with every mesh found
     (robot / "package.xml").write_text('<?xml version="1.0"?>\n<package format="3">'
                                        "<name>mybot_description</name></package>\n")
-    names = _mesh_filenames(resolved_urdf(spec))
+    names = _mesh_filenames(resolved_urdf(load_robot_folder(robot)))
     assert str(robot / "meshes" / "l_foot.stl") in names
 
 
@@ -304,15 +303,7 @@ def test_pybullet_loads_the_meshes_and_the_robot_stands_on_them(
     assert np.allclose(soles[0], soles[1], atol=2e-3)
 
 
-MESH_FOOT_PLACED_BY_SPHERE = pytest.mark.xfail(
-    strict=True, reason="backends/mujoco.py _geom_bottom places a non-box foot by its "
-    "bounding sphere (geom_rbound): a mesh foot starts 9 cm up and the robot falls; "
-    "a mesh needs its lowest vertex")
-
-
-@pytest.mark.parametrize("links", [("head",),
-                                   pytest.param(("l_foot", "head"),
-                                                marks=MESH_FOOT_PLACED_BY_SPHERE)],
+@pytest.mark.parametrize("links", [("head",), ("l_foot", "head")],
                          ids=["head", "foot_and_head"])
 @pytest.mark.parametrize("ref", list(REFS))
 def test_mujoco_loads_the_meshes_and_the_robot_stands_on_them(

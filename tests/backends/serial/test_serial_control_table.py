@@ -17,11 +17,15 @@ NUMBERS = {
     ("MX-64", 2.0): 311,
     ("MX-106", 1.0): 320,
     ("MX-106", 2.0): 321,
+    ("XM430-W350", 2.0): 1020,  # the X series speak protocol 2.0 only
+    ("XM540-W270", 2.0): 1120,
+    ("XL430-W250", 2.0): 1060,
 }
 
 
 def test_all_models_both_protocols() -> None:
-    assert models() == ["MX-106", "MX-28", "MX-64"]
+    assert models() == ["MX-106", "MX-28", "MX-64", "XL430-W250", "XM430-W350", "XM540-W270"]
+    assert models(1.0) == ["MX-106", "MX-28", "MX-64"]
     for (model, proto), number in NUMBERS.items():
         t = load_table(model, proto)
         assert t.model_number == number
@@ -32,7 +36,7 @@ def test_all_models_both_protocols() -> None:
 @pytest.mark.parametrize("proto", [1.0, 2.0])
 def test_status_block_is_one_contiguous_read(proto: float) -> None:
     """Position, speed, load, voltage, temperature fit one block read of < 32 bytes."""
-    for model in models():
+    for model in models(proto):
         t = load_table(model, proto)
         regs = sorted((t.reg(n) for n in STATUS_REGS), key=lambda r: r.addr)
         span = regs[-1].addr + regs[-1].size - regs[0].addr
