@@ -62,19 +62,19 @@ def test_home_pose_comes_from_the_walk_stance(kid: RobotSpec) -> None:
 
 
 def test_numerical_gait_ticks_put_the_feet_where_told(kid: RobotSpec) -> None:
-    """The single-step engine walks the numerical leg: every tick's joint targets put
-    the soles where the engine's own plan says (FK of the IK pose)."""
+    """The single-step engine walks the numerical leg in place: every tick's IK pose
+    keeps the soles ``2 y_offset`` apart and parallel (FK of the joint targets)."""
+    import pinocchio as pin
+
     eng = SingleStepEngine(kid, sag_compensation=None)
     kin = Kinematics(kid)
-    worst = 0.0
-    for _ in range(150):
+    for _ in range(200):
         eng.tick(0.01)
-        poses = kin.sole_poses(eng.q_ik)
-        worst = max(worst, abs(poses["left"].translation[1] - poses["right"].translation[1])
-                    - 2 * kid.walk.y_offset)
-        assert np.isfinite(eng.q).all()
+        soles = kin.sole_poses(eng.q_ik)
+        gap = soles["left"].translation[1] - soles["right"].translation[1]
+        assert abs(gap - 2 * kid.walk.y_offset) < 1e-6
+        assert np.linalg.norm(pin.log3(soles["left"].rotation.T @ soles["right"].rotation)) < 1e-6
     assert eng.steps_taken >= 5 and eng.ik_clamped == 0
-    assert abs(worst) < 0.02
 
 
 def _flip_right_pitch(dst: Path) -> Path:
