@@ -44,8 +44,17 @@ from pathlib import Path
 
 from polaris_cli.backends.serial.control_table import ControlTable, load_table
 
-#: no-load speed at 14.8 V (SPEC.md), rpm
-NO_LOAD_RPM = {"MX-28": 67.0, "MX-64": 78.0, "MX-106": 55.0}
+
+def no_load_rpm(model: str) -> float:
+    """The model's datasheet no-load speed at its highest rated voltage (14.8 V for the
+    MX series), rpm; 60 for a model the servo data does not know."""
+    from polaris_cli.errors import PolarisError
+    from polaris_cli.servos import servo_model
+
+    try:
+        return round(servo_model(model, 14.8).no_load_speed * 60.0 / (2.0 * math.pi), 6)
+    except PolarisError:
+        return 60.0
 #: firmware version register values the emulator reports
 FIRMWARE = {1.0: 36, 2.0: 41}
 
@@ -189,6 +198,7 @@ class EmulatedServo:
     ) -> None:
         self.table: ControlTable = load_table(model, protocol)
         self.model = self.table.model
+        self._rpm = no_load_rpm(self.model)
         self.protocol = float(protocol)
         self.mem = bytearray(256)
         for reg in self.table.registers.values():
@@ -257,7 +267,7 @@ class EmulatedServo:
         elif not self.torque_on or dt == 0.0 or self.jammed:
             self._speed = 0.0
         else:
-            rpm = NO_LOAD_RPM.get(self.model, 60.0)
+            rpm = self._rpm
             vmax = rpm / 60.0 * self.table.ticks_per_rev
             goal = float(self.get("goal_position"))
             err = goal - self.pos
