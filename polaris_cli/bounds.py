@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from polaris_cli.kinematics import Kinematics
 from polaris_cli.lipm import max_recoverable_impulse, max_recoverable_push, omega
@@ -32,10 +32,21 @@ class RobotBounds:
     #: finite_l_max, F0, F1, F2, F_inf (a force held push_duration)
     by_direction: dict[str, dict[str, float]]
     push_duration: float = 0.1  # s
+    #: the protocol's pushes on this robot: "30cm" -> m·v (N·s) of the robot's pendulum
+    #: (robot.toml [push], else the thesis's 2 kg on 1.4 m) at each release distance
+    pushes: dict[str, float] = field(default_factory=dict)
 
     def impulse(self, direction: str, n_steps: int | float) -> float:
         key = "J_inf" if n_steps == math.inf else f"J{int(n_steps)}"
         return self.by_direction[direction][key]
+
+    def beyond(self, impulse: float, n_steps: int | float = 1,
+               finite: bool = True) -> list[str]:
+        """The sides on which a push of ``impulse`` N·s exceeds the ``n_steps`` bound
+        (``finite``: the push we deliver, ``F*``; else the instantaneous ``J*``)."""
+        tag = "F" if finite else "J"
+        key = f"{tag}_inf" if n_steps == math.inf else f"{tag}{int(n_steps)}"
+        return [d for d, row in self.by_direction.items() if impulse > row[key]]
 
 
 def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
@@ -85,4 +96,8 @@ def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
             key = "F_inf" if n == math.inf else f"F{n}"
             row[key] = max_recoverable_push(n, mass, z0, fr, fl, dt_step, push_duration)
         out[d.label] = row
-    return RobotBounds(spec.name, mass, z0, w, dt_step, out, push_duration)
+    from polaris_cli.push import robot_pendulum
+
+    pend = robot_pendulum(spec)
+    pushes = {f"{round(d * 100):d}cm": pend.impulse(d) for d in pend.distances}
+    return RobotBounds(spec.name, mass, z0, w, dt_step, out, push_duration, pushes)

@@ -89,6 +89,8 @@ TEMPLATE_SHIFT = 0.01
 AFTER_PUSH = 0.35
 
 DIRECTIONS = ("back", "right", "front", "left")
+#: the thesis's release distances; a robot's own come from its pendulum (robot.toml
+#: [push], polaris_cli.push.robot_pendulum), the same on Polaris
 DISTANCES = (0.30, 0.40, 0.50)
 _STRENGTH_OF = {0.30: "light", 0.40: "medium", 0.50: "strong"}
 
@@ -160,8 +162,10 @@ def resolve_calibration(
        ``imu_calibration.<surface>.json`` first, then ``imu_calibration.json`` (what
        ``polaris calibrate-imu`` writes by default);
     3. the robot folder's shipped files, in the same order;
-    4. no correction and the default :class:`DetectorThresholds`, with a warning (the
-       defaults false-fire on a walking robot: calibrate).
+    4. no correction and the robot's default :class:`DetectorThresholds`
+       (:meth:`~DetectorThresholds.for_robot`: strength cuts from its URDF mass and its
+       pendulum, its fall tilt), with a warning (the defaults false-fire on a walking
+       robot: calibrate).
 
     With ``backend``, files of 2 and 3 made on another backend are skipped with a
     warning: the walk template and the thresholds describe one backend's walk (the
@@ -191,7 +195,18 @@ def resolve_calibration(
             "which fire while the robot walks; run `polaris calibrate-imu`",
             stacklevel=2,
         )
-    return ImuCalibration.identity(), None
+    return ImuCalibration.identity(default_thresholds(robot_spec)), None
+
+
+def default_thresholds(robot_spec: RobotSpec) -> DetectorThresholds:
+    """The detector's defaults for a robot with no calibration: strength cuts from its
+    URDF mass and its pendulum, its fall tilt (:meth:`DetectorThresholds.for_robot`);
+    the bare defaults (the thesis's 6.9 kg) for a stand-in that is no RobotSpec."""
+    from polaris_cli.robot import RobotSpec
+
+    if isinstance(robot_spec, RobotSpec):
+        return DetectorThresholds.for_robot(robot_spec)
+    return DetectorThresholds()
 
 
 # --------------------------------------------------------------------------- stationary
@@ -472,7 +487,7 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
     robot = load_robot(job.robot)
     surface = load_surface(job.surface)
     cal = (_parse_calibration(job.calibration) if job.calibration is not None
-           else ImuCalibration.identity(DetectorThresholds(onset=1e9)))
+           else ImuCalibration.identity(DetectorThresholds.for_robot(robot, onset=1e9)))
     det = make_detector("accel", cal)
     be = _make_backend(job.backend, dict(job.options), robot)
     live = job.backend == "serial"
@@ -504,7 +519,8 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
         gait = make(robot, be) if make is not None else SingleStepEngine(robot)
         if job.direction is not None and not live:
             assert job.distance_m is not None and job.t_push is not None
-            push = make_push(job.direction, job.distance_m + job.release_offset_m, job.t_push)
+            push = make_push(job.direction, job.distance_m + job.release_offset_m, job.t_push,
+                             robot=robot)
             be.apply_push(replace(push, height=job.push_height_m))
         loop = ControlLoop(be, robot, gait, hooks=[hook])
         steps: list[float] = []
@@ -604,14 +620,16 @@ class PushRecord:
     t_detect: float = math.nan
     t_onset: float = math.nan
     early_events: int = 0  # events before the push started: false positives
+    #: the strength class of ``distance_m`` on the robot's pendulum ("" = the thesis's)
+    strength_label: str = ""
 
     @property
     def condition(self) -> str:
-        return f"{self.direction}-{_STRENGTH_OF[round(self.distance_m, 2)]}"
+        return f"{self.direction}-{self.strength}"
 
     @property
     def strength(self) -> str:
-        return _STRENGTH_OF[round(self.distance_m, 2)]
+        return self.strength_label or _STRENGTH_OF[round(self.distance_m, 2)]
 
     def predicted(self, th: DetectorThresholds) -> str:
         if not self.detected:
@@ -632,8 +650,11 @@ def push_record(rec: RunRecord) -> PushRecord:
     assert j.direction is not None and j.distance_m is not None and j.t_push is not None
     early = [e for e in rec.events if e[0] < j.t_push]
     after = [e for e in rec.events if e[0] >= j.t_push and e[1] != "fall"]
+    from polaris_cli.push import robot_pendulum
+
     pr = PushRecord(j.direction, j.distance_m, j.seed, j.index, j.t_push, j.index % 2 == 0,
-                    bool(after), early_events=len(early))
+                    bool(after), early_events=len(early),
+                    strength_label=robot_pendulum(j.robot).strength_of(j.distance_m).label)
     if after:
         t, _, mag, ang, onset = after[0]
         pr.peak, pr.angle_deg, pr.t_detect = mag, ang, t
@@ -731,6 +752,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
     positives; everything the report and the calibration file need."""
     from polaris_cli import __version__
     from polaris_cli.experiment import check_phase, operator_release, trial_seed
+    from polaris_cli.push import robot_pendulum
     from polaris_cli.robot import load_robot
     from polaris_cli.stats import Rate
     from polaris_cli.surfaces import load_surface
@@ -758,8 +780,10 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
     result["model_label"] = getattr(be, "model_label", cs.backend)
     result["stationary"] = st.to_dict()
     cal = st.calibration
-    th_base = replace(DetectorThresholds(), lowpass_tau_s=LOWPASS_TAU, window_s=WINDOW,
-                      template_shift_s=TEMPLATE_SHIFT)
+    # the robot's defaults: its mass and pendulum (strength cuts, until fitted), and
+    # the fall tilt of its robot.toml [fall] tilt_deg (50 deg on Polaris)
+    th_base = replace(DetectorThresholds.for_robot(robot), lowpass_tau_s=LOWPASS_TAU,
+                      window_s=WINDOW, template_shift_s=TEMPLATE_SHIFT)
     if cs.thresholds_from is not None:
         th_base = cs.thresholds_from.thresholds
 
@@ -832,7 +856,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         cal_text = _cal_text(cal)
         spread = check_phase(cs.phase) == "random"
         for d in DIRECTIONS:
-            for x in DISTANCES:
+            for x in robot_pendulum(robot).distances:
                 for _k in range(cs.pushes):
                     seed = trial_seed(cs.seed, surface.name, idx)
                     phase, off, height = operator_release(seed, True) if spread else (0, 0, 0)

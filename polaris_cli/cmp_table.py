@@ -8,6 +8,9 @@ table files themselves (``hand.toml``, ``table.toml``) stay with the plugin.
 A table is TOML: ``[states.<state>]`` with ``step1`` / ``step2`` inline tables of
 changes in the units their keys name (``step_x_m``, ``hip_pitch_deg``, ...), relative
 to the robot's ``[walk]`` and clipped to its ``[ranges]`` (plugins/cmp/README.md).
+Its ``[meta] robot`` names the robot it was made for: applying it to another robot is
+refused (:func:`check_table_robot`), as a learned policy of another robot is; ``polaris
+tune-cmp --robot NAME`` writes one for that robot.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from polaris_cli.errors import ConfigError
+from polaris_cli.errors import ConfigError, PolicyError
 from polaris_cli.robot import PARAM_UNITS, RobotSpec
 from polaris_cli.stepout import first_foot
 from polaris_cli.types import State, StepPlan, WalkParams
@@ -65,6 +68,34 @@ def load_table(path: Path) -> dict[str, tuple[dict[str, float], ...]]:
             steps.append(deltas)
         out[state] = tuple(steps)
     return out
+
+
+def table_robot(path: Path) -> str | None:
+    """The robot a table was made for (its ``[meta] robot``), None if it names none."""
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError as exc:
+        raise ConfigError(path, None, "file not found", "give a CMP table TOML file") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(path, None, f"malformed TOML ({exc})", "fix the syntax") from exc
+    meta = data.get("meta")
+    name = meta.get("robot") if isinstance(meta, dict) else None
+    if name is not None and not (isinstance(name, str) and name):
+        raise ConfigError(path, "meta.robot", f"{name!r} is not a robot name",
+                          'set robot = "NAME" (the robot.toml [robot] name)')
+    return name
+
+
+def check_table_robot(path: Path, robot: RobotSpec, made_for: str | None = None) -> None:
+    """Refuse (exit 2, one line) a table whose ``[meta] robot`` is another robot's:
+    its step changes were written or tuned for that robot's walk, ranges and mass.
+    ``made_for``: the table's robot if already read (else read from ``path``)."""
+    name = table_robot(path) if made_for is None else made_for
+    if name and name != robot.name:
+        raise PolicyError(path, "meta.robot", f"a CMP table for robot {name!r}, not "
+                          f"{robot.name!r}", f"run `polaris tune-cmp --robot {robot.name}` "
+                          "to write one for this robot (or give --policy FILE with a table "
+                          "made for it)")
 
 
 def apply_deltas(robot: RobotSpec, deltas: dict[str, float]) -> WalkParams:

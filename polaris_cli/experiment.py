@@ -1,7 +1,9 @@
 """Evaluation protocols: which pushes, in which order, with which seeds; and results.
 
 The thesis protocol (section 4): per surface, 4 directions x 3 release distances x N
-pushes, conditions in random order.  Every strategy sees the *same* pushes (the same
+pushes, conditions in random order.  The three distances are the robot's pendulum's
+(robot.toml ``[push]``, polaris_cli.push.robot_pendulum): the thesis's 30 / 40 / 50 cm
+for a robot that declares none, Polaris included.  Every strategy sees the *same* pushes (the same
 conditions, push times and trial seeds): common random numbers make the comparison
 between strategies fairer than independent draws would.  The seed of every trial is
 derived from the evaluation seed, the surface and the trial's index, never from the
@@ -26,6 +28,8 @@ from polaris_cli.executor import Executor
 from polaris_cli.output import to_jsonable, write_atomic
 from polaris_cli.stats import Rate, fit_logistic
 
+#: the thesis's release distances, m (light, medium, strong); a robot's own are its
+#: pendulum's (:func:`protocol_distances`)
 THESIS_DISTANCES = (0.30, 0.40, 0.50)
 THESIS_DIRECTIONS = ("front", "back", "left", "right")
 
@@ -181,14 +185,25 @@ def released(spec: TrialSpec, phase: str) -> TrialSpec:
     return replace(spec, push_phase=ph, release_offset_m=off, push_height_m=h)
 
 
+def protocol_distances(robot: str) -> tuple[float, float, float]:
+    """The protocol's three release distances (m) for ``robot`` (a name or folder): its
+    pendulum's (robot.toml ``[push] distances_m``), else the thesis's 0.30 / 0.40 / 0.50."""
+    from polaris_cli.push import robot_pendulum
+
+    return robot_pendulum(robot).distances
+
+
 def thesis_protocol(strategies: Sequence[str], surfaces: Sequence[str], n: int, seed: int,
                     robot: str = "polaris", backend: str = "pybullet",
                     directions: Sequence[str] = THESIS_DIRECTIONS,
-                    distances: Sequence[float] = THESIS_DISTANCES,
+                    distances: Sequence[float] | None = None,
                     policy: dict[str, str] | None = None,
                     options: tuple[tuple[str, Any], ...] = (),
                     any_angle: bool = False, phase: str = "random") -> list[TrialSpec]:
     """The thesis grid, shuffled per surface with ``seed``; the same pushes per strategy.
+
+    ``distances`` default: the robot's (:func:`protocol_distances`; 30 / 40 / 50 cm on
+    Polaris and on any robot without robot.toml ``[push]``).
 
     ``phase`` ``random`` (default) releases each push as an operator would
     (:func:`operator_release`), ``fixed`` at the thesis's one moment.  ``any_angle``
@@ -198,6 +213,8 @@ def thesis_protocol(strategies: Sequence[str], surfaces: Sequence[str], n: int, 
     if n < 1:
         raise ParameterError(f"--pushes {n} must be >= 1")
     check_phase(phase)
+    if distances is None:
+        distances = protocol_distances(robot)
     specs: list[TrialSpec] = []
     for surface in surfaces:
         cells = [(d, x) for d in directions for x in distances for _ in range(n)]

@@ -238,21 +238,38 @@ DIRECTION_LABELS: tuple[str, ...] = tuple(d.label for d in Direction)
 STRENGTHS: tuple[Strength, ...] = tuple(Strength)
 
 
-def _default_strength_cuts(robot_mass: float) -> tuple[float, float]:
-    """Cut points halfway between the pendulum forces over the robot mass (m/s²)."""
+def _spec(robot: Any) -> Any:
+    """A RobotSpec from a spec, a name or a folder."""
+    if isinstance(robot, str | Path):
+        from polaris_cli.robot import load_robot
+
+        return load_robot(robot)
+    return robot
+
+
+def _default_strength_cuts(robot_mass: float, pendulum: Any = None) -> tuple[float, float]:
+    """Cut points halfway between the pendulum forces over the robot mass (m/s²):
+    ``pendulum`` (a :class:`polaris_cli.push.Pendulum`) at its three release distances,
+    default the thesis's (2 kg, 1.4 m, 30 / 40 / 50 cm)."""
     from polaris_cli.push import pendulum_force
 
-    a = [pendulum_force(s.value) / robot_mass for s in Strength]
+    if pendulum is None:
+        a = [pendulum_force(s.value) / robot_mass for s in Strength]
+    else:
+        a = [pendulum.force(d) / robot_mass for d in pendulum.distances]
     return (0.5 * (a[0] + a[1]), 0.5 * (a[1] + a[2]))
 
 
 @dataclass(frozen=True)
 class DetectorThresholds:
-    """What push calibration fills in; defaults are a first guess for a 6.9 kg robot.
+    """What push calibration fills in; the bare defaults are a first guess for a 6.9 kg
+    robot pushed with the thesis's pendulum (Polaris as the thesis gives it).
 
     The default strength cuts assume the whole robot takes the pendulum's mean force
     (16 / 21 / 27 N over 6.9 kg: 2.3 / 3.1 / 3.9 m/s²) and cut halfway between; a
     torso-mounted IMU reads more than that, so fit them (:func:`fit_thresholds`).
+    Built for a robot, use :meth:`for_robot`: its URDF mass, its pendulum (robot.toml
+    ``[push]``) and its ``[fall] tilt_deg``.
     """
 
     onset: float = 1.0  # m/s^2: above the 0.72 m/s^2 seen while walking (§3.4.3.1)
@@ -274,12 +291,25 @@ class DetectorThresholds:
     template_adapt: float = 1.0  # per stride: how far the steady stride follows the walk
 
     @classmethod
-    def for_robot_mass(cls, robot_mass: float, **kw: Any) -> DetectorThresholds:
-        """Defaults with strength cuts scaled to another robot's mass (kg)."""
+    def for_robot_mass(cls, robot_mass: float, pendulum: Any = None,
+                       **kw: Any) -> DetectorThresholds:
+        """Defaults with strength cuts scaled to another robot's mass (kg) and, if given,
+        its pendulum (:class:`polaris_cli.push.Pendulum`; default the thesis's)."""
         if not (math.isfinite(robot_mass) and robot_mass > 0):
             raise ParameterError(f"robot mass = {robot_mass} kg; it must be > 0")
-        cuts = _default_strength_cuts(robot_mass)
+        cuts = _default_strength_cuts(robot_mass, pendulum)
         return cls(strength_cuts=dict.fromkeys(DIRECTION_LABELS, cuts), **kw)
+
+    @classmethod
+    def for_robot(cls, robot: Any, **kw: Any) -> DetectorThresholds:
+        """The defaults for one robot (a RobotSpec or what ``load_robot`` takes): strength
+        cuts from its URDF mass (Pinocchio; 6.902 kg on Polaris, whose cuts move 0.03 %
+        from the bare 6.9 kg defaults) and its pendulum (robot.toml ``[push]``), and the
+        fall tilt of its ``[fall] tilt_deg`` (50° on Polaris).  ``kw`` wins."""
+        from polaris_cli.push import robot_mass, robot_pendulum
+
+        kw.setdefault("fall_tilt_deg", round(math.degrees(_spec(robot).fall_tilt), 9))
+        return cls.for_robot_mass(robot_mass(robot), robot_pendulum(robot), **kw)
 
     def classify_direction(self, angle_deg: float) -> Direction:
         """The side whose calibrated centre is closest (circularly) to ``angle_deg``."""

@@ -4,7 +4,10 @@ The table maps each of the 12 push states to changes of the nine walking paramet
 for two steps.  It is data: ``hand.toml`` beside this file is the hand-written start,
 ``table.toml`` what ``polaris tune-cmp`` made from it in simulation (its ``[meta]``
 holds the command), and a team can ship its own (``--policy FILE``, or the table
-``polaris tune-cmp`` last wrote to the robot's policy folder).  See README.md here.
+``polaris tune-cmp`` last wrote to the robot's policy folder).  A table is for the robot
+its ``[meta] robot`` names (the shipped ones: Polaris): on another robot the strategy
+refuses it at reset, exit 2, and says to run ``polaris tune-cmp --robot NAME``.  See
+README.md here.
 """
 
 from __future__ import annotations
@@ -44,9 +47,12 @@ class CmpStrategy(Strategy):
     def __init__(self, table: Path | str | None = None) -> None:
         self.table_path = Path(table) if table else TABLE
         self.table = load_table(self.table_path)
+        self.made_for = cmp_table.table_robot(self.table_path)  # its [meta] robot
         self.robot: RobotSpec | None = None
 
     def reset(self, robot: RobotSpec, seed: int = 0) -> None:
+        """Refuse another robot's table (as stepout_rl refuses another robot's policy)."""
+        cmp_table.check_table_robot(self.table_path, robot, self.made_for or "")
         self.robot = robot
 
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
@@ -56,7 +62,7 @@ class CmpStrategy(Strategy):
         return cmp_plan(self.robot, entry, event.state)
 
     def info(self) -> dict[str, Any]:
-        return {"table": str(self.table_path)}
+        return {"table": str(self.table_path), "robot": self.made_for}
 
 
 @hookimpl

@@ -152,8 +152,12 @@ def push_states() -> list[State]:
 def _push_specs(cfg: TuneConfig, index: int, state: State) -> list[Any]:
     """The ``cfg.pushes`` pushes every candidate of ``state`` is scored on."""
     from polaris_cli.experiment import TrialSpec
+    from polaris_cli.push import robot_pendulum
 
     assert state.direction is not None and state.strength is not None
+    # the strength's release distance on this robot's pendulum (robot.toml [push]; the
+    # thesis's 30 / 40 / 50 cm on Polaris)
+    distance = robot_pendulum(cfg.robot).distance(state.strength)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 7919, index]))
     specs = []
     for k in range(cfg.pushes):
@@ -162,7 +166,7 @@ def _push_specs(cfg: TuneConfig, index: int, state: State) -> list[Any]:
         specs.append(TrialSpec(strategy="random", surface=cfg.surfaces[k % len(cfg.surfaces)],
                                robot=cfg.robot, backend=cfg.backend,
                                direction=state.direction.label,
-                               distance_m=state.strength.value, seed=seed,
+                               distance_m=distance, seed=seed,
                                push_phase=phase if cfg.random_phase else None))
     return specs
 
@@ -261,7 +265,7 @@ def table_toml(cfg: TuneConfig, result: TuneResult, version: str) -> str:
         'source = "polaris tune-cmp"',
         f'command = "polaris tune-cmp {flags}"',
         f'version = "{version}"',
-        f'robot = "{cfg.robot}"',
+        f'robot = "{robot.name}"',  # the name the strategy checks, whatever --robot was
         f'backend = "{cfg.backend}"',
         f"surfaces = [{', '.join(repr(s).replace(chr(39), chr(34)) for s in cfg.surfaces)}]",
         f"seed = {cfg.seed}",

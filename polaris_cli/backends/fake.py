@@ -64,8 +64,11 @@ CoP: ankle strategy, clamped to the support polygon
 Fall rule
     The robot falls at the end of a tick where either
     (a) ``ξ`` has been more than ``fall_margin`` (default 2 cm) outside the support
-    polygon for ``fall_time`` (default 0.5 s, the longest step pace of Table 3.4, so a
-    recovery step has time to land; the clock restarts whenever a foot touches down),
+    polygon for ``fall_time`` (the clock restarts whenever a foot touches down); by
+    default :data:`FALL_TIME_OMEGA` LIPM time constants, ``fall_time = 2.43 / ω`` with
+    the robot's own ω = √(g / z0): 0.5 s on Polaris (ω = 4.85 1/s, its longest step
+    pace of Table 3.4, so a recovery step has time to land), less on a robot whose CoM
+    is lower, since its capture point runs away faster (e^{ωt}),
     or (b) the CoM is more than ``fall_distance`` (default the foot length) outside the
     polygon.  From then on the robot is a rigid body tipping over the polygon point
     nearest ``ξ`` (the fall edge), toward ``ξ``: ``φ̈ = (g/ρ) sin φ`` for the CoM's
@@ -136,6 +139,10 @@ if TYPE_CHECKING:
 
 #: longest time step of the rigid-body fall integration (s)
 _FALL_H = 1e-3
+#: the fall rule's grace in LIPM time constants (fall_time = FALL_TIME_OMEGA / ω): what
+#: 0.5 s is on Polaris (ω = √(9.81 / 0.41652) = 4.8531 1/s), so Polaris keeps its 0.5 s
+#: exactly (0.5 ω / ω) and a robot with another CoM height gets its own time
+FALL_TIME_OMEGA = 2.4265456182077227
 
 
 # --------------------------------------------------------------------------- geometry
@@ -263,8 +270,9 @@ class FakeBackend(Backend):
     ``imu_rate`` IMU samples per second (default the control rate; a whole multiple of
     it); ``imu_model`` overrides robot.toml ``[imu] model`` ("ideal" = no noise);
     ``ankle_gain`` k (1/s) of the ankle-strategy CoP (default ω); ``contact_tol`` (m,
-    default 0.005); ``fall_margin`` (m, 0.02), ``fall_time`` (s, 0.5) and
-    ``fall_distance`` (m, default the foot length) of the fall rule; ``truth`` put
+    default 0.005); ``fall_margin`` (m, 0.02), ``fall_time`` (s, default
+    :data:`FALL_TIME_OMEGA` / ω: 0.5 s on Polaris) and ``fall_distance`` (m, default the
+    foot length) of the fall rule; ``truth`` put
     SimTruth in every read (default on).  See the module docstring for the model.
     """
 
@@ -278,22 +286,25 @@ class FakeBackend(Backend):
     def __init__(self, dt: float | None = None, *, imu_rate: float | None = None,
                  imu_model: str | None = None, ankle_gain: float | None = None,
                  contact_tol: float = 0.005, fall_margin: float = 0.02,
-                 fall_time: float = 0.5, fall_distance: float | None = None,
+                 fall_time: float | None = None, fall_distance: float | None = None,
                  truth: bool = True) -> None:
         for label, v, unit in (("dt", dt, "s"), ("imu_rate", imu_rate, "Hz"),
                                ("ankle_gain", ankle_gain, "1/s"),
                                ("fall_distance", fall_distance, "m")):
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"fake backend {label} = {v} {unit}; it must be > 0")
+        if fall_time is not None and not (math.isfinite(fall_time) and fall_time >= 0):
+            raise ParameterError(f"fake backend fall_time = {fall_time} s; it must be >= 0")
         for label, v, unit in (("contact_tol", contact_tol, "m"),
-                               ("fall_margin", fall_margin, "m"),
-                               ("fall_time", fall_time, "s")):
+                               ("fall_margin", fall_margin, "m")):
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f"fake backend {label} = {v} {unit}; it must be >= 0")
         self._dt_override = dt
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
         self.ankle_gain_opt = ankle_gain
-        self.contact_tol, self.fall_margin, self.fall_time = contact_tol, fall_margin, fall_time
+        self.contact_tol, self.fall_margin = contact_tol, fall_margin
+        self.fall_time_opt = fall_time
+        self.fall_time = 0.5 if fall_time is None else fall_time  # until reset: ω
         self.fall_distance_opt = fall_distance
         self.want_truth = truth
         self.robot: RobotSpec | None = None
@@ -319,6 +330,8 @@ class FakeBackend(Backend):
         self._h = self.dt / n_sub
         self.mass, self.z0 = model.mass, model.z0
         self.w = math.sqrt(G / self.z0)
+        self.fall_time = (FALL_TIME_OMEGA / self.w if self.fall_time_opt is None
+                          else float(self.fall_time_opt))
         self.ankle_gain = float(self.ankle_gain_opt or self.w)
         self._kw = self.ankle_gain / self.w
         self._ch, self._sh = math.cosh(self.w * self._h), math.sinh(self.w * self._h)

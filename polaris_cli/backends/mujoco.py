@@ -21,7 +21,8 @@ What is the same as backends/pybullet.py (shared code, not a copy)
 * The settle: ``settle`` s holding ``gait.standing_targets`` after placing the robot
   on its soles in the home pose, then t = 0; resets restore the settled state.
 * Pushes: force in the torso frame, turned by the torso's yaw into the world and
-  kept horizontal, at the torso origin raised by ``push.height``, from ``t_start``
+  kept horizontal, at the bottom of the torso's collision box (``push.force_height``:
+  the torso origin on Polaris) raised by ``push.height``, from ``t_start``
   for ``duration``, every sub-step; pile drag on deep surfaces (turf).
 * Sim truth: torso origin pose, the torso's (CoM) velocity, whole-body CoM and its
   velocity, foot contacts, anything else on the ground; :meth:`fallen` is the same
@@ -532,7 +533,7 @@ class MujocoBackend(SimulatedBackend, Backend):
                 f = push.force_vector()
                 c, s = math.cos(yaw), math.sin(yaw)
                 fw = np.array([c * f[0] - s * f[1], s * f[0] + c * f[1], 0.0])
-                at = np.array([pos[0], pos[1], pos[2] + push.height])
+                at = np.array([pos[0], pos[1], pos[2] + (self._push_z0 + push.height)])
                 b = self.torso_id
                 xf[b, 0:3] += fw
                 xf[b, 3:6] += _cross(at - d.xipos[b], fw)
@@ -558,22 +559,24 @@ class MujocoBackend(SimulatedBackend, Backend):
             xf[sb, 1] += c * vel[4]
             self._xfrc_on = True
 
-    def apply_pendulum(self, push: Push, distance: float, mass: float = 2.0,
-                       rope: float = 1.4, hit_height: float | None = None,
+    def apply_pendulum(self, push: Push, distance: float, mass: float | None = None,
+                       rope: float | None = None, hit_height: float | None = None,
                        radius: float = 0.05) -> None:
         """The second push model, as the pybullet backend's: a real ``mass`` kg ball on
         a ``rope`` m rope released ``distance`` m (horizontal) from the torso so that it
         hits at ``push.t_start`` (the exact pendulum quarter period), on the side
         ``push.angle_deg`` at ``hit_height`` above the torso origin (default: the
-        torso's mid-height plus ``push.height``).  The rope is a rigid massless rod
-        (a ball joint at the fixed pivot; pybullet: a point-to-point constraint); the
-        ball is added to the model at its release (``MjSpec.recompile``, which keeps
-        the robot's state), collides with the robot only, and stops colliding after
-        its first contact ends.  :attr:`pendulum_impulse` is the sum of contact normal
-        forces × time.
+        robot's ``[push] hit_height_m``, else its torso box's mid-height, plus
+        ``push.height``); ``mass`` and ``rope`` default to the robot's pendulum.  The
+        rope is a rigid massless rod (a ball joint at the fixed pivot; pybullet: a
+        point-to-point constraint); the ball is added to the model at its release
+        (``MjSpec.recompile``, which keeps the robot's state), collides with the robot
+        only, and stops colliding after its first contact ends.  :attr:`pendulum_impulse`
+        is the sum of contact normal forces × time.
         """
-        self._require()
-        self._pendulum = pendulum_release(push, distance, mass, rope, hit_height, radius)
+        robot = self._require()
+        self._pendulum = pendulum_release(push, distance, mass, rope, hit_height, radius,
+                                          robot)
 
     def _pendulum_substep(self) -> None:
         """After a sub-step: release the ball when its time comes, else add the contact

@@ -81,10 +81,10 @@ the Observation the newest.
 
 Pushes: :meth:`apply_push` queues a :class:`Push`; from ``t_start`` for ``duration``
 the force (torso frame, rotated by the torso's yaw into the world, kept horizontal)
-acts on the torso at the torso origin (the bottom centre of the torso) raised by
-``push.height``, every physics sub-step.  Deep surfaces (``pile_drag_ns_per_m`` in the
-surface's [extra]) drag a foot that is below the top of the pile, every sub-step
-(surfaces.py).
+acts on the torso at the bottom of its collision box (``push.force_height``: the torso
+origin on Polaris, the bottom centre of its torso) raised by ``push.height``, every
+physics sub-step.  Deep surfaces (``pile_drag_ns_per_m`` in the surface's [extra]) drag
+a foot that is below the top of the pile, every sub-step (surfaces.py).
 """
 
 from __future__ import annotations
@@ -529,22 +529,27 @@ class PybulletBackend(SimulatedBackend, Backend):
 
 
     # ------------------------------------------------------------------ pushes
-    def apply_pendulum(self, push: Push, distance: float, mass: float = 2.0,
-                       rope: float = 1.4, hit_height: float | None = None,
+    def apply_pendulum(self, push: Push, distance: float, mass: float | None = None,
+                       rope: float | None = None, hit_height: float | None = None,
                        radius: float = 0.05) -> None:
         """The second push model: a real ``mass`` kg ball on a ``rope`` m rope, released
-        ``distance`` m (horizontal) from the torso so that it hits at ``push.t_start``.
+        ``distance`` m (horizontal) from the torso so that it hits at ``push.t_start``;
+        ``mass`` and ``rope`` default to the robot's pendulum (robot.toml ``[push]``,
+        else the thesis's 2 kg on 1.4 m: ``polaris_cli.push.robot_pendulum``).
 
         The rope is a rigid point-to-point constraint (taut); the swing time is the exact
         pendulum quarter period, ``√(l/g)·K(sin(θ₀/2))``.  The ball hits the side
-        ``push.angle_deg`` at ``hit_height`` above the torso origin (default: the torso's
-        mid-height, our reading of the RoboCup rule "the torso", plus ``push.height``).
+        ``push.angle_deg`` at ``hit_height`` above the torso origin (default: the robot's
+        ``[push] hit_height_m``, else its torso collision box's mid-height, our reading of
+        the RoboCup rule "the torso", plus ``push.height``), on the face of that box
+        (``sim_common.pendulum_release``).
         The impulse it actually delivers (sum of contact normal forces × time) is kept in
         :attr:`pendulum_impulse`; after the first contact ends the ball is removed so it
         cannot hit twice.
         """
-        self._require()
-        self._pendulum = pendulum_release(push, distance, mass, rope, hit_height, radius)
+        robot = self._require()
+        self._pendulum = pendulum_release(push, distance, mass, rope, hit_height, radius,
+                                          robot)
 
     def _pendulum_substep(self) -> None:
         pd, p, cid = self._pendulum, self.p, self.cid
@@ -603,7 +608,8 @@ class PybulletBackend(SimulatedBackend, Backend):
             f = push.force_vector()
             c, s = math.cos(yaw), math.sin(yaw)
             fw = [c * f[0] - s * f[1], s * f[0] + c * f[1], 0.0]
-            at = [float(pos[0]), float(pos[1]), float(pos[2]) + push.height]
+            at = [float(pos[0]), float(pos[1]),
+                  float(pos[2]) + (self._push_z0 + push.height)]
             self.p.applyExternalForce(self.body, -1, fw, at, self.p.WORLD_FRAME,
                                       physicsClientId=self.cid)
         self._pushes = live

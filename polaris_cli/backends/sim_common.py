@@ -192,12 +192,17 @@ class SimulatedBackend:
 
 
     def apply_push(self, push: Push) -> None:
-        """Queue a push: force (torso frame) at the torso origin (+ ``height``, world z)
-        from ``t_start``."""
-        self._require()
+        """Queue a push: force (torso frame) at the bottom of the robot's torso
+        (:func:`polaris_cli.push.force_height` above the torso origin: 0 on Polaris,
+        whose torso origin is the bottom of its torso box) + ``height`` (world z), from
+        ``t_start``."""
+        robot = self._require()  # type: ignore[attr-defined]
         if push.duration <= 0 or push.force < 0:
             raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
                                  "force >= 0 and duration > 0")
+        from polaris_cli.push import force_height
+
+        self._push_z0 = force_height(robot)
         self._pushes.append(push)
 
     @property
@@ -215,25 +220,43 @@ class SimulatedBackend:
 
 
 
-def pendulum_release(push: Push, distance: float, mass: float, rope: float,
-                     hit_height: float | None, radius: float) -> dict[str, Any]:
+def pendulum_release(push: Push, distance: float, mass: float | None, rope: float | None,
+                     hit_height: float | None, radius: float,
+                     robot: RobotSpec) -> dict[str, Any]:
     """The pendulum body's set-up: released ``distance`` m (horizontal) from the torso on
     a ``rope`` m rope so that it hits at ``push.t_start`` (the exact quarter period,
-    ``√(l/g)·K(sin(θ₀/2))``), at ``hit_height`` above the torso origin (default the
-    torso's mid-height plus ``push.height``), ``radius`` m from the torso's side."""
+    ``√(l/g)·K(sin(θ₀/2))``), at ``hit_height`` above the torso origin, ``radius`` m from
+    the torso's side.
+
+    From ``robot`` (polaris_cli.push): ``mass`` and ``rope`` None are its pendulum's
+    (:func:`~polaris_cli.push.robot_pendulum`: robot.toml ``[push]``, else the thesis's
+    2 kg on 1.4 m); ``hit_height`` None is its contact height
+    (:func:`~polaris_cli.push.contact_height`: ``[push] hit_height_m``, else the
+    torso link's collision box mid-height, 0.13 m on Polaris) plus ``push.height``; the
+    ball's centre starts the swing's bottom ``radius`` beyond the torso's face: half the
+    torso box's depth for front / back hits, half its width for side hits
+    (:meth:`~polaris_cli.push.TorsoBox.standoff`; 0.06 / 0.10 m on Polaris)."""
+    from polaris_cli.push import contact_height, robot_pendulum, torso_box
+
+    pend = robot_pendulum(robot)
+    mass = pend.mass if mass is None else mass
+    rope = pend.rope if rope is None else rope
     if not 0 < distance < rope:
         raise ParameterError(f"pendulum release distance {distance} m must lie in (0, "
                              f"{rope}) m")
+    torso = torso_box(robot)
+    assert torso is not None
     theta = math.asin(distance / rope)
     k = math.sin(theta / 2)
     a, b = 1.0, math.sqrt(1 - k * k)  # arithmetic-geometric mean -> K(k)
     for _ in range(30):
         a, b = (a + b) / 2, math.sqrt(a * b)
     quarter = math.sqrt(rope / G) * math.pi / (2 * a)
-    depth = 0.5 * (0.12 if abs(math.cos(math.radians(push.angle_deg))) > 0.7 else 0.20)
+    depth = torso.standoff(push.angle_deg)
+    if hit_height is None:
+        hit_height = contact_height(robot, pend) + push.height
     return {"push": push, "theta": theta, "rope": rope, "mass": mass, "radius": radius,
-            "release": push.t_start - quarter,
-            "hit_height": (0.13 + push.height) if hit_height is None else hit_height,
+            "release": push.t_start - quarter, "hit_height": hit_height,
             "standoff": depth + radius, "ball": None, "impulse": 0.0,
             "touching": False, "touched": False, "apart": 0}
 

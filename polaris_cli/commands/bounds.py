@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import typer
 from rich.table import Table
 
@@ -22,15 +24,23 @@ def register(app: typer.Typer) -> None:
         """
         from polaris_cli import __version__
         from polaris_cli.bounds import robot_bounds
-        from polaris_cli.push import pendulum_impulse
+        from polaris_cli.push import THESIS_ROBOT_MASS, pendulum_impulse, robot_pendulum
         from polaris_cli.robot import load_robot
 
-        b = robot_bounds(load_robot(robot))
+        spec = load_robot(robot)
+        b = robot_bounds(spec)
+        pend = robot_pendulum(spec)
         thesis = {f"{d}cm": pendulum_impulse(d / 100) for d in (30, 40, 50)}
+        pushes = {k: {"impulse_ns": j, "dv_m_s": j / b.mass,
+                      "beyond_1_step": b.beyond(j, 1),
+                      "beyond_1_step_instantaneous": b.beyond(j, 1, finite=False),
+                      "beyond_inf_steps": b.beyond(j, math.inf)}
+                  for k, j in b.pushes.items()}
         doc = {"robot": b.robot, "version": __version__, "mass_kg": b.mass, "z0_m": b.z0,
                "omega_1_s": b.omega, "dt_step_s": b.dt_step,
                "push_duration_s": b.push_duration, "directions": b.by_direction,
-               "thesis_push_impulses_ns": thesis}
+               "thesis_push_impulses_ns": thesis, "pendulum": pend.to_dict(),
+               "protocol_pushes": pushes}
         if json_out:
             print_json(doc)
             return
@@ -55,3 +65,22 @@ def register(app: typer.Typer) -> None:
         console.print(t)
         console.print("thesis pendulum pushes (m·v): " + ", ".join(
             f"{k} {v:.2f} N·s" for k, v in thesis.items()))
+        console.print(f"this robot's protocol pushes ({pend.describe()}"
+                      + (", the thesis's pendulum" if pend.is_thesis else "") + "):")
+
+        def sides(over: list[str]) -> str:
+            return "every side" if len(over) == 4 else ", ".join(over) or "no side"
+
+        for k, row in pushes.items():
+            inst, deliv = row["beyond_1_step_instantaneous"], row["beyond_1_step"]
+            note = (f"beyond the 1-step bound: instantaneous on {sides(inst)}, as we deliver "
+                    f"it on {sides(deliv)}" if inst or deliv
+                    else "within the 1-step bound on every side")
+            if row["beyond_inf_steps"]:
+                note += f"; beyond any number of steps on {sides(row['beyond_inf_steps'])}"
+            console.print(f"  {k}: {row['impulse_ns']:.2f} N·s (Δv {row['dv_m_s']:.3f} m/s), "
+                          + note)
+        if (pend.is_thesis and abs(b.mass / THESIS_ROBOT_MASS - 1) > 0.05
+                and any(r["beyond_1_step"] for r in pushes.values())):
+            console.print("  (a robot may declare its own pendulum, or scale = \"delta_v\" "
+                          "for Polaris's Δv, in robot.toml \\[push])")

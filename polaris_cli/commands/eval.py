@@ -234,7 +234,6 @@ def _summarise(run: _EvalRun, out: Path, name: str, results: list[Any], indices:
     """Tables (or curves), paired comparisons, push sizes, files; the summary dict."""
     from polaris_cli import __version__
     from polaris_cli.experiment import (
-        THESIS_DISTANCES,
         mixed_cells,
         paired_comparisons,
         provenance,
@@ -243,7 +242,7 @@ def _summarise(run: _EvalRun, out: Path, name: str, results: list[Any], indices:
         tabulate,
         write_results,
     )
-    from polaris_cli.push import pendulum_impulse
+    from polaris_cli.push import robot_pendulum
     from polaris_cli.report import (
         bar_chart,
         comparison_chart,
@@ -257,6 +256,7 @@ def _summarise(run: _EvalRun, out: Path, name: str, results: list[Any], indices:
     strategies, surf_names, pushes, seed = run.strategies, run.surf_names, run.pushes, run.seed
     backend, spec, bounds, phase = run.backend, run.spec, run.bounds, run.phase
     scale = (bounds.mass, bounds.omega)
+    pend = robot_pendulum(spec)
     labels = sorted({r.model_label for r in results})
     prov = provenance(robot=spec.name, backend=backend, model=labels, surfaces=surf_names,
                       seed=seed, pushes_per_cell=pushes, strategies=strategies,
@@ -264,7 +264,8 @@ def _summarise(run: _EvalRun, out: Path, name: str, results: list[Any], indices:
                       phase=phase, workers=run.workers, wall_s=round(wall, 2),
                       n_trials=len(results), n_planned=run.n_planned, resumed=run.resumed,
                       partial=partial,
-                      robot_mass_kg=bounds.mass, omega_1_s=bounds.omega)
+                      robot_mass_kg=bounds.mass, omega_1_s=bounds.omega,
+                      pendulum=pend.to_dict())
     caption_base = (f"seed {seed}, backend {backend}, robot {spec.name}, phase {phase}, "
                     f"polaris {__version__}")
     out.mkdir(parents=True, exist_ok=True)
@@ -293,8 +294,8 @@ def _summarise(run: _EvalRun, out: Path, name: str, results: list[Any], indices:
         summary.update({"kind": "sweep", "bounds": by_d, "sweeps": by_surface})
     else:
         dists = sorted({r.spec.distance_m for r in results if r.spec.distance_m is not None}
-                       or THESIS_DISTANCES)
-        sizes = {f"{round(d * 100):d}cm": push_sizes([pendulum_impulse(d)], *scale)[0]
+                       or pend.distances)
+        sizes = {f"{round(d * 100):d}cm": push_sizes([pend.impulse(d)], *scale)[0]
                  | {"distance_m": d} for d in dists}
         tables = tabulate(results)
         for t in tables:
@@ -361,8 +362,9 @@ def register(app: typer.Typer) -> None:
                  "torque (where the backend models them); values drawn are recorded."),
         detector: str = typer.Option("accel", "--detector", help="accel | velocity"),
         push_model: str = typer.Option("force", "--push-model",
-                                       help="force (eqs. 3.27-3.32) | pendulum (a real 2 kg "
-                                            "body on the rope, pybullet)"),
+                                       help="force (eqs. 3.27-3.32) | pendulum (a real body "
+                                            "on the rope: the robot's pendulum, the thesis's "
+                                            "2 kg on 1.4 m unless robot.toml [push] says)"),
         gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
         port: str | None = options.PORT,
@@ -376,6 +378,9 @@ def register(app: typer.Typer) -> None:
                                                       "robot stands ready each time."),
     ) -> None:
         """Evaluate strategies on the thesis protocol (4 directions x 3 distances x N).
+
+        The three distances and the pendulum are the robot's (robot.toml [push]): the
+        thesis's 2 kg on a 1.4 m rope released 30/40/50 cm unless it declares its own.
 
         Tables per strategy and surface, Wilson 95% intervals, bar charts, JSON and CSV.
         With --backend serial a person pushes the real robot: each push is announced

@@ -48,11 +48,19 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
     if impulse is not None:
         check_impulses([impulse], robot, "--dv" if dv is not None else "--impulse")
         dist_m = None
-    elif dist is None or not 0 < dist < 140:
-        raise ParameterError(f"--dist {dist} cm: use a release distance in (0, 140) cm "
-                             "(the rope is 140 cm long)")
     else:
-        dist_m = dist / 100.0
+        from polaris_cli.push import robot_pendulum
+
+        pend = robot_pendulum(robot)  # robot.toml [push], else the thesis's pendulum
+        rope_cm = 100.0 * pend.rope
+        if dist is None:  # the robot's medium push: 40 cm with the thesis's pendulum
+            dist_m = pend.distances[1]
+        elif not 0 < dist < rope_cm:
+            raise ParameterError(f"--dist {dist:g} cm: use a release distance in (0, "
+                                 f"{rope_cm:g}) cm (the pendulum rope of robot "
+                                 f"'{robot}' is {rope_cm:g} cm long)")
+        else:
+            dist_m = dist / 100.0
     if push_model not in ("force", "pendulum"):
         raise ParameterError(f"--push-model {push_model}: use force or pendulum")
     check_gait(gait)
@@ -126,8 +134,10 @@ def register(app: typer.Typer) -> None:
     def push_cmd(
         direction: str = typer.Option("front", "--dir", help=DIR_HELP),
         dist: float | None = typer.Option(
-            40.0, "--dist", help="Pendulum release distance, cm (thesis: 30/40/50 = light/"
-                                 "medium/strong; 2 kg on a 1.4 m rope, eqs. 3.27-3.32)."),
+            None, "--dist", help="Pendulum release distance, cm (thesis: 30/40/50 = light/"
+                                 "medium/strong; 2 kg on a 1.4 m rope, eqs. 3.27-3.32; a "
+                                 "robot's robot.toml [push] may declare its own pendulum). "
+                                 "Default: the robot's medium push (40 cm)."),
         impulse: float | None = typer.Option(
             None, "--impulse", help="Instead of --dist: the push impulse, N·s (over 0.1 s)."),
         dv: float | None = typer.Option(
@@ -153,8 +163,9 @@ def register(app: typer.Typer) -> None:
                                    "ignored."),
         push_model: str = typer.Option(
             "force", "--push-model", help="force: eqs. 3.27-3.32 (F = m·v/Δt for 0.1 s at "
-            "the bottom of the torso); pendulum: a real 2 kg body on the 1.4 m rope hits "
-            "the torso (pybullet), and the impulse it delivers is reported."),
+            "the bottom of the torso); pendulum: a real body on the rope (the robot's "
+            "pendulum: 2 kg on 1.4 m unless robot.toml [push] says) hits the torso "
+            "(pybullet, mujoco), and the impulse it delivers is reported."),
         gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the trial (sensor noise)."),
         gui: bool = typer.Option(False, "--gui", help="Open the pybullet window."),
