@@ -84,7 +84,8 @@ def run(robot: str, ticks: int, ik: str = "robot") -> dict[str, object]:
 
     return {
         "robot": kin.spec.name, "ik": spec.ik_kind,
-        "ik_iterations_mean": round(kin.ik_iterations(), 2), "ticks": ticks, "cpu": platform.processor() or platform.machine(),
+        "ik_iterations_mean": round(kin.ik_iterations(), 2), "ticks": ticks,
+        "cpu": platform.processor() or platform.machine(),
         "python": platform.python_version(),
         "tick": stats(tick), "ik_both_legs": stats(ik), "fk_com": stats(fkcom),
         "goal_p99_us": 100.0,

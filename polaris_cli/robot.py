@@ -21,6 +21,7 @@ import numpy as np
 from polaris_cli.errors import ParameterError, PolarisError, RobotSpecError
 from polaris_cli.servos import ServoModel, servo_model, servo_names
 from polaris_cli.types import LEG_ROLES, LegDims, WalkParams
+from polaris_cli.urdf import check_meshes
 
 __all__ = ["LEG_ROLES", "LegDims", "RobotSpec", "JointSpec", "load_robot", "load_robot_folder"]
 
@@ -403,6 +404,7 @@ def _read_urdf(path: Path, toml_path: Path) -> tuple[dict[str, dict[str, float]]
     if total <= 0:
         raise RobotSpecError(path, None, "the robot has no mass (no link has a positive "
                              "<inertial><mass>)", "give the links their masses in kg")
+    check_meshes(path, toml_path)  # a missing mesh: one line now, not a crash later
     return joints, links
 
 

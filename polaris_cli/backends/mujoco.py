@@ -417,11 +417,16 @@ class MujocoBackend(SimulatedBackend, Backend):
                 self.step()
 
     def _geom_bottom(self, g: int) -> float:
-        """Lowest world z of box or other geom ``g`` (its bounding box for non-boxes)."""
+        """Lowest world z of geom ``g``: a box's lowest corner, a mesh's lowest vertex,
+        else its bounding sphere's bottom."""
         m, d = self.m, self.d
         R = d.geom_xmat[g].reshape(3, 3)
         if m.geom_type[g] == self.mj.mjtGeom.mjGEOM_BOX:
             return float(d.geom_xpos[g][2] - np.abs(R[2]) @ m.geom_size[g])
+        if m.geom_type[g] == self.mj.mjtGeom.mjGEOM_MESH:
+            k = m.geom_dataid[g]
+            v = m.mesh_vert[m.mesh_vertadr[k]:m.mesh_vertadr[k] + m.mesh_vertnum[k]]
+            return float(d.geom_xpos[g][2] + (v @ R[2]).min())
         return float(d.geom_xpos[g][2] - m.geom_rbound[g])
 
     def _episode(self) -> None:
