@@ -944,6 +944,10 @@ class PushDetector(ABC):
         tm = self.template
         shift_s = self.thresholds.template_shift_s
         self.shift = 0 if tm is None else max(0, int(round(shift_s * tm.rate)))
+        #: the footfall-jitter search looks at the template every millisecond: between
+        #: samples (linearly) when they are further apart (a 100 Hz BNO055 would
+        #: otherwise get 3 candidates where a 1 kHz IMU gets 21)
+        self._sub = 1 if tm is None else max(1, int(round(1000.0 / tm.rate)))
         for nm, v in (
             ("window", window),
             ("refractory", refractory),
@@ -1139,10 +1143,21 @@ class PushDetector(ABC):
         best = (ax - ex) ** 2 + (ay - ey) ** 2
         n0, st = len(self._tm_start), self._tm_steady
         ns = len(st)
+        sub = self._sub
+        prev = None
         for j in range(max(0, i - self.shift), i + self.shift + 1):
+            r = self._tm_start[j] if j < n0 else st[(j - n0) % ns]
+            if prev is not None and sub > 1:  # between two samples, at 1 ms steps
+                for k in range(1, sub):
+                    f = k / sub
+                    cx = prev[0] + f * (r[0] - prev[0])
+                    cy = prev[1] + f * (r[1] - prev[1])
+                    d = (ax - cx) ** 2 + (ay - cy) ** 2
+                    if d < best:
+                        best, ex, ey = d, cx, cy
+            prev = r
             if j == i:
                 continue
-            r = self._tm_start[j] if j < n0 else st[(j - n0) % ns]
             d = (ax - r[0]) ** 2 + (ay - r[1]) ** 2
             if d < best:
                 best, ex, ey = d, r[0], r[1]

@@ -787,3 +787,29 @@ def test_a_template_at_another_rate_warns() -> None:
     samples = [ImuSample(i * 0.01, acc, np.zeros(3)) for i in range(5)]  # 100 Hz
     with pytest.warns(UserWarning, match="walk template was recorded at 500 Hz"):
         AccelDetector(cal).run(samples)
+
+
+def test_a_low_rate_template_is_searched_between_its_samples() -> None:
+    """A footfall 4 ms off the 100 Hz template's sample clock: the jitter search looks
+    between samples (every millisecond), as a 1 kHz template is searched, so the
+    residual is the interpolation error, not the sample spacing's."""
+    from polaris_cli.imu import WalkTemplate
+
+    rate, period = 100.0, 0.5
+    t_tm = np.arange(int(period * rate)) / rate
+    wave = np.stack([np.zeros_like(t_tm), 2.0 * np.sin(2 * np.pi * 4.0 * t_tm)], axis=1)
+    th = DetectorThresholds(onset=1.0, template_shift_s=0.01, template_adapt=0.0)
+    cal = ImuCalibration.identity(th).with_walk_template(
+        WalkTemplate(rate, period, np.zeros((0, 2)), wave))
+    det = AccelDetector(cal)
+    assert det._sub == 10 and det.shift == 1
+    late = 0.004  # the reading is the wave 4 ms late
+    residual = []
+    for k, t in enumerate(t_tm):
+        ay = 2.0 * math.sin(2 * math.pi * 4.0 * (t - late))
+        ex, ey = wave[k]
+        ex, ey = det._nearest(0.0, ay, ex, ey, k)
+        residual.append(abs(ay - ey))
+    spacing_only = max(abs(2.0 * math.sin(2 * math.pi * 4.0 * (t - late)) - wave[k, 1])
+                       for k, t in enumerate(t_tm))
+    assert max(residual[1:]) < 0.1 * spacing_only  # (sample 0 has no sample before it)

@@ -211,7 +211,7 @@ class MujocoBackend(SimulatedBackend, Backend):
 
     name: ClassVar[str] = "mujoco"
     description: ClassVar[str] = "MuJoCo physics, torque/speed-limited servo model, sim IMU"
-    model_label: ClassVar[str] = "MuJoCo rigid-body physics (MX servo model, armature)"
+    model_label: ClassVar[str] = "MuJoCo rigid-body physics (Dynamixel servo model, armature)"
     #: the servos are compliant: gaits should use their sag feed-forward at ``p_gain``
     servo_sag: ClassVar[bool] = True
 

@@ -168,7 +168,7 @@ class PybulletBackend(SimulatedBackend, Backend):
 
     name: ClassVar[str] = "pybullet"
     description: ClassVar[str] = "pybullet physics, torque/speed-limited servo model, sim IMU"
-    model_label: ClassVar[str] = "pybullet rigid-body physics (MX servo model, armature)"
+    model_label: ClassVar[str] = "pybullet rigid-body physics (Dynamixel servo model, armature)"
     #: the servos are compliant: gaits should use their sag feed-forward at ``p_gain``
     servo_sag: ClassVar[bool] = True
 
