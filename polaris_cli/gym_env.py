@@ -4,9 +4,11 @@ One episode = one push trial of the thesis protocol (trial.py), cut at the momen
 strategy would decide:
 
 * ``reset``: a new robot walks in place; after two steps it is hit (direction and
-  release distance drawn from the thesis grid with the env's generator, or fixed by
-  ``direction=`` / ``distance=``); the simulation runs until ``delay`` s (0.05) after
-  the push started, feeding every IMU sample to the push detector.
+  release distance drawn from the eval protocol's grid with the env's generator: the
+  four sides and the robot's pendulum's three distances, ``env.distances``, the
+  thesis's 30 / 40 / 50 cm on Polaris; or fixed by ``direction=`` / ``distance=``);
+  the simulation runs until ``delay`` s (0.05) after the push started, feeding every
+  IMU sample to the push detector.
 * observation (``Box``, float32): the one-hot of the detector's state (the 14 of
   ``State.all()``; the first event's state, ``stable`` if none yet) followed by the
   last ``imu_samples`` IMU samples, each ``acc (3, m/s²) + gyro (3, rad/s)``, oldest
@@ -39,7 +41,6 @@ import numpy as np
 from gymnasium import spaces
 
 from polaris_cli.experiment import THESIS_DIRECTIONS as DIRECTIONS
-from polaris_cli.experiment import THESIS_DISTANCES as DISTANCES
 from polaris_cli.trial import judge_success
 from polaris_cli.types import ImuSample, Observation, State, StepPlan
 
@@ -77,10 +78,14 @@ class PushRecoveryEnv(gym.Env):
                  distance: float | None = None, window: float = 3.0, delay: float = 0.05,
                  imu_samples: int = 20, detector: str = "accel",
                  options: dict[str, Any] | None = None) -> None:
+        from polaris_cli.push import robot_pendulum
         from polaris_cli.robot import load_robot
         from polaris_cli.stepout import param_bounds
 
         self.robot = load_robot(robot)
+        #: the robot's pendulum (robot.toml [push]; the thesis's on Polaris)
+        self.pendulum = robot_pendulum(self.robot)
+        self.distances: tuple[float, float, float] = self.pendulum.distances
         self.backend_name = backend
         self.surfaces = (surface,) if isinstance(surface, str) else tuple(surface)
         self.direction, self.distance = direction, distance
@@ -132,11 +137,12 @@ class PushRecoveryEnv(gym.Env):
         self._close_backend()
         rng = self.np_random
         opts = options or {}
-        # a cell of the eval protocol's grid (experiment.THESIS_*): the pushes eval scores
+        # a cell of the eval protocol's grid (the thesis's sides, the robot's distances):
+        # the pushes eval scores
         direction = opts.get("direction", self.direction) or \
             DIRECTIONS[rng.integers(len(DIRECTIONS))]
         distance = opts.get("distance", self.distance) or \
-            DISTANCES[rng.integers(len(DISTANCES))]
+            self.distances[rng.integers(len(self.distances))]
         surface = self.surfaces[int(rng.integers(len(self.surfaces)))]
         trial_seed = int(rng.integers(2**31 - 1))
         spec = TrialSpec(strategy="random", surface=surface, robot=self.robot.name,
@@ -166,8 +172,8 @@ class PushRecoveryEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         params = WalkParams.from_array(self.scale_action(action))
         d = Direction[self._spec.direction.upper()]
-        plan = StepPlan((params, self.robot.walk), first_foot(State("push", d,
-                                                                    _strength(self._spec))),
+        strength = self.pendulum.strength_of(float(self._spec.distance_m))
+        plan = StepPlan((params, self.robot.walk), first_foot(State("push", d, strength)),
                         note="gym action")
         self._hook.pending = plan
         rig = self._rig
@@ -191,12 +197,6 @@ class PushRecoveryEnv(gym.Env):
 
     def close(self) -> None:
         self._close_backend()
-
-
-def _strength(spec: Any) -> Any:
-    from polaris_cli.types import Strength
-
-    return min(Strength, key=lambda s: abs(s.value - float(spec.distance_m)))
 
 
 def register_envs() -> None:

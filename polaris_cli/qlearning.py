@@ -50,8 +50,21 @@ POLICY_FORMAT = "polaris-stepout-policy"
 POLICY_VERSION = 1
 N_PARAMS = len(WalkParams.names())
 PUSH_STATES = [s.name for s in State.all() if s.kind == "push"]
-#: detector strength class <-> the thesis release distance it stands for
+#: detector strength class <-> the thesis release distance it stands for: Polaris's and
+#: any robot's without robot.toml ``[push]``; a robot's own are :func:`distance_of`'s
 DISTANCE_OF = {s.label: s.value for s in Strength}
+
+
+def distance_of(robot: Any = None) -> dict[str, float]:
+    """Strength class -> release distance (m) on ``robot`` (a spec, or a name or folder):
+    its pendulum's light / medium / strong (``push.robot_pendulum``); without a robot,
+    or on one that declares no ``[push]``, the thesis's :data:`DISTANCE_OF`."""
+    if robot is None:
+        return dict(DISTANCE_OF)
+    from polaris_cli.push import robot_pendulum
+
+    pend = robot_pendulum(robot)
+    return {s.label: pend.distance(s) for s in Strength}
 
 
 # --------------------------------------------------------------------------- config
@@ -387,10 +400,11 @@ def model_keys(mirror: bool) -> list[str]:
     return [f"{d.label}-{s.label}" for d in dirs for s in Strength]
 
 
-def split_key(key: str) -> tuple[str, float]:
-    """'front-light' -> ('front', 0.30)."""
+def split_key(key: str, robot: Any = None) -> tuple[str, float]:
+    """'front-light' -> ('front', 0.30): the release distance on ``robot``
+    (:func:`distance_of`; the thesis's without one)."""
     d, s = key.split("-")
-    return d, DISTANCE_OF[s]
+    return d, (DISTANCE_OF if robot is None else distance_of(robot))[s]
 
 
 # --------------------------------------------------------------------------- policy file

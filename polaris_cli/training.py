@@ -31,6 +31,7 @@ with the same policy as an uninterrupted one.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
@@ -40,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli import reward_net as netmod
-from polaris_cli.cmp_table import apply_deltas
+from polaris_cli.cmp_table import apply_deltas, table_robot
 from polaris_cli.errors import ParameterError, PolicyError, RunInterrupted
 from polaris_cli.plugins import get_registry
 from polaris_cli.qlearning import (
@@ -328,7 +329,7 @@ class Trainer:
         seed = int(rng.integers(2**31 - 1))
         own, state = self.parts(key)
         surface = own or surface  # the same draws either way; a surface's model, its ground
-        direction, dist = split_key(state)
+        direction, dist = split_key(state, self.robot)  # the robot's pendulum's distance
         spec = released(TrialSpec(strategy="random", surface=surface, robot=self.cfg.robot,
                                   backend=self.cfg.backend, direction=direction,
                                   distance_m=dist, seed=seed), self.cfg.phase)
@@ -345,10 +346,8 @@ class Trainer:
     def _starts(self, key: str) -> tuple[list[tuple[int, ...]], list[tuple[int, ...]]]:
         nominal = tuple(int(v) for v in self.grid.nominal)
         rows: tuple[list[tuple[int, ...]], list[tuple[int, ...]]] = ([], [])
-        if self.cfg.q.include_cmp:
-            # the table the registered ``cmp`` strategy plays by default (the core reads
-            # the format, the plugin owns the file)
-            table = get_registry().get("strategy", "cmp")().table
+        table = self._cmp_table() if self.cfg.q.include_cmp else None
+        if table is not None:
             entry = table.get(self.parts(key)[1], ({}, {}))
             for row in (0, 1):
                 d = entry[row] if row < len(entry) else {}
@@ -359,6 +358,30 @@ class Trainer:
                 if nominal not in rows[row]:
                     rows[row].append(nominal)
         return rows
+
+    def _cmp_table(self) -> dict[str, Any] | None:
+        """The table the registered ``cmp`` strategy plays by default (the core reads the
+        format, the plugin owns the file), read once; None, said in one line on stderr,
+        when its ``[meta] robot`` is another robot (the cmp strategy refuses it at reset,
+        so it is no warm start for this one: its steps were tuned for that robot)."""
+        if "_cmp_cache" not in self.__dict__:
+            strategy = get_registry().get("strategy", "cmp")()
+            made_for = getattr(strategy, "made_for", None)
+            path = getattr(strategy, "table_path", None)
+            if made_for is None and path is not None:
+                made_for = table_robot(Path(path))
+            table = strategy.table
+            if made_for and made_for != self.robot.name:
+                then = ("starts from the nominal walk" if self.cfg.q.include_nominal
+                        else "explores without it")
+                where = f" {path}" if path else ""
+                print(f"polaris: warning: no CMP warm start: the cmp table{where} is "
+                      f"for robot {made_for!r}, not {self.robot.name!r}, so training {then} "
+                      f"(`polaris tune-cmp --robot {self.robot.name}` writes one for it)",
+                      file=sys.stderr)
+                table = None
+            self.__dict__["_cmp_cache"] = table
+        return self.__dict__["_cmp_cache"]
 
     def rl_plans(self) -> dict[str, tuple[tuple[int, ...], tuple[int, ...]]]:
         return {k: self.learners[k].plan_actions(self.grid) for k in self.keys}

@@ -35,9 +35,13 @@ WINDOW = 3.0
 PUSH_DURATION = 0.1
 
 
-def make_push(spec: TrialSpec, t_start: float) -> Push:
+def make_push(spec: TrialSpec, t_start: float, robot: Any = None) -> Push:
     """The spec's push: pendulum force model from the release distance (nominal plus
-    the operator's offset), or a given impulse; at the spec's contact height."""
+    the operator's offset), or a given impulse; at the spec's contact height.
+
+    The pendulum is the robot's (``push.robot_pendulum``: robot.toml ``[push]``, the
+    thesis's 2 kg / 1.4 m when it declares none, as on Polaris); ``robot`` is the loaded
+    spec when the caller has it, else ``spec.robot`` is loaded."""
     from polaris_cli.push import make_push as pendulum_push
     from polaris_cli.push import parse_direction
 
@@ -50,7 +54,8 @@ def make_push(spec: TrialSpec, t_start: float) -> Push:
         return Push(angle, spec.impulse_ns / PUSH_DURATION, PUSH_DURATION, t_start,
                     height=spec.push_height_m)
     assert spec.distance_m is not None
-    return replace(pendulum_push(angle, release_distance(spec), t_start),
+    return replace(pendulum_push(angle, release_distance(spec), t_start,
+                                 robot=spec.robot if robot is None else robot),
                    height=spec.push_height_m)
 
 
@@ -240,7 +245,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
                                             first_foot=options.get("first_foot", "left"))
         estimator = StateEstimator(robot, calibration)
         t_push = push_time(robot, spec)
-        push = make_push(spec, t_push)
+        push = make_push(spec, t_push, robot)
         pendulum = options.get("push_model", "force") == "pendulum"
         if pendulum:
             if spec.distance_m is None or not hasattr(be, "apply_pendulum"):
@@ -319,8 +324,12 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         gait.steps_taken > steps_at_plan or gait.step is not None)
     success = judge_success(survived, acted, reacts=strategy.uses_imu or forced_plan is not None)
     if pendulum:
-        timeline = [(t_push, f"pendulum (2 kg, 1.4 m rope) released {release_distance(spec):.3f} m "
-                             f"away hits the {spec.direction} ({push.angle_deg:.0f}°)")]
+        from polaris_cli.push import robot_pendulum
+
+        pend = robot_pendulum(robot)  # the thesis's on Polaris: "2 kg, 1.4 m rope"
+        timeline = [(t_push, f"pendulum ({pend.mass:.3g} kg, {pend.rope:g} m rope) released "
+                             f"{release_distance(spec):.3f} m away hits the {spec.direction} "
+                             f"({push.angle_deg:.0f}°)")]
     else:
         timeline = [(t_push, f"push {push.force:.1f} N for {push.duration:.2f} s on the "
                              f"{spec.direction} ({push.angle_deg:.0f}°)")]

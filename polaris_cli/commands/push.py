@@ -106,10 +106,13 @@ def replay_spec(ref: str) -> tuple[Any, Any]:
 
 
 def push_document(spec: Any, res: Any) -> dict[str, Any]:
-    """The ``--json`` document of one push trial."""
+    """The ``--json`` document of one push trial (``push.pendulum``: the robot's
+    pendulum the release distance was turned into a push with; None for ``--impulse``)."""
     from polaris_cli import __version__
+    from polaris_cli.push import robot_pendulum
 
     opts = dict(spec.options)
+    pendulum = None if spec.distance_m is None else robot_pendulum(spec.robot).to_dict()
     return {
         "robot": spec.robot, "backend": spec.backend, "model": res.model_label,
         "surface": spec.surface, "strategy": spec.strategy, "policy": spec.policy,
@@ -121,7 +124,7 @@ def push_document(spec: Any, res: Any) -> dict[str, Any]:
                  "height_offset_cm": 100 * spec.push_height_m, "phase": spec.push_phase,
                  "impulse_ns": res.impulse_ns, "force_n": res.force_n,
                  "model": opts.get("push_model", "force"),
-                 "delivered_impulse_ns": res.delivered_impulse_ns},
+                 "delivered_impulse_ns": res.delivered_impulse_ns, "pendulum": pendulum},
         "detected": res.detected, "detect_latency_s": res.detect_latency,
         "plan": list(res.plan), "acted": res.acted, "survived": res.survived,
         "success": res.success, "fell_after_s": res.fell_at,
