@@ -89,9 +89,6 @@ TEMPLATE_SHIFT = 0.01
 AFTER_PUSH = 0.35
 
 DIRECTIONS = ("back", "right", "front", "left")
-#: the thesis's release distances; a robot's own come from its pendulum (robot.toml
-#: [push], polaris_cli.push.robot_pendulum), the same on Polaris
-DISTANCES = (0.30, 0.40, 0.50)
 _STRENGTH_OF = {0.30: "light", 0.40: "medium", 0.50: "strong"}
 
 

@@ -28,9 +28,8 @@ from polaris_cli.executor import Executor
 from polaris_cli.output import to_jsonable, write_atomic
 from polaris_cli.stats import Rate, fit_logistic
 
-#: the thesis's release distances, m (light, medium, strong); a robot's own are its
-#: pendulum's (:func:`protocol_distances`)
-THESIS_DISTANCES = (0.30, 0.40, 0.50)
+#: sides of the thesis protocol; its release distances are types.THESIS_DISTANCES, a
+#: robot's own are its pendulum's (:func:`protocol_distances`)
 THESIS_DIRECTIONS = ("front", "back", "left", "right")
 
 

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from polaris_cli.errors import ParameterError, RobotSpecError
-from polaris_cli.types import Direction, G, Push, Strength
+from polaris_cli.types import THESIS_DISTANCES, Direction, G, Push, Strength
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -41,9 +41,7 @@ if TYPE_CHECKING:
 DEFAULT_MASS = 2.0  # kg
 DEFAULT_LENGTH = 1.4  # m
 DEFAULT_DT = 0.1  # s, time the mass takes to stop against the torso
-#: the thesis's three release distances (light, medium, strong), m: Strength's values
-DEFAULT_DISTANCES: tuple[float, float, float] = (Strength.LIGHT.value, Strength.MEDIUM.value,
-                                                 Strength.STRONG.value)
+DEFAULT_DISTANCES = THESIS_DISTANCES
 #: kg: Polaris as the thesis gives it (§2.1), the robot the thesis's pushes were sized
 #: for; ``[push] scale = "delta_v"`` gives another robot the Δv they give this mass
 THESIS_ROBOT_MASS = 6.9

@@ -20,7 +20,7 @@ import numpy as np
 
 from polaris_cli.errors import ParameterError, PolarisError, RobotSpecError
 from polaris_cli.servos import ServoModel, servo_model, servo_names
-from polaris_cli.types import LEG_ROLES, LegDims, WalkParams
+from polaris_cli.types import LEG_ROLES, THESIS_DISTANCES, LegDims, WalkParams
 from polaris_cli.urdf import check_meshes
 
 __all__ = ["LEG_ROLES", "LegDims", "RobotSpec", "JointSpec", "load_robot", "load_robot_folder"]
@@ -95,7 +95,7 @@ class PushSpec:
 
     mass_kg: float = 2.0
     rope_m: float = 1.4
-    distances_m: tuple[float, float, float] = (0.30, 0.40, 0.50)
+    distances_m: tuple[float, float, float] = THESIS_DISTANCES
     hit_height_m: float | None = None
     scale: str = "none"
 

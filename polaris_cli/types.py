@@ -132,6 +132,10 @@ class Strength(enum.Enum):
         return self.name.lower()
 
 
+#: the thesis's three release distances (light, medium, strong), m: Strength's values
+THESIS_DISTANCES: tuple[float, float, float] = tuple(s.value for s in Strength)  # type: ignore[assignment]
+
+
 #: m/s^2: the gravity the thesis computes with, and our simulators and LIPM models use
 G = 9.81
 #: m/s^2: standard gravity, the unit IMU datasheets quote accelerations in

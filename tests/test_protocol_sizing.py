@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from polaris_cli.errors import PolicyError, RobotSpecError
-from polaris_cli.experiment import THESIS_DISTANCES, protocol_distances, thesis_protocol
+from polaris_cli.experiment import protocol_distances, thesis_protocol
 from polaris_cli.imu import DetectorThresholds, ImuCalibration, _default_strength_cuts
 from polaris_cli.push import (
     THESIS_PENDULUM,
@@ -29,7 +29,7 @@ from polaris_cli.push import (
 )
 from polaris_cli.robot import PushSpec, RobotSpec, load_robot
 from polaris_cli.testing import run_cli
-from polaris_cli.types import Push, Strength
+from polaris_cli.types import THESIS_DISTANCES, Push, Strength
 
 TORSO_COLLISION = ('<collision><origin xyz="0 0 0.13" rpy="0 0 0"/><geometry>'
                    '<box size="0.12 0.2 0.26"/></geometry></collision>')

@@ -14,13 +14,13 @@ import pytest
 
 from polaris_cli import plugins
 from polaris_cli.backends.fake import FakeBackend
-from polaris_cli.experiment import THESIS_DISTANCES, TrialSpec
+from polaris_cli.experiment import TrialSpec
 from polaris_cli.push import THESIS_PENDULUM, pendulum_force, pendulum_impulse, robot_pendulum
 from polaris_cli.qlearning import DISTANCE_OF, distance_of, split_key
 from polaris_cli.robot import load_robot
 from polaris_cli.testing import run_cli
 from polaris_cli.trial import make_push, run_trial
-from polaris_cli.types import Push
+from polaris_cli.types import THESIS_DISTANCES, Push
 
 KID = Path(__file__).resolve().parent / "robots" / "kid"  # [push] scale = "delta_v"
 OWN_PUSH = 'mass_kg = 1.0\ndistances_m = [0.2, 0.25, 0.3]\nscale = "delta_v"\n'
