@@ -213,7 +213,8 @@ class RobotSpec:
             "joints": [
                 {
                     "name": j.name, "role": j.role, "servo_id": j.servo_id,
-                    "servo": j.servo_model, "lower_deg": round(j.lower * deg, 2),
+                    "servo": j.servo_model, "axis_sign": j.axis_sign,
+                    "lower_deg": round(j.lower * deg, 2),
                     "upper_deg": round(j.upper * deg, 2), "effort_nm": j.effort,
                     "velocity_rad_s": j.velocity,
                 }

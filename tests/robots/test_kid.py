@@ -140,3 +140,27 @@ def test_every_leg_role_is_there(kid: RobotSpec) -> None:
     for side in ("left", "right"):
         assert [kid.joints[i].role for i in kid.leg_indices(side)] == [
             f"{side}_{r}" for r in LEG_ROLES]
+
+
+def _walk(*args: str) -> dict:
+    import json
+
+    res = run_cli("walk", "--robot", str(KID), "--json", *args)
+    assert res.returncode == 0, res.stderr
+    return json.loads(res.stdout)
+
+
+def test_the_kid_walks_in_pybullet() -> None:
+    """Five seconds in place in the embedded simulator: upright, not fallen."""
+    out = _walk("--seconds", "5")
+    assert not out["fell"] and out["torso_tilt_max_deg"] < 10.0 and out["steps"] >= 15
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surface", ["concrete", "turf", "carpet"])
+def test_the_kid_walks_a_minute_in_place_and_20_s_forward(surface: str) -> None:
+    """Issue 17's acceptance: 60 s in place and 20 s forward (2 cm steps), no fall."""
+    still = _walk("--seconds", "60", "--surface", surface)
+    assert not still["fell"] and still["torso_tilt_max_deg"] < 10.0
+    ahead = _walk("--seconds", "20", "--step-x", "2", "--surface", surface)
+    assert not ahead["fell"] and ahead["forward_m"] > 0.2
