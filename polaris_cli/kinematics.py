@@ -181,6 +181,16 @@ def _rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def _level_heading(level: np.ndarray) -> np.ndarray:
+    """The sole orientation (torso frame) that is level (its z along ``level``'s, the
+    world's up) and heads where the torso heads (its x the torso's x, levelled): what
+    the analytic IK's two-angle levelling gives, without its dependence on the leg."""
+    z = np.asarray(level, dtype=float)[:, 2]
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 # ------------------------------------------------------------------------ Pinocchio
 
 
@@ -467,10 +477,11 @@ class Kinematics:
         measured attitude ``R`` for a level sole); True when the target was clamped."""
         clamped = False
         if not self._analytic:
+            rot = _level_heading(level)
             try:
-                return self._num_ik(side, ankle, level, strict=True), False
+                return self._num_ik(side, ankle, rot, strict=True), False
             except KinematicsError:
-                return self.leg_ik_clamped(side, ankle, level), True
+                return self.leg_ik_clamped(side, ankle, rot), True
         try:
             sol = self._analytic_canonical(side, ankle)
         except KinematicsError:
