@@ -15,6 +15,17 @@ from pathlib import Path
 import typer
 
 
+def ctrl_c_as_in_a_terminal() -> None:
+    """``preexec_fn`` for a child that a test interrupts: SIGINT back to its default.
+
+    A process started in the background of a non-interactive shell inherits SIGINT
+    ignored (POSIX), and Python then installs no KeyboardInterrupt handler, so a test
+    run that way would see the Ctrl-C lost, not the command's handling of it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_cli(*args: str, env: Mapping[str, str] | None = None, cwd: Path | None = None,
             timeout: float = 300) -> subprocess.CompletedProcess[str]:
     """``polaris ARGS`` in a subprocess; ``env`` entries are added to the environment."""

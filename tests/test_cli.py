@@ -9,12 +9,15 @@ from pathlib import Path
 
 import pytest
 
+from polaris_cli.testing import ctrl_c_as_in_a_terminal
+
 
 def test_ctrl_c_exits_130_with_one_line() -> None:
     """typer (not standalone) returns 130 on Ctrl-C; the entry point must pass it on."""
     proc = subprocess.Popen([sys.executable, "-m", "polaris_cli.cli", "walk", "--backend",
                              "fake", "--seconds", "100000"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=ctrl_c_as_in_a_terminal)
     time.sleep(4.0)  # past the imports, walking
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from polaris_cli.testing import run_cli
+from polaris_cli.testing import ctrl_c_as_in_a_terminal, run_cli
 
 
 def _polaris(*args: str) -> subprocess.CompletedProcess[str]:
@@ -255,7 +255,7 @@ def test_sigint_to_a_pooled_eval_exits_130_with_one_line(tmp_path: Path) -> None
         [sys.executable, "-m", "polaris_cli.cli", "eval", "--backend", "fake", "--strategy",
          "open_loop,cmp", "--surface", "concrete", "--pushes", "20", "--workers", "2",
          "--out", str(tmp_path), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True, start_new_session=True)
+        text=True, start_new_session=True, preexec_fn=ctrl_c_as_in_a_terminal)
     kids = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
     t0 = time.monotonic()
     while time.monotonic() - t0 < 60 and not (kids.exists() and kids.read_text().split()):
