@@ -944,10 +944,11 @@ class PushDetector(ABC):
         tm = self.template
         shift_s = self.thresholds.template_shift_s
         self.shift = 0 if tm is None else max(0, int(round(shift_s * tm.rate)))
-        #: the footfall-jitter search looks at the template every millisecond: between
-        #: samples (linearly) when they are further apart (a 100 Hz BNO055 would
-        #: otherwise get 3 candidates where a 1 kHz IMU gets 21)
-        self._sub = 1 if tm is None else max(1, int(round(1000.0 / tm.rate)))
+        #: the footfall-jitter search looks at the template at least every 2 ms, what a
+        #: 500 Hz stream (the simulators', serve-sim's) has: between samples (linearly)
+        #: when they are further apart (a 100 Hz BNO055 would otherwise get 3 candidates
+        #: where a 500 Hz IMU gets 11)
+        self._sub = 1 if tm is None else max(1, math.ceil(500.0 / tm.rate - 1e-9))
         for nm, v in (
             ("window", window),
             ("refractory", refractory),

@@ -791,8 +791,8 @@ def test_a_template_at_another_rate_warns() -> None:
 
 def test_a_low_rate_template_is_searched_between_its_samples() -> None:
     """A footfall 4 ms off the 100 Hz template's sample clock: the jitter search looks
-    between samples (every millisecond), as a 1 kHz template is searched, so the
-    residual is the interpolation error, not the sample spacing's."""
+    between samples (every 2 ms), as a 500 Hz template is searched, so the residual is
+    the interpolation error, not the sample spacing's; 500 Hz and faster unchanged."""
     from polaris_cli.imu import WalkTemplate
 
     rate, period = 100.0, 0.5
@@ -802,8 +802,11 @@ def test_a_low_rate_template_is_searched_between_its_samples() -> None:
     cal = ImuCalibration.identity(th).with_walk_template(
         WalkTemplate(rate, period, np.zeros((0, 2)), wave))
     det = AccelDetector(cal)
-    assert det._sub == 10 and det.shift == 1
-    late = 0.004  # the reading is the wave 4 ms late
+    assert det._sub == 5 and det.shift == 1
+    for fast in (500.0, 1000.0):
+        tm = WalkTemplate(fast, period, np.zeros((0, 2)), np.zeros((int(period * fast), 2)))
+        assert AccelDetector(ImuCalibration.identity(th).with_walk_template(tm))._sub == 1
+    late = 0.004  # the reading is the wave 4 ms late (on the 2 ms grid)
     residual = []
     for k, t in enumerate(t_tm):
         ay = 2.0 * math.sin(2 * math.pi * 4.0 * (t - late))
