@@ -270,14 +270,21 @@ _MASS: dict[tuple[str, float, str], float] = {}
 
 
 def robot_mass(robot: RobotSpec | str) -> float:
-    """The robot's mass (kg) from its URDF through Pinocchio (``Kinematics.total_mass``;
-    6.902 kg on Polaris), computed once per URDF file."""
+    """The robot's mass (kg): the sum of its URDF links' ``<mass>`` (what Pinocchio's
+    ``Kinematics.total_mass`` sums too; 6.902 kg on Polaris), read once per URDF file.
+
+    Read from the XML, not by building a Pinocchio model (70 ms): detector defaults are
+    made while a serial IMU streams, and a 70 ms stall there broke the bus calibration
+    (session 8: the serve-sim push test read the front push as another side)."""
+    import xml.etree.ElementTree as ET
+
     spec = _load(robot)
     key = (*_urdf_key(spec), spec.name)
     if key not in _MASS:
-        from polaris_cli.kinematics import Kinematics
-
-        _MASS[key] = Kinematics(spec).total_mass()
+        root = ET.parse(spec.urdf_path).getroot()
+        _MASS[key] = sum(float(m.get("value", 0.0)) for link in root.iter("link")
+                         for inertial in link.findall("inertial")
+                         for m in inertial.findall("mass"))
     return _MASS[key]
 
 

@@ -69,18 +69,7 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     yield home
 
 
-#: bisected (session 8): passes at a330d6c, fails from 5b5fe52 (the push protocol sized
-#: to the robot) on, 7 runs of 7: the front push is read left-light or back-light, a
-#: false onset 0.2 s into the wait; the bus calibration's largest walking feature fell
-#: from 0.78 m/s² (at 2.18 s, both walks) to 0.04-0.45 (onset at its 0.2 floor). Cause
-#: not found yet; strict, so the test fails again the day it passes
-SERIAL_PUSH_REGRESSION = pytest.mark.xfail(
-    strict=True, reason="front push read as another side on serve-sim since 5b5fe52 "
-    "(bisected; cause not found)")
-
-
 @pytest.mark.e2e
-@SERIAL_PUSH_REGRESSION
 @pytest.mark.parametrize("protocol", ["1", "2"])
 def test_push_on_the_serial_backend_reacts_and_is_judged_as_the_truth(
         calibrated: Path, protocol: str, monkeypatch: pytest.MonkeyPatch) -> None:
