@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
+from typing import Any
 
 from polaris_cli.errors import ConfigError, PolicyError
 from polaris_cli.robot import PARAM_UNITS, RobotSpec
@@ -36,14 +37,19 @@ def _key_scale(key: str) -> tuple[str, float]:
     raise KeyError(f"'{key}' is not a parameter key (choose one of: {choices})")
 
 
-def load_table(path: Path) -> dict[str, tuple[dict[str, float], ...]]:
-    """state name -> per-step deltas in SI.  A bad file is a ConfigError naming the key."""
+def _read(path: Path) -> dict[str, Any]:
+    """The table file's TOML; a missing or malformed file is a ConfigError."""
     try:
-        data = tomllib.loads(Path(path).read_text())
+        return tomllib.loads(Path(path).read_text())
     except FileNotFoundError as exc:
         raise ConfigError(path, None, "file not found", "give a CMP table TOML file") from exc
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(path, None, f"malformed TOML ({exc})", "fix the syntax") from exc
+
+
+def load_table(path: Path) -> dict[str, tuple[dict[str, float], ...]]:
+    """state name -> per-step deltas in SI.  A bad file is a ConfigError naming the key."""
+    data = _read(path)
     states = data.get("states")
     if not isinstance(states, dict):
         raise ConfigError(path, "states", "missing table", "add [states.<state>] tables")
@@ -72,12 +78,7 @@ def load_table(path: Path) -> dict[str, tuple[dict[str, float], ...]]:
 
 def table_robot(path: Path) -> str | None:
     """The robot a table was made for (its ``[meta] robot``), None if it names none."""
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError as exc:
-        raise ConfigError(path, None, "file not found", "give a CMP table TOML file") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(path, None, f"malformed TOML ({exc})", "fix the syntax") from exc
+    data = _read(path)
     meta = data.get("meta")
     name = meta.get("robot") if isinstance(meta, dict) else None
     if name is not None and not (isinstance(name, str) and name):

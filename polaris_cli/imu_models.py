@@ -166,12 +166,9 @@ def shipped_imus() -> dict[str, Path]:
 def imu_files() -> dict[str, Path]:
     """Every IMU model name and its file: the registry's ``imu`` kind, and the shipped
     files where nothing registered them (a source tree run without entry points)."""
-    from polaris_cli.plugins import get_registry
+    from polaris_cli.plugins import kind_files
 
-    reg = get_registry()
-    files = shipped_imus()
-    files.update({n: Path(reg.get("imu", n)) for n in reg.names("imu")})
-    return files
+    return kind_files("imu", shipped_imus())
 
 
 def imu_names() -> list[str]:

@@ -175,6 +175,16 @@ class Registry:
         return Path(self.get("robot", name))
 
 
+def kind_files(kind: str, shipped: dict[str, Path]) -> dict[str, Path]:
+    """Every name of a data-file ``kind`` (``servo``, ``imu``) and its file: what the
+    registry holds (the built-in plugin registers the shipped files; a team's plugin
+    adds its own), over ``shipped`` (a source tree run without entry points)."""
+    reg = get_registry()
+    files = dict(shipped)
+    files.update({n: Path(reg.get(kind, n)) for n in reg.names(kind)})
+    return files
+
+
 # ------------------------------------------------------------------------- discovery
 
 _manual: dict[str, Any] = {}  # plugins registered in code (test fixtures)

@@ -196,12 +196,9 @@ def servo_files() -> dict[str, Path]:
     """Every servo model name and its file: the registry's ``servo`` kind (the built-in
     plugin registers the shipped files; a team's plugin adds its own), and the shipped
     files where nothing registered them (a source tree run without entry points)."""
-    from polaris_cli.plugins import get_registry
+    from polaris_cli.plugins import kind_files
 
-    reg = get_registry()
-    files = shipped_servos()
-    files.update({n: Path(reg.get("servo", n)) for n in reg.names("servo")})
-    return files
+    return kind_files("servo", shipped_servos())
 
 
 def servo_names() -> list[str]:
