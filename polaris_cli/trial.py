@@ -266,7 +266,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
 
 def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
               window: float = WINDOW, forced_plan: StepPlan | None = None,
-              forced_delay: float = 0.05) -> TrialResult:
+              forced_delay: float = 0.05, strategy: Strategy | None = None) -> TrialResult:
     """Run one push trial and judge it from sim truth.
 
     ``forced_plan`` (optional, for training only; default None changes nothing): the
@@ -275,6 +275,9 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     the fake backend); it starts at the next step boundary as a reacted plan would.
     ``polaris train`` uses it so that what is learned does not depend on a detector
     being calibrated; evaluation never passes it.
+
+    ``strategy`` (optional): this instance plays instead of a fresh one of
+    ``spec.strategy`` (training's residual learner sets its action on it first).
     """
     from polaris_cli.calibration import resolve_calibration
     from polaris_cli.imu import make_detector
@@ -283,7 +286,8 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
 
     robot = load_robot(spec.robot)
     options = dict(spec.options)
-    strategy = make_strategy(spec.strategy, spec.policy)
+    if strategy is None:
+        strategy = make_strategy(spec.strategy, spec.policy)
     strategy.set_surface(load_surface(spec.surface).name)
     strategy.reset(robot, spec.seed)
     # explicit file, else what calibrate-imu wrote (for this surface first), else the

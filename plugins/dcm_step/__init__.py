@@ -68,8 +68,13 @@ class DcmStep(Strategy):
 
     def __init__(self, w_u: float = 1.0, w_b: float = 50.0, w_t: float = 2.0,
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
-                 capture_tilt: float = 0.05, min_swing: float = 0.06) -> None:
+                 capture_tilt: float = 0.05, min_swing: float = 0.06,
+                 overstep: float = 1.0, hurry: float = 1.0) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
+        # residual knobs a learner may set per push (1.0 = the analytic plan): the
+        # foothold's distance from the nominal one x overstep, and the touchdown grid
+        # cut to the first hurry of its window (soonest .. nominal)
+        self.overstep, self.hurry = overstep, hurry
         self.grid, self.lateral_margin = int(grid), lateral_margin
         self.capture_tol, self.capture_tilt = capture_tol, capture_tilt
         self.min_swing = min_swing
@@ -121,9 +126,11 @@ class DcmStep(Strategy):
         u_nom = np.array([0.0, (1.0 if foot == "left" else -1.0) * 2.0 * self.y_off])
         b_nom = nominal_offset(self.y_off, w, walk.step_pace, foot)
         # every candidate touchdown at once (a Python loop over them cost ~0.3 ms a tick)
-        T = np.linspace(t_lo, t_nom, self.grid)
+        T = np.linspace(t_lo, t_lo + self.hurry * (t_nom - t_lo), self.grid)
         xi_t = np.outer(np.exp(w * T), xi)
         u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
+        if self.overstep != 1.0:
+            u = u_nom + self.overstep * (u - u_nom)
         s = 1.0 if foot == "left" else -1.0
         u[:, 0] = np.clip(u[:, 0], *self.x_range)
         u[:, 1] = s * np.clip(s * u[:, 1], self.w_min, 2.0 * self.y_off + self.y_out)

@@ -45,6 +45,78 @@ def build_config(strategy: str, preset: str, overrides: dict[str, Any]) -> Any:
     return check_config(cfg)
 
 
+#: the flags the residual preset takes; every other one belongs to the table presets
+RESIDUAL_FLAGS = ("robot", "backend", "budget", "seed", "surfaces")
+
+
+def residual_config(strategy: str, overrides: dict[str, Any]) -> Any:
+    """The residual learner's config, or exit 2 naming a flag it does not take."""
+    from polaris_cli.errors import ParameterError
+    from polaris_cli.push_learner import config_from
+
+    if strategy != "drl":
+        raise ParameterError(f"--preset residual trains drl only (a residual over dcm_step); "
+                             f"for --strategy {strategy} choose --preset fast or thesis")
+    extra = sorted(k for k, v in overrides.items() if v is not None and k not in RESIDUAL_FLAGS)
+    if extra:
+        flags = ", ".join("--" + k.replace("_", "-") for k in extra)
+        raise ParameterError(f"{flags}: not a setting of --preset residual (drl's default); "
+                             "they belong to --preset fast or thesis")
+    return config_from({k: overrides.get(k) for k in RESIDUAL_FLAGS})
+
+
+def run_residual(cfg: Any, out: Path, workers: int, resume: bool,
+                 quiet: bool = False) -> dict[str, Any]:
+    """Train the residual drl model with a progress bar; print what it learned."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    from polaris_cli.plugins import get_registry
+    from polaris_cli.push_learner import ResidualTrainer
+    from polaris_cli.surfaces import load_surface
+    from polaris_cli.training import make_pool
+
+    get_registry().get("backend", cfg.backend)
+    for s in cfg.surfaces:
+        load_surface(s)
+    trainer = ResidualTrainer.resume(cfg, out) if resume else ResidualTrainer(cfg, out)
+    executor = make_pool(workers)
+    with Progress(TextColumn("{task.description}"), BarColumn(bar_width=24),
+                  MofNCompleteColumn(), TextColumn("{task.fields[rate]}"), console=console,
+                  transient=True, disable=quiet) as bar:
+        task = bar.add_task("train drl (residual)", total=cfg.budget,
+                            completed=trainer.state["trials"], rate="")
+
+        def on_round(tr: Any) -> None:
+            rows = tr.state["rows"]
+            ok = sum(r[3] for r in rows)
+            bar.update(task, completed=tr.state["trials"],
+                       rate=f"{100 * ok / max(1, len(rows)):.0f}% recovered")
+
+        try:
+            result = trainer.run(executor, on_round=on_round)
+        finally:
+            close = getattr(executor, "close", None)
+            if close is not None:
+                close()
+    if not quiet:
+        net = result["net"]
+        console.print(f"polaris train --strategy drl (residual over dcm_step): "
+                      f"{result['pushes']} pushes, {result['trials']} trials "
+                      f"({result['labelled_trials']} detected) in {result['wall_s']:.0f} s")
+        if "accuracy" in net:
+            console.print(f"success net on {net['held_out_trials']} held-out trials: accuracy "
+                          f"{100 * net['accuracy']:.1f}% (majority class "
+                          f"{100 * net['majority_class_accuracy']:.1f}%), Brier "
+                          f"{net['brier']:.4f} (class prior {net['brier_prior']:.4f})")
+        pr = result["pairs"]
+        console.print(f"same push, dcm_step's plan vs another: only dcm_step recovered "
+                      f"{pr['only_default']}, only the other {pr['only_other']}, both "
+                      f"{pr['both']}, neither {pr['neither']}")
+        for k, v in result["files"].items():
+            console.print(f"{k}: {v}")
+    return result
+
+
 def _net_cfg(d: dict[str, Any]) -> Any:
     from polaris_cli.reward_net import NetConfig
 
@@ -116,7 +188,8 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
     return result
 
 
-def protect_previous_run(folder: Path, strategy: str, force: bool) -> list[Path]:
+def protect_previous_run(folder: Path, strategy: str, force: bool,
+                         writes_rl: bool = True) -> list[Path]:
     """Refuse (exit 2) to train over a policy or checkpoint of ``strategy`` in ``folder``
     unless ``force``; with it, copy each to FILE.bak first.  The default folder is the
     live policy folder that push and eval read, so a new run must not replace a good
@@ -124,8 +197,8 @@ def protect_previous_run(folder: Path, strategy: str, force: bool) -> list[Path]
     from polaris_cli.errors import ParameterError
     from polaris_cli.output import write_atomic
 
-    names = [f"{strategy}.json", f"{strategy}.ckpt.json"] + (["rl.json"] if strategy == "drl"
-                                                             else [])
+    names = [f"{strategy}.json", f"{strategy}.ckpt.json"] + (
+        ["rl.json"] if strategy == "drl" and writes_rl else [])
     found = [folder / n for n in names if (folder / n).is_file()]
     if found and not force:
         raise ParameterError(f"--out {folder} holds {', '.join(p.name for p in found)} from an "
@@ -142,8 +215,11 @@ def register(app: typer.Typer) -> None:
                                     help="Comma-separated surfaces pushes are drawn from."),
         robot: str = typer.Option("polaris", "--robot", help=ROBOT_HELP),
         backend: str = typer.Option("pybullet", "--backend", help="pybullet | fake | ..."),
-        preset: str = typer.Option("fast", "--preset",
-                                   help="fast (our default) | thesis (§3.4.5 as written)."),
+        preset: str | None = typer.Option(None, "--preset",
+                                          help="residual (drl's default: a success model "
+                                               "over the push and corrections to dcm_step) | "
+                                               "fast (rl's default: the 12-state table) | "
+                                               "thesis (§3.4.5 as written)."),
         iterations: int | None = typer.Option(None, "--iterations",
                                               help="Iterations per model, both steps "
                                                    "(default: budget / models; thesis 10,000)."),
@@ -227,11 +303,19 @@ def register(app: typer.Typer) -> None:
                      "drl_iterations": drl_iterations, "drl_threshold": drl_threshold,
                      "verify_share": verify_share, "verify_candidates": verify_candidates,
                      "phase": phase}
-        cfg = build_config(strategy, preset, overrides)
+        if preset is None:
+            preset = "residual" if strategy == "drl" else "fast"
+        if preset == "residual":
+            cfg = residual_config(strategy, overrides)
+        else:
+            cfg = build_config(strategy, preset, overrides)
         folder = out if out is not None else policy_path(load_robot(robot).name, strategy).parent
         check_out_dir(folder)
         if not resume:
-            protect_previous_run(folder, strategy, force)
-        result = run_train(cfg, folder, workers, resume, quiet=json_out)
+            protect_previous_run(folder, strategy, force, writes_rl=preset != "residual")
+        if preset == "residual":
+            result = run_residual(cfg, folder, workers, resume, quiet=json_out)
+        else:
+            result = run_train(cfg, folder, workers, resume, quiet=json_out)
         if json_out:
             print_json(result)

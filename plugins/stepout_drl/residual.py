@@ -1,0 +1,64 @@
+"""The residual DRL strategy: ``dcm_step`` with per-push knobs chosen by a success model.
+
+At the first push event it reads the push (polaris_cli/push_learner.py ``features``:
+the detector's direction and size, the estimated DCM and CoM velocity, attitude, which
+foot stands and the step's phase), asks the model which (overstep, hurry) recovers
+best on the declared surface, sets those knobs and plans as ``dcm_step`` does every
+tick until captured.  With no model and no forced action it is ``dcm_step``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from polaris_cli.push_learner import ACTIONS, DEFAULT, ResidualModel, features
+from polaris_cli.robot import RobotSpec
+from polaris_cli.types import Observation, PushEvent, StepPlan
+from polaris_plugins.dcm_step import DcmStep
+
+
+class ResidualDcm(DcmStep):
+    """DCM stepping whose overstep / hurry a learned model picks for each push."""
+
+    name: ClassVar[str] = "drl"
+    description: ClassVar[str] = "dcm_step with learned per-push corrections"
+
+    def __init__(self, model: ResidualModel | None = None,
+                 forced_action: int | None = None) -> None:
+        super().__init__()
+        self.model = model
+        self.forced_action = forced_action
+        self.surface: str | None = None
+        self.seen: np.ndarray | None = None  # the features at detection
+        self.action = DEFAULT
+
+    def set_surface(self, surface: str) -> None:
+        self.surface = surface
+
+    def reset(self, robot: RobotSpec, seed: int = 0) -> None:
+        if self.model is not None and self.model.robot and self.model.robot != robot.name:
+            from polaris_cli.errors import PolicyError
+
+            raise PolicyError(self.model.path, "robot",
+                              f"trained for robot {self.model.robot!r}, not {robot.name!r}",
+                              f"run `polaris train --strategy drl --robot {robot.name}`")
+        super().reset(robot, seed)
+        self.overstep, self.hurry = ACTIONS[DEFAULT]
+        self.seen, self.action = None, DEFAULT
+
+    def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
+        if self.seen is None and obs.estimate is not None and self.robot is not None:
+            self.seen = features(event, obs.estimate, self.robot.walk.step_pace)
+            acts = ACTIONS
+            if self.forced_action is not None:
+                self.action = self.forced_action
+            elif self.model is not None:
+                self.action, acts = self.model.choose(self.seen, self.surface), self.model.actions
+            self.overstep, self.hurry = acts[self.action]
+        return super().react(event, obs)
+
+    def info(self) -> dict[str, Any]:
+        return {"policy": None if self.model is None else self.model.path,
+                "action": list((self.model.actions if self.model else ACTIONS)[self.action])}

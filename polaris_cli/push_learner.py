@@ -1,0 +1,426 @@
+"""DRL that sees the push: a success model over (push features, action), maximised per push.
+
+This is the thesis's reward network (§3.4.5.3) used on what the IMU tells the robot
+instead of on 12 bins at one gait phase.  The learned strategy is a *residual* over
+the analytic DCM stepping strategy (``dcm_step``): its action is a pair of knobs on
+that strategy's plan, fixed for one push from the moment of detection,
+
+``overstep``  the foothold's distance from the nominal one x this (1 = the DCM plan),
+``hurry``     the touchdown grid cut to this fraction of its window (0 = land as soon
+              as the leg can, 1 = any time up to the nominal touchdown),
+
+and ``ACTIONS[DEFAULT]`` = (1, 1) is ``dcm_step`` itself.  What it sees (``features``)
+is the detector's event (direction as a unit vector, magnitude) and the state estimate
+at that tick (DCM and CoM velocity relative to the stance sole, roll, pitch, which foot
+stands, double support, the fraction of the step left) and the declared surface.
+
+Training (``polaris train --strategy drl``, :class:`ResidualTrainer`) pushes as they
+come: a uniformly random direction (any angle, not four sides), a release distance
+uniform over the robot's protocol range, a random gait phase and operator spread,
+the force pulse or the pendulum body, and a randomised world for a share of them.
+Each push is run twice from the same seed, once as ``dcm_step`` and once with a random
+other action, so every alternative is labelled against the analytic plan on the same
+push.  The net (polaris_cli/reward_net.py) is fitted on every labelled trial; per
+push the strategy plays the action of highest predicted success, and the analytic
+plan unless another beats it by ``margin``.
+
+The checkpoint and the policy are JSON (rows and weights), written atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from polaris_cli.errors import ParameterError, PolicyError
+
+POLICY_FORMAT = "polaris-drl-residual"
+POLICY_VERSION = 1
+CHECKPOINT_FORMAT = "polaris-drl-residual-checkpoint"
+
+#: (overstep, hurry) pairs; index DEFAULT is the analytic plan
+ACTIONS: tuple[tuple[float, float], ...] = tuple(
+    (k, h) for k in (0.7, 0.85, 1.0, 1.2, 1.4) for h in (0.0, 1.0))
+DEFAULT = ACTIONS.index((1.0, 1.0))
+
+FEATURE_NAMES = ("dir_x", "dir_y", "magnitude", "dcm_x", "dcm_y", "com_vx", "com_vy",
+                 "roll", "pitch", "stance_left", "double_support", "step_left")
+
+
+def features(event: Any, est: Any, step_pace: float) -> np.ndarray:
+    """The push as the robot sees it at detection, scaled to order 1 (no sim truth)."""
+    a = math.radians(float(event.angle_deg))
+    return np.array([
+        math.cos(a), math.sin(a), float(event.magnitude) / 2.0,
+        float(est.dcm[0]) / 0.1, float(est.dcm[1]) / 0.1,
+        float(est.com_vel[0]) / 0.3, float(est.com_vel[1]) / 0.3,
+        float(est.roll) / 0.1, float(est.pitch) / 0.1,
+        1.0 if est.stance == "left" else -1.0,
+        1.0 if est.double_support else -1.0,
+        float(est.step_left) / max(step_pace, 1e-6),
+    ])
+
+
+def encode(x: np.ndarray, actions: Sequence[tuple[float, float]], surface: int,
+           n_surfaces: int) -> np.ndarray:
+    """Net input rows: the push's features, the surface one-hot, each action's knobs
+    centred on the analytic plan (so the net can carry what it learns across knobs)."""
+    onehot = np.zeros(n_surfaces)
+    if 0 <= surface < n_surfaces:
+        onehot[surface] = 1.0
+    acts = np.array([[(k - 1.0) / 0.4, 2.0 * h - 1.0] for k, h in actions])
+    base = np.concatenate([np.asarray(x, float), onehot])
+    return np.hstack([np.tile(base, (len(acts), 1)), acts])
+
+
+@dataclass(frozen=True)
+class ResidualModel:
+    """A trained success model: JSON weights, the surfaces it knows, the choice rule."""
+
+    weights: dict[str, Any]
+    surfaces: tuple[str, ...]
+    actions: tuple[tuple[float, float], ...] = ACTIONS
+    margin: float = 0.05
+    robot: str = ""
+    path: str = ""
+    doc: dict[str, Any] = field(default_factory=dict)
+
+    def predict(self, x: np.ndarray, surface: str | None) -> np.ndarray:
+        """P(recovered) of every action for the push ``x`` on ``surface``."""
+        from polaris_cli.reward_net import forward_np
+
+        s = self.surfaces.index(surface) if surface in self.surfaces else -1
+        return forward_np(self.weights, encode(x, self.actions, s, len(self.surfaces)))
+
+    def choose(self, x: np.ndarray, surface: str | None) -> int:
+        """The action to play: the best predicted, unless it beats the analytic plan by
+        less than ``margin`` (a net's noise must not replace a working controller)."""
+        p = self.predict(x, surface)
+        best = int(np.argmax(p))
+        default = self.actions.index((1.0, 1.0))
+        return best if p[best] - p[default] >= self.margin else default
+
+
+def write_model(path: Path, model: ResidualModel, info: dict[str, Any]) -> Path:
+    from polaris_cli.output import write_atomic
+
+    doc = {"format": POLICY_FORMAT, "version": POLICY_VERSION, "strategy": "drl",
+           "robot": model.robot, "base": "dcm_step", "features": list(FEATURE_NAMES),
+           "surfaces": list(model.surfaces), "actions": [list(a) for a in model.actions],
+           "action_knobs": ["overstep", "hurry"], "margin": model.margin,
+           "net": model.weights, "training": info}
+    return write_atomic(path, json.dumps(doc, indent=1) + "\n")
+
+
+def is_residual_policy(path: str | Path) -> bool:
+    """True if ``path`` holds a residual policy (else it is a table or not a policy)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    return isinstance(doc, dict) and doc.get("format") == POLICY_FORMAT
+
+
+def load_model(path: str | Path) -> ResidualModel:
+    """Read and check a residual policy; any defect is a PolicyError naming file and key."""
+    path = Path(path)
+    fix = "run `polaris train --strategy drl` or pass --policy FILE"
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise PolicyError(path, None, "file not found", fix) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PolicyError(path, None, f"unreadable or not JSON ({exc})", fix) from None
+    if not isinstance(doc, dict) or doc.get("format") != POLICY_FORMAT:
+        raise PolicyError(path, "format", f"not a {POLICY_FORMAT} file", fix)
+    if doc.get("version") != POLICY_VERSION:
+        raise PolicyError(path, "version", f"version {doc.get('version')!r} is not "
+                                           f"{POLICY_VERSION}", "retrain with this polaris")
+    if doc.get("features") != list(FEATURE_NAMES):
+        raise PolicyError(path, "features", "feature names differ from this polaris's",
+                          "retrain with this polaris")
+    try:
+        actions = tuple((float(k), float(h)) for k, h in doc["actions"])
+        surfaces = tuple(str(s) for s in doc["surfaces"])
+        margin = float(doc["margin"])
+        net = doc["net"]
+        n_in = len(FEATURE_NAMES) + len(surfaces) + 2
+        if len(net["layers"][0]["w"][0]) != n_in:
+            raise ValueError(f"net takes {len(net['layers'][0]['w'][0])} inputs, not {n_in}")
+        if (1.0, 1.0) not in actions or not all(k > 0 and 0 <= h <= 1 for k, h in actions):
+            raise ValueError("actions need (1, 1), overstep > 0 and hurry in [0, 1]")
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise PolicyError(path, "net", f"malformed ({exc})", fix) from None
+    return ResidualModel(net, surfaces, actions, margin, str(doc.get("robot", "")), str(path),
+                         doc)
+
+
+# --------------------------------------------------------------------------- training
+
+
+@dataclass(frozen=True)
+class ResidualConfig:
+    """Everything that decides the learned model (``workers`` does not)."""
+
+    robot: str = "polaris"
+    surfaces: tuple[str, ...] = ("concrete", "turf")
+    backend: str = "pybullet"
+    seed: int = 0
+    budget: int = 2000  # trials in all (each push costs 2: the analytic plan + one other)
+    round_pushes: int = 50  # pushes per round (a checkpoint after each)
+    pendulum_share: float = 0.5  # of pushes made by the pendulum body, not the force pulse
+    world_share: float = 0.3  # of pushes in a randomised world
+    distance_spread: float = 0.1  # the protocol's distance range widened by this fraction
+    holdout: float = 0.2  # of pushes held out to measure the net
+    margin: float = 0.05
+    net: dict[str, Any] = field(default_factory=lambda: {
+        "hidden": 2, "width": 32, "activation": "tanh", "optimizer": "adam", "lr": 3e-3,
+        "batch": 64, "epochs": 150, "weight_decay": 1e-3, "init": "he"})
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["surfaces"] = list(self.surfaces)
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> ResidualConfig:
+        return cls(**{**d, "surfaces": tuple(d["surfaces"])})
+
+    def check(self) -> ResidualConfig:
+        if self.budget < 2:
+            raise ParameterError(f"--budget {self.budget}: the residual learner runs two trials "
+                                 "per push; give at least 2")
+        if not self.surfaces or len(set(self.surfaces)) != len(self.surfaces):
+            raise ParameterError(f"--surface {','.join(self.surfaces)!r}: name each surface once")
+        for name, v in (("pendulum share", self.pendulum_share),
+                        ("world share", self.world_share), ("holdout", self.holdout)):
+            if not 0.0 <= v < 1.0 or not math.isfinite(v):
+                raise ParameterError(f"{name} {v} must be in [0, 1)")
+        return self
+
+
+def push_spec(cfg: ResidualConfig, index: int) -> Any:
+    """Training push ``index``: its own seed, surface, angle, distance, phase, push model
+    and world, all drawn from (seed, index), so a resumed run draws the same pushes."""
+    from polaris_cli.experiment import TrialSpec, protocol_distances, released
+    from polaris_cli.trial import backend_class
+
+    rng = np.random.default_rng([cfg.seed, index, 0x0D21])
+    lo, hi = min(protocol_distances(cfg.robot)), max(protocol_distances(cfg.robot))
+    pad = cfg.distance_spread * (hi - lo)
+    options: list[tuple[str, Any]] = [("gait", "feedback")]
+    surface = cfg.surfaces[int(rng.integers(len(cfg.surfaces)))]
+    angle = float(rng.uniform(0.0, 360.0))
+    dist = float(rng.uniform(lo - pad, hi + pad))
+    # a backend with no pendulum body (fake) gets the force pulse
+    if rng.uniform() < cfg.pendulum_share and hasattr(backend_class(cfg.backend),
+                                                      "apply_pendulum"):
+        options.append(("push_model", "pendulum"))
+    if rng.uniform() < cfg.world_share:
+        options.append(("world", "random"))
+    seed = int(rng.integers(2**31 - 1))
+    spec = TrialSpec(strategy="drl", surface=surface, robot=cfg.robot, backend=cfg.backend,
+                     direction=f"{angle:.1f}", distance_m=round(dist, 4), seed=seed,
+                     options=tuple(sorted(options)))
+    return released(spec, "random")
+
+
+def other_action(cfg: ResidualConfig, index: int) -> int:
+    """The non-default action push ``index`` also tries (uniform, from its seed)."""
+    rng = np.random.default_rng([cfg.seed, index, 0xAC7])
+    others = [i for i in range(len(ACTIONS)) if i != DEFAULT]
+    return others[int(rng.integers(len(others)))]
+
+
+def residual_trial(item: tuple[Any, int]) -> tuple[bool, list[float] | None]:
+    """Worker: one push with the residual strategy forced to an action; (recovered, the
+    features it saw at detection, or None if the detector never fired)."""
+    from polaris_cli.errors import KinematicsError
+    from polaris_cli.trial import run_trial
+    from polaris_plugins.stepout_drl.residual import ResidualDcm
+
+    spec, action = item
+    strat = ResidualDcm(forced_action=action)
+    try:
+        ok = bool(run_trial(spec, strategy=strat).success)
+    except KinematicsError:  # a step the legs cannot reach mid-fall: a failed action
+        ok = False
+    return ok, None if strat.seen is None else [float(v) for v in strat.seen]
+
+
+class ResidualTrainer:
+    """Rounds of paired pushes -> labelled rows -> the success net -> the policy file."""
+
+    def __init__(self, cfg: ResidualConfig, out_dir: Path) -> None:
+        self.cfg = cfg.check()
+        self.out_dir = Path(out_dir)
+        self.state: dict[str, Any] = {"pushes": 0, "trials": 0, "rows": [], "wall_s": 0.0}
+
+    @property
+    def policy_path(self) -> Path:
+        return self.out_dir / "drl.json"
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out_dir / "drl.ckpt.json"
+
+    def save(self) -> Path:
+        from polaris_cli.output import write_atomic
+
+        doc = {"format": CHECKPOINT_FORMAT, "config": self.cfg.to_json(), "state": self.state}
+        return write_atomic(self.checkpoint_path, json.dumps(doc) + "\n")
+
+    @classmethod
+    def resume(cls, cfg: ResidualConfig, out_dir: Path) -> ResidualTrainer:
+        tr = cls(cfg, out_dir)
+        path = tr.checkpoint_path
+        try:
+            doc = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ParameterError(f"--resume: no checkpoint {path}; train without --resume "
+                                 "first") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ParameterError(f"--resume: {path} is unreadable ({exc}); train again with "
+                                 "--force") from None
+        if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
+            raise ParameterError(f"--resume: {path} is not a residual drl checkpoint; train "
+                                 "again with --force")
+        if ResidualConfig.from_json(doc["config"]) != cfg:
+            raise ParameterError(f"--resume: {path} was written with other settings; give the "
+                                 "same flags, or --force to start over")
+        tr.state = doc["state"]
+        return tr
+
+    def run(self, executor: Any, on_round: Callable[[ResidualTrainer], None] | None = None,
+            stop_after_rounds: int | None = None) -> dict[str, Any]:
+        """Train until the budget is spent (two trials per push), then fit and write.
+        ``stop_after_rounds`` (tests) acts as a Ctrl-C after that many rounds."""
+        from polaris_cli.training import TrainingInterrupted
+
+        cfg, st = self.cfg, self.state
+        t0 = time.perf_counter() - st["wall_s"]
+        rounds = 0
+        try:
+            while st["trials"] + 2 <= cfg.budget:
+                if stop_after_rounds is not None and rounds >= stop_after_rounds:
+                    raise KeyboardInterrupt
+                rounds += 1
+                n = min(cfg.round_pushes, (cfg.budget - st["trials"]) // 2)
+                first = st["pushes"]
+                items = []
+                for i in range(first, first + n):
+                    spec = push_spec(cfg, i)
+                    items += [(spec, DEFAULT), (spec, other_action(cfg, i))]
+                got: dict[int, tuple[bool, list[float] | None]] = dict(
+                    executor.imap(residual_trial, items))
+                for j in range(n):
+                    for a_k in (0, 1):
+                        ok, x = got[2 * j + a_k]
+                        if x is not None:  # undetected pushes teach nothing about actions
+                            st["rows"].append([first + j, items[2 * j + a_k][1],
+                                               cfg.surfaces.index(items[2 * j][0].surface),
+                                               int(ok), x])
+                st["pushes"] += n
+                st["trials"] += 2 * n
+                st["wall_s"] = time.perf_counter() - t0
+                self.save()
+                if on_round is not None:
+                    on_round(self)
+        except KeyboardInterrupt:
+            raise TrainingInterrupted(f"training interrupted after {st['trials']} trials; "
+                                      "the checkpoint of the last round is kept: "
+                                      "--resume continues it") from None
+        return self.finish()
+
+    # ------------------------------------------------------------------ the model
+    def _arrays(self, rows: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
+        n_s = len(self.cfg.surfaces)
+        x = [encode(np.array(r[4]), [ACTIONS[r[1]]], r[2], n_s)[0] for r in rows]
+        return (np.array(x).reshape(len(rows), -1), np.array([r[3] for r in rows], float))
+
+    def _held_out(self, push: int) -> bool:
+        return bool(np.random.default_rng([self.cfg.seed, push, 0x4E7]).uniform()
+                    < self.cfg.holdout)
+
+    def fit(self, rows: Sequence[Any], seed: int) -> dict[str, Any]:
+        from polaris_cli.reward_net import NetConfig, train, weights_to_json
+
+        cfg = NetConfig(**self.cfg.net)
+        x, y = self._arrays(rows)
+        net, _ = train(x, y, cfg, seed)
+        return weights_to_json(net, cfg)
+
+    def evaluate(self) -> dict[str, Any]:
+        """The net fitted on the kept pushes, judged on the held-out ones: accuracy and
+        Brier score against the class prior's."""
+        rows = self.state["rows"]
+        train_rows = [r for r in rows if not self._held_out(r[0])]
+        test_rows = [r for r in rows if self._held_out(r[0])]
+        if not train_rows or not test_rows:
+            return {"held_out_trials": len(test_rows)}
+        from polaris_cli.reward_net import forward_np
+
+        w = self.fit(train_rows, self.cfg.seed + 1)
+        x, y = self._arrays(test_rows)
+        p = forward_np(w, x)
+        prior = float(np.mean([r[3] for r in train_rows]))
+        maj = float(np.mean(y == (1.0 if prior >= 0.5 else 0.0)))
+        brier = float(np.mean((p - y) ** 2))
+        return {"held_out_trials": len(test_rows), "accuracy": float(np.mean((p >= 0.5) == y)),
+                "majority_class_accuracy": maj, "brier": brier,
+                "brier_prior": float(np.mean((prior - y) ** 2)),
+                "train_trials": len(train_rows)}
+
+    def finish(self) -> dict[str, Any]:
+        cfg, st = self.cfg, self.state
+        rows = st["rows"]
+        if not rows:
+            raise ParameterError("no training push was detected: nothing to learn from; check "
+                                 "the IMU calibration (`polaris calibrate-imu`)")
+        held = self.evaluate()
+        model = ResidualModel(self.fit(rows, cfg.seed), cfg.surfaces, ACTIONS, cfg.margin,
+                              cfg.robot)
+        by_action = {}
+        for a in range(len(ACTIONS)):
+            ys = [r[3] for r in rows if r[1] == a]
+            if ys:
+                by_action[f"{ACTIONS[a][0]:g},{ACTIONS[a][1]:g}"] = {
+                    "trials": len(ys), "recovered": int(sum(ys))}
+        pairs = _pairs(rows)
+        info = {"config": cfg.to_json(), "pushes": st["pushes"], "trials": st["trials"],
+                "labelled_trials": len(rows), "wall_s": st["wall_s"], "net": held,
+                "by_action": by_action, "pairs": pairs}
+        path = write_model(self.policy_path, model, info)
+        return {**info, "files": {"policy": str(path), "checkpoint": str(self.checkpoint_path)}}
+
+
+def _pairs(rows: Sequence[Any]) -> dict[str, int]:
+    """On pushes labelled both ways: only the analytic plan recovered, only the other."""
+    by_push: dict[int, dict[int, int]] = {}
+    for push, a, _s, ok, _x in rows:
+        by_push.setdefault(push, {})[a] = ok
+    only_default = only_other = both = neither = 0
+    for d in by_push.values():
+        if DEFAULT not in d or len(d) < 2:
+            continue
+        other = next(v for k, v in d.items() if k != DEFAULT)
+        only_default += d[DEFAULT] and not other
+        only_other += other and not d[DEFAULT]
+        both += d[DEFAULT] and other
+        neither += not d[DEFAULT] and not other
+    return {"only_default": only_default, "only_other": only_other, "both": both,
+            "neither": neither}
+
+
+def config_from(overrides: dict[str, Any]) -> ResidualConfig:
+    """The default residual config with the flags the user gave (None = keep)."""
+    known = {f for f in ResidualConfig.__dataclass_fields__}
+    return replace(ResidualConfig(), **{k: v for k, v in overrides.items()
+                                        if k in known and v is not None}).check()
