@@ -2,14 +2,21 @@
 
 This is the thesis's reward network (§3.4.5.3) used on what the IMU tells the robot
 instead of on 12 bins at one gait phase.  The learned strategy is a *residual* over
-the analytic DCM stepping strategy (``dcm_step``): its action is a pair of knobs on
-that strategy's plan, fixed for one push from the moment of detection,
+the analytic DCM stepping strategy (``dcm_step``): its action sets knobs of that
+strategy's plan (``ACTION_KNOBS``), fixed for one push from the moment of detection,
 
 ``overstep``  the foothold's distance from the nominal one x this (1 = the DCM plan),
-``hurry``     the touchdown grid cut to this fraction of its window (0 = land as soon
-              as the leg can, 1 = any time up to the nominal touchdown),
+``swing``     the swing speed the plan counts on x this (robot.toml ``[reach]``),
 
-and ``ACTIONS[DEFAULT]`` = (1, 1) is ``dcm_step`` itself.  What it sees (``features``)
+and ``ACTIONS[DEFAULT]`` = (1, 1) is ``dcm_step`` itself.  Why these two (measured by
+re-running dcm_step's 51 failures of the 720-push protocol, seed 2027, with each knob
+value; README): the failures are of two kinds.  On 22 (front, back, right pushes) the
+outcome flips under almost any change of the plan, the analytic one included: the
+push is at the edge and the fall is a coin.  The other 29 are strong left pushes in
+the first third of the cycle (left foot in the air, the robot driven over its right
+foot): no overstep or timing rescued one, counting on a 0.8 m/s swing instead of
+0.6 rescued 15, but on all 720 pushes that belief fails 84 the analytic plan recovers
+(and rescues 30): which push wants which is what the model must learn.  What it sees (``features``)
 is the detector's event (direction as a unit vector, magnitude) and the state estimate
 at that tick (DCM and CoM velocity relative to the stance sole, roll, pitch, which foot
 stands, double support, the fraction of the step left) and the declared surface.
@@ -45,9 +52,11 @@ POLICY_FORMAT = "polaris-drl-residual"
 POLICY_VERSION = 1
 CHECKPOINT_FORMAT = "polaris-drl-residual-checkpoint"
 
-#: (overstep, hurry) pairs; index DEFAULT is the analytic plan
+#: the dcm_step attributes an action sets, in the order of each action's values
+ACTION_KNOBS = ("overstep", "swing")
+#: (overstep, swing) pairs; index DEFAULT is the analytic plan
 ACTIONS: tuple[tuple[float, float], ...] = tuple(
-    (k, h) for k in (0.7, 0.85, 1.0, 1.2, 1.4) for h in (0.0, 1.0))
+    (k, v) for k in (0.85, 1.0) for v in (1.0, 1.33, 1.5))
 DEFAULT = ACTIONS.index((1.0, 1.0))
 
 FEATURE_NAMES = ("dir_x", "dir_y", "magnitude", "dcm_x", "dcm_y", "com_vx", "com_vy",
@@ -68,16 +77,16 @@ def features(event: Any, est: Any, step_pace: float) -> np.ndarray:
     ])
 
 
-def encode(x: np.ndarray, actions: Sequence[tuple[float, float]], surface: int,
-           n_surfaces: int) -> np.ndarray:
-    """Net input rows: the push's features, the surface one-hot, each action's knobs
-    centred on the analytic plan (so the net can carry what it learns across knobs)."""
+def encode(x: np.ndarray, n_actions: int, surface: int, n_surfaces: int) -> np.ndarray:
+    """Net input rows, one per action: the push's features, the surface one-hot and the
+    action one-hot.  One-hot, not the knob values: measured on 1,000 paired pushes, the
+    success is not monotone in the knobs (0.7 and 1.4 both beat 1.0 on some pushes), and
+    a knob input made a linear model's best action always a corner of the grid."""
     onehot = np.zeros(n_surfaces)
     if 0 <= surface < n_surfaces:
         onehot[surface] = 1.0
-    acts = np.array([[(k - 1.0) / 0.4, 2.0 * h - 1.0] for k, h in actions])
     base = np.concatenate([np.asarray(x, float), onehot])
-    return np.hstack([np.tile(base, (len(acts), 1)), acts])
+    return np.hstack([np.tile(base, (n_actions, 1)), np.eye(n_actions)])
 
 
 @dataclass(frozen=True)
@@ -87,7 +96,7 @@ class ResidualModel:
     weights: dict[str, Any]
     surfaces: tuple[str, ...]
     actions: tuple[tuple[float, float], ...] = ACTIONS
-    margin: float = 0.05
+    margin: float = 0.02
     robot: str = ""
     path: str = ""
     doc: dict[str, Any] = field(default_factory=dict)
@@ -97,7 +106,7 @@ class ResidualModel:
         from polaris_cli.reward_net import forward_np
 
         s = self.surfaces.index(surface) if surface in self.surfaces else -1
-        return forward_np(self.weights, encode(x, self.actions, s, len(self.surfaces)))
+        return forward_np(self.weights, encode(x, len(self.actions), s, len(self.surfaces)))
 
     def choose(self, x: np.ndarray, surface: str | None) -> int:
         """The action to play: the best predicted, unless it beats the analytic plan by
@@ -114,7 +123,7 @@ def write_model(path: Path, model: ResidualModel, info: dict[str, Any]) -> Path:
     doc = {"format": POLICY_FORMAT, "version": POLICY_VERSION, "strategy": "drl",
            "robot": model.robot, "base": "dcm_step", "features": list(FEATURE_NAMES),
            "surfaces": list(model.surfaces), "actions": [list(a) for a in model.actions],
-           "action_knobs": ["overstep", "hurry"], "margin": model.margin,
+           "action_knobs": list(ACTION_KNOBS), "margin": model.margin,
            "net": model.weights, "training": info}
     return write_atomic(path, json.dumps(doc, indent=1) + "\n")
 
@@ -151,11 +160,13 @@ def load_model(path: str | Path) -> ResidualModel:
         surfaces = tuple(str(s) for s in doc["surfaces"])
         margin = float(doc["margin"])
         net = doc["net"]
-        n_in = len(FEATURE_NAMES) + len(surfaces) + 2
+        n_in = len(FEATURE_NAMES) + len(surfaces) + len(actions)
         if len(net["layers"][0]["w"][0]) != n_in:
             raise ValueError(f"net takes {len(net['layers'][0]['w'][0])} inputs, not {n_in}")
-        if (1.0, 1.0) not in actions or not all(k > 0 and 0 <= h <= 1 for k, h in actions):
-            raise ValueError("actions need (1, 1), overstep > 0 and hurry in [0, 1]")
+        if doc.get("action_knobs") != list(ACTION_KNOBS):
+            raise ValueError(f"knobs {doc.get('action_knobs')} are not {list(ACTION_KNOBS)}")
+        if (1.0, 1.0) not in actions or not all(k > 0 and v > 0 for k, v in actions):
+            raise ValueError("actions need (1, 1) and knobs > 0")
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise PolicyError(path, "net", f"malformed ({exc})", fix) from None
     return ResidualModel(net, surfaces, actions, margin, str(doc.get("robot", "")), str(path),
@@ -179,10 +190,13 @@ class ResidualConfig:
     world_share: float = 0.3  # of pushes in a randomised world
     distance_spread: float = 0.1  # the protocol's distance range widened by this fraction
     holdout: float = 0.2  # of pushes held out to measure the net
-    margin: float = 0.05
+    margin: float = 0.02
+    #: one hidden layer of 16: on 1,000 paired pushes (1,566 trials kept, 434 held out)
+    #: held-out Brier 0.0535 against 2x32 (150 epochs) 0.0647 and logistic 0.0536; none
+    #: beats the class prior's 0.0528 (see the README)
     net: dict[str, Any] = field(default_factory=lambda: {
-        "hidden": 2, "width": 32, "activation": "tanh", "optimizer": "adam", "lr": 3e-3,
-        "batch": 64, "epochs": 150, "weight_decay": 1e-3, "init": "he"})
+        "hidden": 1, "width": 16, "activation": "tanh", "optimizer": "adam", "lr": 3e-3,
+        "batch": 64, "epochs": 100, "weight_decay": 1e-2, "init": "he"})
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -292,7 +306,9 @@ class ResidualTrainer:
         if not isinstance(doc, dict) or doc.get("format") != CHECKPOINT_FORMAT:
             raise ParameterError(f"--resume: {path} is not a residual drl checkpoint; train "
                                  "again with --force")
-        if ResidualConfig.from_json(doc["config"]) != cfg:
+        # the net and the choice rule only fit the labelled pushes: a resume may change
+        # them to refit the same pushes; anything that draws or runs pushes may not
+        if replace(ResidualConfig.from_json(doc["config"]), net=cfg.net, margin=cfg.margin) != cfg:
             raise ParameterError(f"--resume: {path} was written with other settings; give the "
                                  "same flags, or --force to start over")
         tr.state = doc["state"]
@@ -342,7 +358,7 @@ class ResidualTrainer:
     # ------------------------------------------------------------------ the model
     def _arrays(self, rows: Sequence[Any]) -> tuple[np.ndarray, np.ndarray]:
         n_s = len(self.cfg.surfaces)
-        x = [encode(np.array(r[4]), [ACTIONS[r[1]]], r[2], n_s)[0] for r in rows]
+        x = [encode(np.array(r[4]), len(ACTIONS), r[2], n_s)[r[1]] for r in rows]
         return (np.array(x).reshape(len(rows), -1), np.array([r[3] for r in rows], float))
 
     def _held_out(self, push: int) -> bool:

@@ -84,13 +84,12 @@ def test_training_pushes_vary_as_a_persons_do() -> None:
 
 
 def _model(bias_for: int | None, margin: float = 0.05) -> ResidualModel:
-    """A one-layer net: logit 2 for every action, +gain on action ``bias_for``'s knobs."""
-    n_in = len(FEATURE_NAMES) + 1 + 2
+    """A one-layer net: logit 2 for every action, +3 on action ``bias_for``."""
+    n_in = len(FEATURE_NAMES) + 1 + len(ACTIONS)
     w = np.zeros((1, n_in))
     b = [2.0]
-    if bias_for is not None:  # prefer larger overstep through the knob input
-        k = (ACTIONS[bias_for][0] - 1.0) / 0.4
-        w[0, -2] = 3.0 * np.sign(k)
+    if bias_for is not None:  # the action one-hot is the last len(ACTIONS) inputs
+        w[0, n_in - len(ACTIONS) + bias_for] = 3.0
     return ResidualModel({"activation": "tanh", "output": "sigmoid",
                           "layers": [{"w": w.tolist(), "b": b}]}, ("concrete",), ACTIONS,
                          margin, "polaris")
@@ -99,9 +98,9 @@ def _model(bias_for: int | None, margin: float = 0.05) -> ResidualModel:
 def test_choice_keeps_dcm_step_unless_another_is_clearly_better() -> None:
     x = np.zeros(len(FEATURE_NAMES))
     assert _model(None).choose(x, "concrete") == DEFAULT  # all equal: the analytic plan
-    best = _model(ACTIONS.index((1.4, 0.0))).choose(x, "concrete")
-    assert ACTIONS[best][0] == 1.4
-    assert _model(ACTIONS.index((1.4, 0.0)), margin=0.99).choose(x, "concrete") == DEFAULT
+    best = _model(ACTIONS.index((0.85, 1.5))).choose(x, "concrete")
+    assert ACTIONS[best] == (0.85, 1.5)
+    assert _model(ACTIONS.index((0.85, 1.5)), margin=0.99).choose(x, "concrete") == DEFAULT
 
 
 def test_policy_file_is_json_data_and_defects_are_named(tmp_path: Path) -> None:
@@ -124,7 +123,7 @@ def test_drl_plays_a_residual_file_as_dcm_step_with_its_choice(tmp_path: Path) -
     from polaris_cli.trial import make_strategy
     from polaris_plugins.stepout_drl.residual import ResidualDcm
 
-    path = write_model(tmp_path / "drl.json", _model(ACTIONS.index((1.4, 0.0))), {})
+    path = write_model(tmp_path / "drl.json", _model(ACTIONS.index((0.85, 1.5))), {})
     s = make_strategy("drl", str(path))
     assert isinstance(s, ResidualDcm)
     from polaris_cli.robot import load_robot
@@ -135,7 +134,7 @@ def test_drl_plays_a_residual_file_as_dcm_step_with_its_choice(tmp_path: Path) -
                           stance="right", double_support=True, step_left=0.1)
     assert features(SimpleNamespace(angle_deg=90.0, magnitude=2.0), est, 0.3).shape == (12,)
     s.seen = features(SimpleNamespace(angle_deg=90.0, magnitude=2.0), est, 0.3)
-    assert s.model is not None and s.model.actions[s.model.choose(s.seen, "concrete")][0] == 1.4
+    assert s.model is not None and s.model.actions[s.model.choose(s.seen, "concrete")] == (0.85, 1.5)
 
 
 def test_train_cli_residual_flags(tmp_path: Path) -> None:

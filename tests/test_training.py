@@ -244,11 +244,13 @@ def test_a_policy_step_outside_the_robot_range_is_an_error_not_clamped(
 
 
 def test_the_budget_is_a_limit(tmp_path: Path) -> None:
-    small = _cli("train", "--strategy", "drl", "--backend", "fake", "--budget", "60",
+    small = _cli("train", "--strategy", "drl", "--preset", "fast", "--backend", "fake",
+                 "--budget", "60",
                  "--out", str(tmp_path / "a"), home=tmp_path)
     assert small.returncode == 2 and "need at least 144 pushes" in small.stderr
     assert not (tmp_path / "a").exists()
-    r = _cli("train", "--strategy", "drl", "--backend", "fake", "--budget", "75",
+    r = _cli("train", "--strategy", "drl", "--preset", "fast", "--backend", "fake",
+             "--budget", "75",
              "--surface", "concrete", "--workers", "1", "--out", str(tmp_path / "b"),
              "--json", home=tmp_path)  # 12 models: 24 RL pushes + 48 re-tests at least
     assert r.returncode == 0, r.stderr

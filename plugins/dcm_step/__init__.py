@@ -69,12 +69,13 @@ class DcmStep(Strategy):
     def __init__(self, w_u: float = 1.0, w_b: float = 50.0, w_t: float = 2.0,
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
                  capture_tilt: float = 0.05, min_swing: float = 0.06,
-                 overstep: float = 1.0, hurry: float = 1.0) -> None:
+                 overstep: float = 1.0, hurry: float = 1.0, swing: float = 1.0) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
         # residual knobs a learner may set per push (1.0 = the analytic plan): the
-        # foothold's distance from the nominal one x overstep, and the touchdown grid
-        # cut to the first hurry of its window (soonest .. nominal)
-        self.overstep, self.hurry = overstep, hurry
+        # foothold's distance from the nominal one x overstep, the touchdown grid cut to
+        # the first hurry of its window (soonest .. nominal), and the swing speed the
+        # plan counts on x swing (the gait still gives a swing the time its leg needs)
+        self.overstep, self.hurry, self.swing = overstep, hurry, swing
         self.grid, self.lateral_margin = int(grid), lateral_margin
         self.capture_tol, self.capture_tilt = capture_tol, capture_tilt
         self.min_swing = min_swing
@@ -135,7 +136,8 @@ class DcmStep(Strategy):
         u[:, 0] = np.clip(u[:, 0], *self.x_range)
         u[:, 1] = s * np.clip(s * u[:, 1], self.w_min, 2.0 * self.y_off + self.y_out)
         d = np.hypot(u[:, 0] - here[0], u[:, 1] - here[1])
-        scale = np.minimum(1.0, self.speed * np.maximum(T - lift, 0.0) / np.maximum(d, 1e-9))
+        speed = self.speed * self.swing
+        scale = np.minimum(1.0, speed * np.maximum(T - lift, 0.0) / np.maximum(d, 1e-9))
         u = here + (u - here) * scale[:, None]
         cost = (self.w_u * np.sum((u - u_nom) ** 2, axis=1)
                 + self.w_b * np.sum((xi_t - u - b_nom) ** 2, axis=1)

@@ -2,25 +2,26 @@
 
 At the first push event it reads the push (polaris_cli/push_learner.py ``features``:
 the detector's direction and size, the estimated DCM and CoM velocity, attitude, which
-foot stands and the step's phase), asks the model which (overstep, hurry) recovers
+foot stands and the step's phase), asks the model which (overstep, swing) recovers
 best on the declared surface, sets those knobs and plans as ``dcm_step`` does every
 tick until captured.  With no model and no forced action it is ``dcm_step``.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
 
-from polaris_cli.push_learner import ACTIONS, DEFAULT, ResidualModel, features
+from polaris_cli.push_learner import ACTION_KNOBS, ACTIONS, DEFAULT, ResidualModel, features
 from polaris_cli.robot import RobotSpec
 from polaris_cli.types import Observation, PushEvent, StepPlan
 from polaris_plugins.dcm_step import DcmStep
 
 
 class ResidualDcm(DcmStep):
-    """DCM stepping whose overstep / hurry a learned model picks for each push."""
+    """DCM stepping whose overstep / swing a learned model picks for each push."""
 
     name: ClassVar[str] = "drl"
     description: ClassVar[str] = "dcm_step with learned per-push corrections"
@@ -45,7 +46,7 @@ class ResidualDcm(DcmStep):
                               f"trained for robot {self.model.robot!r}, not {robot.name!r}",
                               f"run `polaris train --strategy drl --robot {robot.name}`")
         super().reset(robot, seed)
-        self.overstep, self.hurry = ACTIONS[DEFAULT]
+        self._set(ACTIONS[DEFAULT])
         self.seen, self.action = None, DEFAULT
 
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
@@ -56,8 +57,24 @@ class ResidualDcm(DcmStep):
                 self.action = self.forced_action
             elif self.model is not None:
                 self.action, acts = self.model.choose(self.seen, self.surface), self.model.actions
-            self.overstep, self.hurry = acts[self.action]
+            self._set(acts[self.action])
         return super().react(event, obs)
+
+    def _plan(self, obs: Observation) -> StepPlan | None:
+        """dcm_step's plan; the note names the learned correction (it reaches the
+        trial's timeline and records)."""
+        plan = super()._plan(obs)
+        if plan is None or self.action == DEFAULT:
+            return plan
+        acts = self.model.actions if self.model is not None and self.forced_action is None \
+            else ACTIONS
+        knobs = ", ".join(f"{k} {v:g}" for k, v in zip(ACTION_KNOBS, acts[self.action],
+                                                        strict=True))
+        return replace(plan, note=f"{plan.note} [drl: {knobs}]")
+
+    def _set(self, values: tuple[float, ...]) -> None:
+        for knob, v in zip(ACTION_KNOBS, values, strict=True):
+            setattr(self, knob, v)
 
     def info(self) -> dict[str, Any]:
         return {"policy": None if self.model is None else self.model.path,
