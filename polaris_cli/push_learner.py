@@ -96,7 +96,7 @@ class ResidualModel:
     weights: dict[str, Any]
     surfaces: tuple[str, ...]
     actions: tuple[tuple[float, float], ...] = ACTIONS
-    margin: float = 0.02
+    margin: float = 0.0
     robot: str = ""
     path: str = ""
     doc: dict[str, Any] = field(default_factory=dict)
@@ -110,11 +110,15 @@ class ResidualModel:
 
     def choose(self, x: np.ndarray, surface: str | None) -> int:
         """The action to play: the best predicted, unless it beats the analytic plan by
-        less than ``margin`` (a net's noise must not replace a working controller)."""
+        no more than ``margin`` (ties keep the analytic plan; a margin > 0 keeps it
+        against small predicted gains too).  The default margin is 0, the argmax: on
+        the 1,000 training pushes the net's best alternative beat the analytic plan by
+        at most 0.022 in predicted success, and a margin of 0.02 played the analytic plan
+        on all 720 protocol pushes."""
         p = self.predict(x, surface)
         best = int(np.argmax(p))
         default = self.actions.index((1.0, 1.0))
-        return best if p[best] - p[default] >= self.margin else default
+        return best if p[best] - p[default] > self.margin else default
 
 
 def write_model(path: Path, model: ResidualModel, info: dict[str, Any]) -> Path:
@@ -190,7 +194,7 @@ class ResidualConfig:
     world_share: float = 0.3  # of pushes in a randomised world
     distance_spread: float = 0.1  # the protocol's distance range widened by this fraction
     holdout: float = 0.2  # of pushes held out to measure the net
-    margin: float = 0.02
+    margin: float = 0.0
     #: one hidden layer of 16: on 1,000 paired pushes (1,566 trials kept, 434 held out)
     #: held-out Brier 0.0535 against 2x32 (150 epochs) 0.0647 and logistic 0.0536; none
     #: beats the class prior's 0.0528 (see the README)

@@ -97,7 +97,7 @@ def _model(bias_for: int | None, margin: float = 0.05) -> ResidualModel:
 
 def test_choice_keeps_dcm_step_unless_another_is_clearly_better() -> None:
     x = np.zeros(len(FEATURE_NAMES))
-    assert _model(None).choose(x, "concrete") == DEFAULT  # all equal: the analytic plan
+    assert _model(None, margin=0.0).choose(x, "concrete") == DEFAULT  # a tie: the analytic plan
     best = _model(ACTIONS.index((0.85, 1.5))).choose(x, "concrete")
     assert ACTIONS[best] == (0.85, 1.5)
     assert _model(ACTIONS.index((0.85, 1.5)), margin=0.99).choose(x, "concrete") == DEFAULT
@@ -134,7 +134,8 @@ def test_drl_plays_a_residual_file_as_dcm_step_with_its_choice(tmp_path: Path) -
                           stance="right", double_support=True, step_left=0.1)
     assert features(SimpleNamespace(angle_deg=90.0, magnitude=2.0), est, 0.3).shape == (12,)
     s.seen = features(SimpleNamespace(angle_deg=90.0, magnitude=2.0), est, 0.3)
-    assert s.model is not None and s.model.actions[s.model.choose(s.seen, "concrete")] == (0.85, 1.5)
+    assert s.model is not None
+    assert s.model.actions[s.model.choose(s.seen, "concrete")] == (0.85, 1.5)
 
 
 def test_train_cli_residual_flags(tmp_path: Path) -> None:
