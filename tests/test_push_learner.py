@@ -138,6 +138,17 @@ def test_drl_plays_a_residual_file_as_dcm_step_with_its_choice(tmp_path: Path) -
     assert s.model.actions[s.model.choose(s.seen, "concrete")] == (0.85, 1.5)
 
 
+def test_a_pushed_trial_plays_the_models_correction(tmp_path: Path) -> None:
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.trial import run_trial
+
+    path = write_model(tmp_path / "drl.json", _model(ACTIONS.index((0.85, 1.5))), {})
+    res = run_trial(TrialSpec(strategy="drl", backend="fake", policy=str(path),
+                              direction="front", distance_m=0.5, seed=1))
+    plans = [e for _, e in res.timeline if e.startswith("plan:")]
+    assert plans and "[drl: overstep 0.85, swing 1.5]" in plans[0]
+
+
 def test_train_cli_residual_flags(tmp_path: Path) -> None:
     r = run_cli("train", "--strategy", "rl", "--preset", "residual", "--backend", "fake",
                 "--out", str(tmp_path))
