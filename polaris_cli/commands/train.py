@@ -68,36 +68,16 @@ def residual_config(strategy: str, overrides: dict[str, Any]) -> Any:
 def run_residual(cfg: Any, out: Path, workers: int, resume: bool,
                  quiet: bool = False) -> dict[str, Any]:
     """Train the residual drl model with a progress bar; print what it learned."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    from polaris_cli.plugins import get_registry
     from polaris_cli.push_learner import ResidualTrainer
-    from polaris_cli.surfaces import load_surface
-    from polaris_cli.training import make_pool
 
-    get_registry().get("backend", cfg.backend)
-    for s in cfg.surfaces:
-        load_surface(s)
     trainer = ResidualTrainer.resume(cfg, out) if resume else ResidualTrainer(cfg, out)
-    executor = make_pool(workers)
-    with Progress(TextColumn("{task.description}"), BarColumn(bar_width=24),
-                  MofNCompleteColumn(), TextColumn("{task.fields[rate]}"), console=console,
-                  transient=True, disable=quiet) as bar:
-        task = bar.add_task("train drl (residual)", total=cfg.budget,
-                            completed=trainer.state["trials"], rate="")
 
-        def on_round(tr: Any) -> None:
-            rows = tr.state["rows"]
-            ok = sum(r[3] for r in rows)
-            bar.update(task, completed=tr.state["trials"],
-                       rate=f"{100 * ok / max(1, len(rows)):.0f}% recovered")
+    def rate(tr: Any) -> tuple[int, str]:
+        rows = tr.state["rows"]
+        return tr.state["trials"], f"{100 * sum(r[3] for r in rows) / max(1, len(rows)):.0f}% " \
+                                   "recovered"
 
-        try:
-            result = trainer.run(executor, on_round=on_round)
-        finally:
-            close = getattr(executor, "close", None)
-            if close is not None:
-                close()
+    result = _run_with_bar(trainer, cfg, workers, quiet, "train drl (residual)", rate)
     if not quiet:
         net = result["net"]
         console.print(f"polaris train --strategy drl (residual over dcm_step): "
@@ -123,8 +103,11 @@ def _net_cfg(d: dict[str, Any]) -> Any:
     return NetConfig(**d)
 
 
-def run_train(cfg: Any, out: Path, workers: int, resume: bool,
-              quiet: bool = False) -> dict[str, Any]:
+def _run_with_bar(trainer: Any, cfg: Any, workers: int, quiet: bool, title: str,
+                  progress: Any) -> dict[str, Any]:
+    """Check the backend and surface names, run ``trainer`` on a worker pool under a
+    progress bar (``progress(trainer) -> (done, rate text)`` after each round), and
+    close the pool however the run ends."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -136,37 +119,49 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
 
     from polaris_cli.plugins import get_registry
     from polaris_cli.surfaces import load_surface
-    from polaris_cli.training import Trainer, make_pool
+    from polaris_cli.training import make_pool
 
     get_registry().get("backend", cfg.backend)
     for s in cfg.surfaces:
         load_surface(s)
-    trainer = Trainer.resume(cfg, out) if resume else Trainer(cfg, out)
     executor = make_pool(workers)
-    t0 = time.perf_counter()
-    p0 = trainer.state["pushes"]
     with Progress(TextColumn("{task.description}"), BarColumn(bar_width=24),
                   MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
                   TimeRemainingColumn(), TextColumn("{task.fields[rate]}"),
                   console=console, transient=True, disable=quiet) as bar:
-        task = bar.add_task(f"train {cfg.strategy}", total=cfg.budget,
-                            completed=trainer.state["pushes"],
-                            rate=f"first round: {sum(1 for _ in trainer.learners)} models")
+        done, text = progress(trainer)
+        task = bar.add_task(title, total=cfg.budget, completed=done, rate=text)
 
-        def on_round(tr: Trainer, n: int, k: int) -> None:
-            el = time.perf_counter() - t0
-            done = tr.state["pushes"] - p0
-            wins = sum(m.wins for m in tr.learners.values())
-            tried = max(1, sum(m.pushes for m in tr.learners.values()))
-            bar.update(task, completed=tr.state["pushes"],
-                       rate=f"{done / max(el, 1e-9):.1f}/s, {100 * wins / tried:.0f}% recovered")
+        def on_round(tr: Any, *_: Any) -> None:
+            done, text = progress(tr)
+            bar.update(task, completed=done, rate=text)
 
         try:
-            result = trainer.run(executor, on_round=on_round)
+            return trainer.run(executor, on_round=on_round)
         finally:
             close = getattr(executor, "close", None)
             if close is not None:
                 close()
+
+
+def run_train(cfg: Any, out: Path, workers: int, resume: bool,
+              quiet: bool = False) -> dict[str, Any]:
+    from polaris_cli.training import Trainer
+
+    trainer = Trainer.resume(cfg, out) if resume else Trainer(cfg, out)
+    t0 = time.perf_counter()
+    p0 = trainer.state["pushes"]
+
+    def rate(tr: Trainer) -> tuple[int, str]:
+        if tr.state["pushes"] == p0:
+            return p0, f"first round: {sum(1 for _ in tr.learners)} models"
+        el = time.perf_counter() - t0
+        wins = sum(m.wins for m in tr.learners.values())
+        tried = max(1, sum(m.pushes for m in tr.learners.values()))
+        return tr.state["pushes"], (f"{(tr.state['pushes'] - p0) / max(el, 1e-9):.1f}/s, "
+                                    f"{100 * wins / tried:.0f}% recovered")
+
+    result = _run_with_bar(trainer, cfg, workers, quiet, f"train {cfg.strategy}", rate)
     if not quiet:
         from rich.table import Table
 
