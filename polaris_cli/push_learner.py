@@ -418,6 +418,7 @@ class ResidualTrainer:
                 "labelled_trials": len(rows), "wall_s": st["wall_s"], "net": held,
                 "by_action": by_action, "pairs": pairs}
         path = write_model(self.policy_path, model, info)
+        self.save()  # a refit (--resume with another net or margin) records its settings
         return {**info, "files": {"policy": str(path), "checkpoint": str(self.checkpoint_path)}}
 
 
