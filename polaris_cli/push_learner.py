@@ -261,11 +261,17 @@ def residual_trial(item: tuple[Any, int]) -> tuple[bool, list[float] | None]:
     """Worker: one push with the residual strategy forced to an action; (recovered, the
     features it saw at detection, or None if the detector never fired)."""
     from polaris_cli.errors import KinematicsError
+    from polaris_cli.plugins import get_registry
     from polaris_cli.trial import run_trial
-    from polaris_plugins.stepout_drl.residual import ResidualDcm
 
     spec, action = item
-    strat = ResidualDcm(forced_action=action)
+    # the strategy comes through the registry (the core never imports a plugin): the
+    # registered drl's ``exploring(action)`` is its residual strategy forced to ``action``
+    drl = get_registry().get("strategy", "drl")
+    if not hasattr(drl, "exploring"):
+        raise ParameterError("the registered strategy 'drl' has no exploring(action): it "
+                             "cannot be trained by the residual learner; use --preset fast")
+    strat = drl.exploring(action)
     try:
         ok = bool(run_trial(spec, strategy=strat).success)
     except KinematicsError:  # a step the legs cannot reach mid-fall: a failed action

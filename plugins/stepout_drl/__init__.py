@@ -30,6 +30,12 @@ class DrlStep(LearnedStep):
             return ResidualDcm(load_model(policy))
         return super().__new__(cls)
 
+    @staticmethod
+    def exploring(action: int) -> ResidualDcm:
+        """The residual strategy forced to play ``ACTIONS[action]`` on every push: the
+        residual learner's training trials (polaris_cli/push_learner.py)."""
+        return ResidualDcm(forced_action=action)
+
     name: ClassVar[str] = "drl"
     description: ClassVar[str] = ("DRL (thesis 3.4.5.3): Q-learning with a learned reward "
                                   "network, two-step table per push state")
