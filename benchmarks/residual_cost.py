@@ -42,7 +42,7 @@ def main() -> None:
     from polaris_cli.executor import make_executor
     from polaris_cli.experiment import run_specs, thesis_protocol
     from polaris_cli.output import write_atomic
-    from polaris_cli.push_learner import ACTIONS, ResidualConfig, ResidualModel, ResidualTrainer
+    from polaris_cli.push_learner import ResidualConfig, ResidualTrainer, write_model
     from polaris_cli.stats import wilson
     from polaris_cli.trial import run_trial
 
@@ -58,11 +58,7 @@ def main() -> None:
         if n == 0:
             strategy, policy = "dcm_step", None
         else:
-            tr = ResidualTrainer(cfg, tmp)
-            model = ResidualModel(tr.fit(rows, cfg.seed), cfg.surfaces, ACTIONS, cfg.margin,
-                                  cfg.robot)
-            from polaris_cli.push_learner import write_model
-
+            model = ResidualTrainer(cfg, tmp).model(rows)
             policy = str(write_model(tmp / f"drl-{n}.json", model, {"prefix_pushes": n}))
             strategy = "drl"
         specs = thesis_protocol([strategy], surfaces, a.pushes, a.seed, robot=cfg.robot,

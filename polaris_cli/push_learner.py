@@ -195,9 +195,10 @@ class ResidualConfig:
     distance_spread: float = 0.1  # the protocol's distance range widened by this fraction
     holdout: float = 0.2  # of pushes held out to measure the net
     margin: float = 0.0
-    #: one hidden layer of 16: on 1,000 paired pushes (1,566 trials kept, 434 held out)
-    #: held-out Brier 0.0535 against 2x32 (150 epochs) 0.0647 and logistic 0.0536; none
-    #: beats the class prior's 0.0528 (see the README)
+    #: one hidden layer of 16, chosen on the first run's 1,000 paired pushes (1,566 trials
+    #: kept, 434 held out: held-out Brier 0.0535 against 2x32 at 150 epochs 0.0647 and
+    #: logistic 0.0536); on the default run, held-out Brier 0.0744 against the class
+    #: prior's 0.0776 (README)
     net: dict[str, Any] = field(default_factory=lambda: {
         "hidden": 1, "width": 16, "activation": "tanh", "optimizer": "adam", "lr": 3e-3,
         "batch": 64, "epochs": 100, "weight_decay": 1e-2, "init": "he"})
@@ -383,6 +384,12 @@ class ResidualTrainer:
         net, _ = train(x, y, cfg, seed)
         return weights_to_json(net, cfg)
 
+    def model(self, rows: Sequence[Any]) -> ResidualModel:
+        """The policy's model fitted on ``rows`` (all of them at the end of training; a
+        prefix in benchmarks/residual_cost.py)."""
+        return ResidualModel(self.fit(rows, self.cfg.seed), self.cfg.surfaces, ACTIONS,
+                             self.cfg.margin, self.cfg.robot)
+
     def evaluate(self) -> dict[str, Any]:
         """The net fitted on the kept pushes, judged on the held-out ones: accuracy and
         Brier score against the class prior's."""
@@ -411,13 +418,12 @@ class ResidualTrainer:
             raise ParameterError("no training push was detected: nothing to learn from; check "
                                  "the IMU calibration (`polaris calibrate-imu`)")
         held = self.evaluate()
-        model = ResidualModel(self.fit(rows, cfg.seed), cfg.surfaces, ACTIONS, cfg.margin,
-                              cfg.robot)
+        model = self.model(rows)
         by_action = {}
         for a in range(len(ACTIONS)):
             ys = [r[3] for r in rows if r[1] == a]
             if ys:
-                by_action[f"{ACTIONS[a][0]:g},{ACTIONS[a][1]:g}"] = {
+                by_action[",".join(f"{v:g}" for v in ACTIONS[a])] = {
                     "trials": len(ys), "recovered": int(sum(ys))}
         pairs = _pairs(rows)
         info = {"config": cfg.to_json(), "pushes": st["pushes"], "trials": st["trials"],

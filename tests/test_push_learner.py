@@ -156,6 +156,10 @@ def test_train_cli_residual_flags(tmp_path: Path) -> None:
     r = run_cli("train", "--strategy", "drl", "--levels", "3", "--backend", "fake",
                 "--out", str(tmp_path))
     assert r.returncode == 2 and "--levels" in r.stderr and "--preset fast" in r.stderr
+    r = run_cli("train", "--strategy", "drl", "--budget", "1", "--backend", "fake",
+                "--out", str(tmp_path / "one"))
+    assert r.returncode == 2 and "at least 2" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "one").exists()
     r = run_cli("train", "--strategy", "drl", "--backend", "fake", "--budget", "6",
                 "--surface", "concrete", "--workers", "1", "--out", str(tmp_path), "--json")
     assert r.returncode == 0, r.stderr

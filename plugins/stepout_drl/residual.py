@@ -31,9 +31,13 @@ class ResidualDcm(DcmStep):
         super().__init__()
         self.model = model
         self.forced_action = forced_action
+        # the action table its indices refer to: the model's, or ours for a forced action
+        self.actions = model.actions if model is not None and forced_action is None \
+            else ACTIONS
         self.surface: str | None = None
         self.seen: np.ndarray | None = None  # the features at detection
         self.action = DEFAULT
+        self._tag = ""  # the correction's words on every plan's note (set at detection)
 
     def set_surface(self, surface: str) -> None:
         self.surface = surface
@@ -47,30 +51,28 @@ class ResidualDcm(DcmStep):
                               f"run `polaris train --strategy drl --robot {robot.name}`")
         super().reset(robot, seed)
         self._set(ACTIONS[DEFAULT])
-        self.seen, self.action = None, DEFAULT
+        self.seen, self.action, self._tag = None, DEFAULT, ""
 
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
         if self.seen is None and obs.estimate is not None and self.robot is not None:
             self.seen = features(event, obs.estimate, self.robot.walk.step_pace)
-            acts = ACTIONS
             if self.forced_action is not None:
                 self.action = self.forced_action
             elif self.model is not None:
-                self.action, acts = self.model.choose(self.seen, self.surface), self.model.actions
-            self._set(acts[self.action])
+                self.action = self.model.choose(self.seen, self.surface)
+            self._set(self.actions[self.action])
+            if self.action != DEFAULT:
+                knobs = ", ".join(f"{k} {v:g}" for k, v in zip(
+                    ACTION_KNOBS, self.actions[self.action], strict=True))
+                self._tag = f" [drl: {knobs}]"
         return super().react(event, obs)
 
     def _plan(self, obs: Observation) -> StepPlan | None:
         """dcm_step's plan; the note names the learned correction (it reaches the
         trial's timeline and records)."""
         plan = super()._plan(obs)
-        if plan is None or self.action == DEFAULT:
-            return plan
-        acts = self.model.actions if self.model is not None and self.forced_action is None \
-            else ACTIONS
-        knobs = ", ".join(f"{k} {v:g}" for k, v in zip(ACTION_KNOBS, acts[self.action],
-                                                        strict=True))
-        return replace(plan, note=f"{plan.note} [drl: {knobs}]")
+        return plan if plan is None or not self._tag else replace(plan,
+                                                                  note=plan.note + self._tag)
 
     def _set(self, values: tuple[float, ...]) -> None:
         for knob, v in zip(ACTION_KNOBS, values, strict=True):
@@ -78,4 +80,4 @@ class ResidualDcm(DcmStep):
 
     def info(self) -> dict[str, Any]:
         return {"policy": None if self.model is None else self.model.path,
-                "action": list((self.model.actions if self.model else ACTIONS)[self.action])}
+                "action": list(self.actions[self.action])}
