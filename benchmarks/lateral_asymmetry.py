@@ -57,7 +57,8 @@ def main() -> None:
                                            seed=args.seed + k, push_phase=k / args.phases,
                                            options=opts))
                     keys.append((cond, side, j))
-    results = run_specs(specs, run_trial, make_executor(args.workers))
+    with make_executor(args.workers) as ex:
+        results = run_specs(specs, run_trial, ex)
     table: dict[str, dict[str, list[int]]] = {}
     for (cond, side, j), r in zip(keys, results, strict=True):
         row = table.setdefault(cond, {}).setdefault(side, [0] * len(impulses))

@@ -65,7 +65,8 @@ def main() -> None:
                                 backend=cfg.backend,
                                 policy={"drl": policy} if policy else None)
         t0 = time.perf_counter()
-        results = run_specs(specs, run_trial, make_executor(a.workers))
+        with make_executor(a.workers) as ex:
+            results = run_specs(specs, run_trial, ex)
         ok = sum(r.success for r in results)
         rate = ok / len(results)
         lo, hi = wilson(ok, len(results))

@@ -75,8 +75,9 @@ def main() -> None:
                 items += [(spec, plan), (replace(spec, strategy="open_loop"), None)]
                 keys += [(sc, st.name, label), (sc, st.name, "open loop")]
     wins: dict[tuple[float, str, str], int] = {}
-    for i, ok in make_executor(args.workers).imap(_one, items):
-        wins[keys[i]] = wins.get(keys[i], 0) + int(ok)
+    with make_executor(args.workers) as ex:
+        for i, ok in ex.imap(_one, items):
+            wins[keys[i]] = wins.get(keys[i], 0) + int(ok)
     print(f"strong pushes, {args.phases} phases each, pybullet, {args.surface}, polaris, "
           f"seed {args.seed}, polaris {__version__}"
           + (f", plans of {args.policy}" if learned else ""))

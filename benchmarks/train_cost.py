@@ -128,13 +128,14 @@ def evaluate(policy: Path, n: int, seed: int, backend: str, pool: Any,
 
 
 def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
+    from polaris_cli.executor import make_executor
     from polaris_cli.stats import Rate
-    from polaris_cli.training import Trainer, make_pool
+    from polaris_cli.training import Trainer
 
     cfg = variant_config(name, args.seed, args.backend, args.max_pushes)
     tmp = Path(tempfile.mkdtemp(prefix=f"train_cost_{name}_"))
     trainer = Trainer(cfg, tmp)
-    pool = make_pool(args.workers)
+    pool = make_executor(args.workers)
     checkpoints: list[dict[str, Any]] = []
     state = {"next": args.eval_every, "train_wall": 0.0, "eval_wall": 0.0, "t0": time.time(),
              "stop": False}
@@ -180,7 +181,7 @@ def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
     except TrainingInterrupted:
         pass
     finally:
-        getattr(pool, "close", lambda: None)()
+        pool.close()
     return {"variant": name, "config": cfg.to_json(), "reached": reached,
             "target": args.target, "checkpoints": checkpoints,
             "train_pushes": trainer.state["pushes"],
@@ -212,10 +213,10 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/train_cost.json"))
     args = ap.parse_args()
     if args.score:
+        from polaris_cli.executor import make_executor
         from polaris_cli.stats import Rate
-        from polaris_cli.training import make_pool
 
-        pool = make_pool(args.workers)
+        pool = make_executor(args.workers)
         scores = {}
         for item in args.score.split(","):
             strat, _, path = item.partition("=")
@@ -228,7 +229,7 @@ def main() -> None:
             print(f"{strat}: {ok}/{tot} = {100 * r.p:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] "
                   f"({args.detection} detection, seed {args.eval_seed}, {time.time() - t:.0f} s)",
                   flush=True)
-        getattr(pool, "close", lambda: None)()
+        pool.close()
         from polaris_cli.output import write_atomic
 
         write_atomic(args.out, json.dumps({"args": {k: str(v) for k, v in vars(args).items()},

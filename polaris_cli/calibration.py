@@ -671,6 +671,8 @@ class CalibrationSettings:
     pushes: int = 0
     seed: int = 0
     workers: int = 1
+    executor: str | None = None  # --executor (executor.make_executor); None: local
+    address: str | None = None  # --address (Ray)
     template_strides: int = TEMPLATE_STRIDES
     template_walks: int = 2
     onset_walks: int = 2
@@ -720,16 +722,18 @@ def _progress(total: int, label: str, show: bool) -> Any:
                     transient=True)
 
 
-def _run_all(jobs: Sequence[RunJob], workers: int, label: str, show: bool,
-             operator: Any = None) -> list[RunRecord]:
+def _run_all(jobs: Sequence[RunJob], cs: CalibrationSettings, label: str, show: bool,
+             workers: int | None = None) -> list[RunRecord]:
+    """The walks ``jobs``, on the executor ``cs`` names (at most ``workers`` at once)."""
     from polaris_cli.executor import make_executor
 
     if jobs and jobs[0].backend == "serial":  # one robot: one run after another, here
-        return [run_walk(job, operator) for job in jobs]
+        return [run_walk(job, cs.operator) for job in jobs]
     out: list[RunRecord | None] = [None] * len(jobs)
-    with _progress(len(jobs), label, show) as bar:
+    n = min(cs.workers if workers is None else workers, max(1, len(jobs)))
+    with _progress(len(jobs), label, show) as bar, make_executor(n, cs.executor,
+                                                                 cs.address) as ex:
         task = bar.add_task(label, total=len(jobs)) if bar is not None else None
-        ex = make_executor(min(workers, max(1, len(jobs))))
         for i, rec in ex.imap(run_walk, list(jobs)):
             out[i] = rec
             if bar is not None:
@@ -796,7 +800,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         jobs = [RunJob(cs.robot, cs.backend, surface.name,
                        trial_seed(cs.seed, surface.name, 5_000_000 + i), secs, cs.options,
                        None, keep_samples=True, index=i) for i in range(cs.template_walks)]
-        recs = _run_all(jobs, cs.workers, "walk template", progress, cs.operator)
+        recs = _run_all(jobs, cs, "walk template", progress)
         period = stride_period(recs[0].step_times, period_guess)
         template = build_template(recs, cal.acc_bias, period, cs.template_strides,
                                   source=f"{cs.template_walks} walks on {surface.name}, "
@@ -816,7 +820,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                        trial_seed(cs.seed, surface.name, 6_000_000 + i), cs.onset_walk_s,
                        cs.options, _cal_text(cal_probe), index=i)
                 for i in range(cs.onset_walks)]
-        recs = _run_all(jobs, cs.workers, "walking, no pushes", progress, cs.operator)
+        recs = _run_all(jobs, cs, "walking, no pushes", progress)
         walk_max = max(r.max_feature for r in recs)
         onset = max(cs.onset_margin * walk_max, ONSET_FLOOR)
         th = replace(th_base, onset=round(onset, 4))
@@ -862,7 +866,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                                        tp + AFTER_PUSH, cs.options, cal_text, d, x, tp,
                                        index=idx, release_offset_m=off, push_height_m=height))
                     idx += 1
-        recs = _run_all(jobs, cs.workers, f"pushes on {surface.name}", progress, cs.operator)
+        recs = _run_all(jobs, cs, f"pushes on {surface.name}", progress)
         records = [push_record(r) for r in recs]
         if cs.thresholds_from is None:
             feats = [(p.direction, p.strength, p.peak, p.angle_deg)
@@ -909,8 +913,8 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         job = RunJob(cs.robot, cs.backend, surface.name,
                      trial_seed(cs.seed, surface.name, 7_000_000), cs.fp_seconds, cs.options,
                      _cal_text(cal))
-        rec = _run_all([job], 1, f"false positives: {cs.fp_seconds:g} s walking", progress,
-                      cs.operator)[0]
+        rec = _run_all([job], cs, f"false positives: {cs.fp_seconds:g} s walking", progress,
+                       workers=1)[0]
         result["false_positives"] = {
             "seconds": cs.fp_seconds, "seed": job.seed, "count": len(rec.events),
             "events": [{"t": e[0], "state": e[1], "magnitude": e[2], "angle_deg": e[3]}

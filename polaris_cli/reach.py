@@ -170,10 +170,11 @@ def measure(robot: str = "polaris", surface: str = "concrete",
     jobs += [StepJob(str(spec.root), "forward", ref_length, float(p), ph, surface, k, tol)
              for p in paces for k, ph in enumerate(phases)]
     results: list[dict[str, Any] | None] = [None] * len(jobs)
-    for i, r in make_executor(min(workers, len(jobs))).imap(run_step, jobs):
-        results[i] = r
-        if on_result is not None:
-            on_result(r)
+    with make_executor(min(workers, len(jobs))) as ex:
+        for i, r in ex.imap(run_step, jobs):
+            results[i] = r
+            if on_result is not None:
+                on_result(r)
     done = [r for r in results if r is not None]
     grid = done[:len(DIRECTIONS) * len(lengths) * len(phases)]
     timed = done[len(grid):]

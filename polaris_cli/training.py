@@ -148,50 +148,6 @@ def train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool:
         return False  # (any other error is a configuration problem, never a fall)
 
 
-class PersistentPool:
-    """An executor whose worker processes live for the whole training run.
-
-    ``executor.ProcessExecutor`` starts a pool per ``imap`` call; training calls
-    ``imap`` once per round, and a long-lived worker keeps the backend's per-process
-    caches (pybullet builds its world once per process).  Same ``imap`` contract:
-    ``(index, result)`` pairs, results independent of the worker count.
-    """
-
-    def __init__(self, workers: int) -> None:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        from polaris_cli.executor import _init_worker
-
-        self.workers = workers
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        self.pool = ProcessPoolExecutor(workers, mp_context=mp.get_context(method),
-                                        initializer=_init_worker)
-
-    def imap(self, fn: Callable[[Any], Any], items: list[Any]) -> Any:
-        from concurrent.futures import as_completed
-
-        futs = {self.pool.submit(fn, it): i for i, it in enumerate(items)}
-        try:
-            for f in as_completed(futs):
-                yield futs[f], f.result()
-        except BaseException:
-            for f in futs:
-                f.cancel()
-            raise
-
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
-
-
-def make_pool(workers: int) -> Any:
-    """Serial in-process for 1 worker, else a :class:`PersistentPool`."""
-    from polaris_cli.executor import make_executor
-
-    ex = make_executor(workers)  # validates workers >= 1
-    return ex if workers == 1 else PersistentPool(workers)
-
-
 class TrainingInterrupted(RunInterrupted):
     """Ctrl-C: the checkpoint of the last complete round is on disk."""
 

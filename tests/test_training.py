@@ -86,7 +86,8 @@ def test_per_surface_models_train_on_their_own_ground(tmp_path: Path) -> None:
 def test_workers_change_speed_not_results(tmp_path: Path) -> None:
     cfg = _cfg("rl", budget=36)
     Trainer(cfg, tmp_path / "w1").run(make_executor(1))
-    Trainer(cfg, tmp_path / "w2").run(make_executor(2))
+    with make_executor(2) as ex:
+        Trainer(cfg, tmp_path / "w2").run(ex)
     assert _policy(tmp_path / "w1" / "rl.json") == _policy(tmp_path / "w2" / "rl.json")
 
 

@@ -17,21 +17,23 @@ from typing import Any
 
 import typer
 
+from polaris_cli.commands import options
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import console, print_json
 
 
-def run_tune(cfg: Any, out: Path, workers: int, quiet: bool = False) -> dict[str, Any]:
+def run_tune(cfg: Any, out: Path, workers: int, quiet: bool = False,
+             executor_kind: str | None = None, address: str | None = None) -> dict[str, Any]:
     """Tune, write ``out``; the summary dict."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from polaris_cli import __version__
     from polaris_cli.cmp_table import load_table
+    from polaris_cli.executor import make_executor
     from polaris_cli.output import write_atomic
     from polaris_cli.plugins import get_registry
     from polaris_cli.robot import load_robot
     from polaris_cli.surfaces import load_surface
-    from polaris_cli.training import make_pool
     from polaris_plugins.cmp.tune import HAND_TABLE, table_toml, tune
 
     cfg.check()
@@ -41,16 +43,12 @@ def run_tune(cfg: Any, out: Path, workers: int, quiet: bool = False) -> dict[str
         load_surface(s)
     start = load_table(HAND_TABLE if cfg.start == "hand.toml" else Path(cfg.start))
     total = cfg.total_pushes(robot)
-    pool = make_pool(workers)
     t0 = time.perf_counter()
-    try:
-        with Progress(TextColumn("tune cmp"), BarColumn(), MofNCompleteColumn(),
-                      TimeElapsedColumn(), console=console, transient=True,
-                      disable=quiet) as bar:
-            task = bar.add_task("tune", total=total)
-            result = tune(cfg, pool, start, on_progress=lambda n: bar.update(task, completed=n))
-    finally:
-        getattr(pool, "close", lambda: None)()
+    with make_executor(workers, executor_kind, address) as pool, Progress(
+            TextColumn("tune cmp"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+            console=console, transient=True, disable=quiet) as bar:
+        task = bar.add_task("tune", total=total)
+        result = tune(cfg, pool, start, on_progress=lambda n: bar.update(task, completed=n))
     wall = time.perf_counter() - t0
     text = table_toml(cfg, result, __version__)
     write_atomic(out, text)
@@ -100,6 +98,8 @@ def register(app: typer.Typer) -> None:
                                                "hand.toml)."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes (speed only, not results)."),
+        executor: str | None = options.EXECUTOR,
+        address: str | None = options.ADDRESS,
         out: Path | None = typer.Option(None, "--out", help="Table file to write (default: "
                                         "the robot's policy folder, cmp.toml)."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
@@ -125,6 +125,7 @@ def register(app: typer.Typer) -> None:
                          start="hand.toml" if start is None else str(start))
         target = out if out is not None else policy_path(spec.name, "cmp").with_suffix(".toml")
         check_out_file(target)
-        summary = run_tune(cfg, target, workers, quiet=json_out)
+        summary = run_tune(cfg, target, workers, quiet=json_out, executor_kind=executor,
+                           address=address)
         if json_out:
             print_json(summary)

@@ -208,6 +208,8 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of every run (trial seeds derive "
                                                    "from it)."),
         workers: int = typer.Option(1, "--workers", help="Parallel worker processes."),
+        executor: str | None = options.EXECUTOR,
+        address: str | None = options.ADDRESS,
         thresholds: str | None = typer.Option(
             None, "--thresholds",
             help="Use the push thresholds (onset, cuts, sectors, filter) of this calibration "
@@ -325,7 +327,8 @@ def register(app: typer.Typer) -> None:
             f"--samples {samples} --pushes {pushes} --seed {seed}"
         cs = CalibrationSettings(
             robot=robot, backend=backend, surface=surface, samples=samples, pushes=pushes,
-            seed=seed, workers=workers, onset_margin=onset_margin, fp_seconds=fp_seconds,
+            seed=seed, workers=workers, executor=executor, address=address,
+            onset_margin=onset_margin, fp_seconds=fp_seconds,
             onset_walk_s=walk_seconds,
             phase=phase, thresholds_from=th_from, template_from=tm_from, keep_cuts_from=keep,
             options=options, command=command,

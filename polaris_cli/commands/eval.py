@@ -79,7 +79,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
              impulses: list[float] | None = None, options: dict[str, Any] | None = None,
              any_angle: bool = False, phase: str = "random", resume: bool = False,
              quiet: bool = False, serial: dict[str, Any] | None = None,
-             operator: Any = None, timeout_s: float = 30.0) -> dict[str, Any]:
+             operator: Any = None, timeout_s: float = 30.0, executor_kind: str | None = None,
+             address: str | None = None) -> dict[str, Any]:
     """Run the protocol, write JSON, CSV, records and figures into ``out``; the summary.
 
     ``resume``: reuse the records an interrupted run with the same arguments left in
@@ -91,6 +92,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     from ``seed``; live_trial.run_live_trial).  A device that stops (bus, battery: a
     :class:`~polaris_cli.errors.DeviceError` or ``SafetyStop``) saves what finished,
     like Ctrl-C, and the same command with ``--resume`` goes on after the battery change.
+
+    ``executor_kind``/``address``: ``--executor``/``--address`` (executor.make_executor).
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -152,7 +155,8 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
                                operator=operator)
         stop_on = (DeviceError, SafetyStop)
     else:
-        executor = make_executor(workers)
+        executor = make_executor(workers, executor_kind, address)
+        workers = executor.workers
     t0 = time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), TextColumn("{task.fields[rate]}"),
@@ -168,8 +172,9 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
                                               f"{100 * tally['ok'] / tally['n']:.0f}% ok so far")
 
         try:
-            results = run_specs(specs, fn, executor, on_result=tick, done=done,
-                                stop_on=stop_on)
+            with executor:
+                results = run_specs(specs, fn, executor, on_result=tick, done=done,
+                                    stop_on=stop_on)
         except Interrupted as stop:
             idx = sorted(stop.done)
             _summarise(run, out, name, [stop.done[i] for i in idx], idx,
@@ -333,6 +338,8 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the protocol."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes."),
+        executor: str | None = options.EXECUTOR,
+        address: str | None = options.ADDRESS,
         out: Path = typer.Option(Path("runs/eval"), "--out", help="Output folder."),
         backend: str = typer.Option("pybullet", "--backend", help="pybullet | fake | ..."),
         robot: str = typer.Option("polaris", "--robot", help=ROBOT_HELP),
@@ -421,6 +428,7 @@ def register(app: typer.Typer) -> None:
         doc = run_eval(_split(strategy), _split(surface), pushes, seed, workers, out,
                        backend, robot, parse_policies(policy), sweep, levels, options=options,
                        any_angle=any_angle, phase=phase, resume=resume, quiet=json_out,
-                       serial=serial, operator=Operator(yes), timeout_s=timeout)
+                       serial=serial, operator=Operator(yes), timeout_s=timeout,
+                       executor_kind=executor, address=address)
         if json_out:
             print_json(doc)

@@ -35,6 +35,17 @@ IMU = typer.Option(None, "--imu", help=SERIAL_HELP["imu"])
 IMU_PORT = typer.Option(None, "--imu-port", help=SERIAL_HELP["imu_port"])
 
 
+EXECUTOR_HELP = ("Where the trials run: local (processes on this machine; default, or "
+                 "$POLARIS_EXECUTOR) | ray (a Ray cluster at --address or $RAY_ADDRESS, else "
+                 "a local Ray instance with --workers CPUs; pip install 'polaris[ray]'). "
+                 "Results never depend on it.")
+#: ``--executor`` and ``--address``, declared once for eval, train, tune-cmp, calibrate-imu
+EXECUTOR = typer.Option(None, "--executor", help=EXECUTOR_HELP)
+ADDRESS = typer.Option(None, "--address",
+                       help="Ray: the cluster to run on, HOST:PORT or auto (a `ray start` "
+                            "on this machine); default $RAY_ADDRESS.")
+
+
 def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:
     """The serial flags the user gave (None for the ones not given), or None when the
     backend is not serial; serial flags on a simulator are a user error (exit 2)."""

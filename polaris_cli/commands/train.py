@@ -18,6 +18,7 @@ from typing import Any
 
 import typer
 
+from polaris_cli.commands import options
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import check_out_dir, console, print_json
 
@@ -66,7 +67,8 @@ def residual_config(strategy: str, overrides: dict[str, Any]) -> Any:
 
 
 def run_residual(cfg: Any, out: Path, workers: int, resume: bool,
-                 quiet: bool = False) -> dict[str, Any]:
+                 quiet: bool = False, executor_kind: str | None = None,
+                 address: str | None = None) -> dict[str, Any]:
     """Train the residual drl model with a progress bar; print what it learned."""
     from polaris_cli.push_learner import ResidualTrainer
 
@@ -77,7 +79,8 @@ def run_residual(cfg: Any, out: Path, workers: int, resume: bool,
         return tr.state["trials"], f"{100 * sum(r[3] for r in rows) / max(1, len(rows)):.0f}% " \
                                    "recovered"
 
-    result = _run_with_bar(trainer, cfg, workers, quiet, "train drl (residual)", rate)
+    result = _run_with_bar(trainer, cfg, (workers, executor_kind, address), quiet,
+                           "train drl (residual)", rate)
     if not quiet:
         net = result["net"]
         console.print(f"polaris train --strategy drl (residual over dcm_step): "
@@ -103,11 +106,11 @@ def _net_cfg(d: dict[str, Any]) -> Any:
     return NetConfig(**d)
 
 
-def _run_with_bar(trainer: Any, cfg: Any, workers: int, quiet: bool, title: str,
-                  progress: Any) -> dict[str, Any]:
-    """Check the backend and surface names, run ``trainer`` on a worker pool under a
-    progress bar (``progress(trainer) -> (done, rate text)`` after each round), and
-    close the pool however the run ends."""
+def _run_with_bar(trainer: Any, cfg: Any, where: tuple[int, str | None, str | None],
+                  quiet: bool, title: str, progress: Any) -> dict[str, Any]:
+    """Check the backend and surface names, run ``trainer`` on the executor ``where``
+    names (workers, --executor, --address) under a progress bar (``progress(trainer) ->
+    (done, rate text)`` after each round), and close it however the run ends."""
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
@@ -117,15 +120,15 @@ def _run_with_bar(trainer: Any, cfg: Any, workers: int, quiet: bool, title: str,
         TimeRemainingColumn,
     )
 
+    from polaris_cli.executor import make_executor
     from polaris_cli.plugins import get_registry
     from polaris_cli.surfaces import load_surface
-    from polaris_cli.training import make_pool
 
     get_registry().get("backend", cfg.backend)
     for s in cfg.surfaces:
         load_surface(s)
-    executor = make_pool(workers)
-    with Progress(TextColumn("{task.description}"), BarColumn(bar_width=24),
+    executor = make_executor(*where)
+    with executor, Progress(TextColumn("{task.description}"), BarColumn(bar_width=24),
                   MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("eta"),
                   TimeRemainingColumn(), TextColumn("{task.fields[rate]}"),
                   console=console, transient=True, disable=quiet) as bar:
@@ -136,16 +139,12 @@ def _run_with_bar(trainer: Any, cfg: Any, workers: int, quiet: bool, title: str,
             done, text = progress(tr)
             bar.update(task, completed=done, rate=text)
 
-        try:
-            return trainer.run(executor, on_round=on_round)
-        finally:
-            close = getattr(executor, "close", None)
-            if close is not None:
-                close()
+        return trainer.run(executor, on_round=on_round)
 
 
 def run_train(cfg: Any, out: Path, workers: int, resume: bool,
-              quiet: bool = False) -> dict[str, Any]:
+              quiet: bool = False, executor_kind: str | None = None,
+              address: str | None = None) -> dict[str, Any]:
     from polaris_cli.training import Trainer
 
     trainer = Trainer.resume(cfg, out) if resume else Trainer(cfg, out)
@@ -161,7 +160,8 @@ def run_train(cfg: Any, out: Path, workers: int, resume: bool,
         return tr.state["pushes"], (f"{(tr.state['pushes'] - p0) / max(el, 1e-9):.1f}/s, "
                                     f"{100 * wins / tried:.0f}% recovered")
 
-    result = _run_with_bar(trainer, cfg, workers, quiet, f"train {cfg.strategy}", rate)
+    result = _run_with_bar(trainer, cfg, (workers, executor_kind, address), quiet,
+                           f"train {cfg.strategy}", rate)
     if not quiet:
         from rich.table import Table
 
@@ -224,6 +224,8 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="Training seed."),
         workers: int = typer.Option(os.cpu_count() or 1, "--workers",
                                     help="Worker processes (speed only, not results)."),
+        executor: str | None = options.EXECUTOR,
+        address: str | None = options.ADDRESS,
         out: Path | None = typer.Option(None, "--out",
                                         help="Folder (default: the robot's policy folder)."),
         resume: bool = typer.Option(False, "--resume", help="Continue from the checkpoint."),
@@ -309,8 +311,10 @@ def register(app: typer.Typer) -> None:
         if not resume:
             protect_previous_run(folder, strategy, force, writes_rl=preset != "residual")
         if preset == "residual":
-            result = run_residual(cfg, folder, workers, resume, quiet=json_out)
+            result = run_residual(cfg, folder, workers, resume, quiet=json_out,
+                                  executor_kind=executor, address=address)
         else:
-            result = run_train(cfg, folder, workers, resume, quiet=json_out)
+            result = run_train(cfg, folder, workers, resume, quiet=json_out,
+                               executor_kind=executor, address=address)
         if json_out:
             print_json(result)
