@@ -110,28 +110,43 @@ def calibration_backend(cal: ImuCalibration) -> str:
     return cal.device.split(":", 1)[0] if cal.device else ""
 
 
-def surface_calibration_name(surface: str) -> str:
-    """The file name of a calibration made for one surface: ``imu_calibration.<surface>.json``
-    (the walk template and thresholds depend on the ground the robot walks on)."""
-    return f"{Path(CALIBRATION_FILE).stem}.{surface}.json"
+#: backends whose calibration files keep the plain names: the real robot, and the
+#: default simulator (what robot folders ship); any other simulator puts its name in
+#: the file, so its calibration can sit beside pybullet's (imu_calibration.mujoco.json)
+PLAIN_NAME_BACKENDS = ("pybullet", "serial")
 
 
-def calibration_candidates(robot_spec: RobotSpec, surface: str | None = None) -> list[Path]:
-    """The files :func:`load_default_calibration` looks at, in order (they may not exist)."""
-    out = []
-    for p in (default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)):
-        if surface:
-            out.append(p.with_name(surface_calibration_name(surface)))
-        out.append(p)
-    return out
+def surface_calibration_name(surface: str | None, backend: str | None = None) -> str:
+    """The file name of a calibration made for one surface (None: any) on one backend:
+    ``imu_calibration[.<backend>][.<surface>].json`` (the walk template and thresholds
+    depend on the ground the robot walks on and on the physics that walks it)."""
+    parts = [Path(CALIBRATION_FILE).stem]
+    if backend and backend not in PLAIN_NAME_BACKENDS:
+        parts.append(backend)
+    if surface:
+        parts.append(surface)
+    return ".".join(parts) + ".json"
+
+
+def calibration_candidates(robot_spec: RobotSpec, surface: str | None = None,
+                           backend: str | None = None) -> list[Path]:
+    """The files :func:`load_default_calibration` looks at, in order (they may not exist):
+    in the home folder, then the robot folder, the backend's own surface file, its
+    own generic file, then the plain surface file and the plain generic file."""
+    names = [surface_calibration_name(sf, be) for be in dict.fromkeys((backend, None))
+             for sf in dict.fromkeys((surface, None))]
+    return [folder / n for folder in (default_calibration_path(robot_spec.name).parent,
+                                      shipped_calibration_path(robot_spec).parent)
+            for n in dict.fromkeys(names)]
 
 
 def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None,
-                     surface: str | None = None) -> Path | None:
+                     surface: str | None = None, backend: str | None = None) -> Path | None:
     """The first existing file :func:`load_default_calibration` would consider, or None."""
     if explicit is not None:
         return Path(explicit)
-    return next((p for p in calibration_candidates(robot_spec, surface) if p.is_file()), None)
+    return next((p for p in calibration_candidates(robot_spec, surface, backend)
+                 if p.is_file()), None)
 
 
 def load_default_calibration(
@@ -155,8 +170,10 @@ def resolve_calibration(
     """The calibration other commands use and the file it came from, in this order:
 
     1. ``explicit`` (a missing or broken file is a ConfigError, exit 2);
-    2. ``$POLARIS_HOME/<robot>/`` (else ``~/.polaris/<robot>/``): with ``surface``,
-       ``imu_calibration.<surface>.json`` first, then ``imu_calibration.json`` (what
+    2. ``$POLARIS_HOME/<robot>/`` (else ``~/.polaris/<robot>/``): with ``backend``
+       (other than pybullet and serial) ``imu_calibration.<backend>.<surface>.json`` and
+       ``imu_calibration.<backend>.json`` first, then ``imu_calibration.<surface>.json``,
+       then ``imu_calibration.json`` (:func:`calibration_candidates`; what
        ``polaris calibrate-imu`` writes by default);
     3. the robot folder's shipped files, in the same order;
     4. no correction and the robot's default :class:`DetectorThresholds`
@@ -172,7 +189,7 @@ def resolve_calibration(
     if explicit is not None:
         return ImuCalibration.load(explicit), Path(explicit)
     home, shipped = default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)
-    for p in calibration_candidates(robot_spec, surface):
+    for p in calibration_candidates(robot_spec, surface, backend):
         if not p.is_file():
             continue
         cal = ImuCalibration.load(p)

@@ -48,10 +48,12 @@ def test_json_report_and_file(app, tmp_path):
     assert cal.n_samples >= 300
 
 
-def test_default_out_is_per_surface_under_polaris_home(app, tmp_path, monkeypatch):
+def test_default_out_is_per_surface_and_backend_under_polaris_home(app, tmp_path,
+                                                                   monkeypatch):
     monkeypatch.setenv("POLARIS_HOME", str(tmp_path / "ph"))
     r = _run(app, *FAST, "--pushes", "0", "--fp-seconds", "0", "--surface", "turf")
-    path = tmp_path / "ph" / "polaris" / "imu_calibration.turf.json"
+    # FAST is the fake backend: its file sits beside pybullet's, not in its place
+    path = tmp_path / "ph" / "polaris" / "imu_calibration.fake.turf.json"
     assert r["out"] == str(path) and path.is_file()
     assert "pushes" not in r  # stationary and walk only
     assert "untrained defaults" in r["thresholds_note"]  # and it says so

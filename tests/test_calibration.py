@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -27,6 +28,7 @@ from polaris_cli.calibration import (
     run_stationary,
     run_walk,
     stride_period,
+    surface_calibration_name,
 )
 from polaris_cli.errors import ConfigError, ParameterError
 from polaris_cli.imu import (
@@ -325,3 +327,29 @@ def test_a_calibration_for_the_surface_comes_first(tmp_path, monkeypatch):
     ImuCalibration.identity(DetectorThresholds(source="home")).save(
         default_calibration_path("bot"))
     assert load_default_calibration(spec, surface="turf").thresholds.source == "home"
+
+
+def test_a_simulators_own_calibration_sits_beside_pybullets(tmp_path, monkeypatch):
+    """imu_calibration.mujoco[.<surface>].json serve MuJoCo; pybullet's plain-named files
+    stay pybullet's (a MuJoCo run skips them, made on another backend)."""
+    monkeypatch.setenv("POLARIS_HOME", str(tmp_path / "home"))
+    folder = tmp_path / "robot"
+    folder.mkdir()
+    spec = SimpleNamespace(name="bot", root=folder)
+    for name, device in (("imu_calibration.json", "pybullet:x"),
+                         ("imu_calibration.turf.json", "pybullet:x"),
+                         ("imu_calibration.mujoco.json", "mujoco:x"),
+                         ("imu_calibration.mujoco.turf.json", "mujoco:x")):
+        replace(ImuCalibration.identity(DetectorThresholds(source=name)),
+                device=device).save(folder / name)
+
+    def used(backend: str, surface: str) -> str:
+        return load_default_calibration(spec, backend=backend, surface=surface).thresholds.source
+
+    assert used("mujoco", "turf") == "imu_calibration.mujoco.turf.json"
+    assert used("mujoco", "concrete") == "imu_calibration.mujoco.json"
+    assert used("pybullet", "turf") == "imu_calibration.turf.json"
+    assert used("pybullet", "concrete") == "imu_calibration.json"
+    assert surface_calibration_name("turf", "mujoco") == "imu_calibration.mujoco.turf.json"
+    assert surface_calibration_name("turf", "serial") == "imu_calibration.turf.json"
+    assert surface_calibration_name(None, "mujoco") == "imu_calibration.mujoco.json"

@@ -200,7 +200,9 @@ def register(app: typer.Typer) -> None:
         out: str | None = typer.Option(None, "--out",
                                        help="Calibration file to write (default "
                                             "$POLARIS_HOME/<robot>/imu_calibration.<surface>"
-                                            ".json, POLARIS_HOME defaulting to ~/.polaris)."),
+                                            ".json, POLARIS_HOME defaulting to ~/.polaris; "
+                                            "imu_calibration.<backend>.<surface>.json for "
+                                            "a simulator other than pybullet)."),
         force: bool = typer.Option(False, "--force",
                                    help="Replace an existing calibration file (the old one "
                                         "is kept as FILE.bak)."),
@@ -298,7 +300,7 @@ def register(app: typer.Typer) -> None:
         spec = load_robot(robot)
         surf = load_surface(surface).name
         path = check_out_file(Path(out).expanduser() if out else default_calibration_path(
-            spec.name).with_name(surface_calibration_name(surf)))
+            spec.name).with_name(surface_calibration_name(surf, backend)))
         backup = path.with_name(path.name + ".bak")
         if path.exists() and not force:
             raise ParameterError(f"--out {path} exists ({_describe(path)}); pass --force to "
