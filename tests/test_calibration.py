@@ -25,6 +25,7 @@ from polaris_cli.calibration import (
     default_calibration_path,
     find_calibration,
     load_default_calibration,
+    resolve_calibration,
     run_stationary,
     run_walk,
     stride_period,
@@ -353,3 +354,16 @@ def test_a_simulators_own_calibration_sits_beside_pybullets(tmp_path, monkeypatc
     assert surface_calibration_name("turf", "mujoco") == "imu_calibration.mujoco.turf.json"
     assert surface_calibration_name("turf", "serial") == "imu_calibration.turf.json"
     assert surface_calibration_name(None, "mujoco") == "imu_calibration.mujoco.json"
+
+
+def test_polaris_ships_a_calibration_per_engine_and_surface(polaris_spec):
+    """pybullet's and MuJoCo's walks differ: each engine finds its own file."""
+    for backend, surface, name in (("pybullet", "concrete", "imu_calibration.json"),
+                                   ("pybullet", "turf", "imu_calibration.turf.json"),
+                                   ("mujoco", "concrete", "imu_calibration.mujoco.json"),
+                                   ("mujoco", "turf", "imu_calibration.mujoco.turf.json")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # no file made on another backend is passed over
+            cal, path = resolve_calibration(polaris_spec, backend=backend, surface=surface)
+        assert path is not None and path.name == name
+        assert cal.device.startswith(f"{backend}:")

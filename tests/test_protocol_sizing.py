@@ -117,7 +117,8 @@ def test_polaris_pushes_and_cuts(polaris_spec: RobotSpec) -> None:
 def test_polaris_calibrated_thresholds_do_not_depend_on_the_defaults(
         polaris_dir: Path) -> None:
     """The shipped calibrations give every side's cuts: the defaults never show."""
-    for name in ("imu_calibration.json", "imu_calibration.turf.json"):
+    for name in ("imu_calibration.json", "imu_calibration.turf.json",
+                 "imu_calibration.mujoco.json", "imu_calibration.mujoco.turf.json"):
         path = polaris_dir / name
         raw = json.loads(path.read_text())["thresholds"]
         th = ImuCalibration.load(path).thresholds
