@@ -182,12 +182,13 @@ class ControlLoop:
             burst, imu = self._delayed(obs, burst)
             obs = replace(obs, imu=imu)
         est = None
+        blind = obs.without_truth()
         if self.estimator is not None:
-            est = self.estimator.update(obs.without_truth(), burst, self.gait.stance_foot,
+            est = self.estimator.update(blind, burst, self.gait.stance_foot,
                                         self.gait.phase())
             self.gait.sense(est)
         if self.hooks:
-            seen = replace(obs.without_truth(), estimate=est)
+            seen = blind if est is None else blind.without_truth(est)
             for hook in self.hooks:
                 plan = hook(seen, burst)
                 if plan is not None:

@@ -37,6 +37,7 @@ run at 1 kHz on a weak CPU.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 from abc import ABC, abstractmethod
@@ -671,8 +672,29 @@ class ImuCalibration:
 
     @classmethod
     def load(cls, path: Path | str) -> ImuCalibration:
-        """Read a calibration; any problem is a ConfigError naming file, key and fix."""
+        """Read a calibration; any problem is a ConfigError naming file, key and fix.
+
+        A file read before and unchanged since (same size and modification time) is
+        not parsed again: an evaluation resolves the calibration for every trial, and
+        checking a 70 kB walk template took 13 ms each time.  Each caller gets its own
+        copy."""
         path = Path(path)
+        try:
+            st = path.stat()
+            key: tuple[str, int, int] | None = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+        except OSError:
+            key = None  # _parse says what is wrong with it
+        cal = _LOADED.get(key) if key is not None else None
+        if cal is None:
+            cal = cls._parse(path)
+            if key is not None:
+                if len(_LOADED) >= 16:
+                    _LOADED.clear()
+                _LOADED[key] = cal
+        return copy.deepcopy(cal)
+
+    @classmethod
+    def _parse(cls, path: Path) -> ImuCalibration:
         try:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
@@ -691,6 +713,10 @@ class ImuCalibration:
                 path, None, f"not valid JSON (line {exc.lineno}: {exc.msg})", _FIX
             ) from None
         return cls.from_dict(data, path)
+
+
+#: ImuCalibration.load's parsed files by (path, mtime, size)
+_LOADED: dict[tuple[str, int, int], ImuCalibration] = {}
 
 
 def gravity_direction(roll: float, pitch: float) -> np.ndarray:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -86,9 +86,11 @@ class Observation:
     #: the tick's state estimate (estimation.Estimate) from the robot's own sensors
     estimate: Any = None
 
-    def without_truth(self) -> Observation:
-        """The observation a strategy is allowed to see."""
-        return replace(self, truth=None)
+    def without_truth(self, estimate: Any = None) -> Observation:
+        """The observation a strategy is allowed to see (with ``estimate`` when given).
+        Built directly: ``dataclasses.replace`` cost 6% of a fake-backend trial."""
+        return Observation(self.t, self.q, self.dq, self.imu, None, self.servo,
+                           self.estimate if estimate is None else estimate)
 
 
 @dataclass(frozen=True)
