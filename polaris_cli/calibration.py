@@ -52,6 +52,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from polaris_cli.backends.base import model_label
 from polaris_cli.errors import DeviceError, ParameterError
 from polaris_cli.imu import (
     CONDITION_LABELS,
@@ -550,7 +551,7 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
             if gait.steps_taken != last:
                 last = gait.steps_taken
                 steps.append(obs.t)
-        label = getattr(be, "model_label", job.backend)
+        label = model_label(be, job.backend)
     finally:
         be.close()
     arr = None
@@ -795,7 +796,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
         st = run_stationary(src, cs.samples, device=f"{cs.backend}:{robot.imu_model}")
     finally:
         src.close()
-    result["model_label"] = getattr(be, "model_label", cs.backend)
+    result["model_label"] = model_label(be, cs.backend)
     result["stationary"] = st.to_dict()
     cal = st.calibration
     # the robot's defaults: its mass and pendulum (strength cuts, until fitted), and

@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from polaris_cli.backends.base import ImuBursts, SoleTracking
 from polaris_cli.types import ImuSample, JointTargets, Observation, SimTruth, StepPlan
 
 if TYPE_CHECKING:
@@ -122,9 +123,8 @@ class WalkJudge:
         self.n += 1
         if not self.fell and truth_fallen(tr, self.fall_tilt):
             self.fell, self.fell_at = True, obs.t
-        soles_fn = getattr(backend, "sole_positions", None)
-        if soles_fn is not None:
-            soles = soles_fn()
+        if isinstance(backend, SoleTracking):
+            soles = backend.sole_positions()
             if self._soles is not None:
                 for i in range(2):
                     if tr.foot_contacts[i] and self._contacts[i]:
@@ -168,6 +168,10 @@ class ControlLoop:
     imu_latency: float = 0.0
     _imu_queue: deque[ImuSample] = field(default_factory=deque)
     _imu_last: ImuSample | None = None
+    _bursts: bool = field(init=False, default=False)
+
+    def __post_init__(self) -> None:
+        self._bursts = isinstance(self.backend, ImuBursts)  # checked once, not per tick
 
     def tick(self) -> Observation:
         """One control tick; returns the observation it started from."""
@@ -176,8 +180,7 @@ class ControlLoop:
         t0 = clock()
         obs = be.read()
         t1 = clock()
-        burst_fn = getattr(be, "imu_burst", None)
-        burst = (burst_fn() if burst_fn is not None else (obs.imu,)) or (obs.imu,)
+        burst = (be.imu_burst() if self._bursts else (obs.imu,)) or (obs.imu,)
         if self.imu_latency > 0:
             burst, imu = self._delayed(obs, burst)
             obs = replace(obs, imu=imu)

@@ -108,6 +108,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from polaris_cli.backends.base import sag_gain
 from polaris_cli.errors import KinematicsError, ParameterError, UnknownNameError
 from polaris_cli.lipm import lipm_coefficients, omega
 from polaris_cli.robot import RobotSpec
@@ -397,9 +398,8 @@ class SingleStepEngine:
         """The engine for ``backend``: sag feed-forward at the backend's servo P gain
         where its servos sag (``servo_sag``, true for pybullet and hardware), none where
         they do not (the fake backend)."""
-        sag = (getattr(backend, "p_gain", P_GAIN_FOR_SAG)
-               if getattr(backend, "servo_sag", True) else None)
-        return cls(spec, default=default, sag_compensation=sag, mode=mode,
+        return cls(spec, default=default, sag_compensation=sag_gain(backend, P_GAIN_FOR_SAG),
+                   mode=mode,
                    first_foot=first_foot)
 
     def set_default(self, params: WalkParams) -> None:

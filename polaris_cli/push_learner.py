@@ -46,6 +46,7 @@ from typing import Any
 
 import numpy as np
 
+from polaris_cli.backends.base import PendulumPushable
 from polaris_cli.errors import ParameterError, PolicyError
 
 POLICY_FORMAT = "polaris-drl-residual"
@@ -239,8 +240,8 @@ def push_spec(cfg: ResidualConfig, index: int) -> Any:
     angle = float(rng.uniform(0.0, 360.0))
     dist = float(rng.uniform(lo - pad, hi + pad))
     # a backend with no pendulum body (fake) gets the force pulse
-    if rng.uniform() < cfg.pendulum_share and hasattr(backend_class(cfg.backend),
-                                                      "apply_pendulum"):
+    if rng.uniform() < cfg.pendulum_share and issubclass(backend_class(cfg.backend),
+                                                         PendulumPushable):
         options.append(("push_model", "pendulum"))
     if rng.uniform() < cfg.world_share:
         options.append(("world", "random"))

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from polaris_cli.backends.base import PendulumPushable, Pushable, model_label
 from polaris_cli.experiment import TrialResult, TrialSpec
 from polaris_cli.strategy import Strategy
 from polaris_cli.types import ImuSample, Observation, Push, PushEvent, StepPlan, Surface
@@ -230,7 +231,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
 
     surface = load_surface(spec.surface)
     options = dict(spec.options)
-    if not hasattr(backend_class(spec.backend), "apply_push"):
+    if not issubclass(backend_class(spec.backend), Pushable):
         raise ParameterError(f"backend '{spec.backend}' cannot push the robot: push trials "
                              "need a simulator (--backend pybullet or fake)")
     world: dict[str, float] = {}
@@ -248,7 +249,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
         push = make_push(spec, t_push, robot)
         pendulum = options.get("push_model", "force") == "pendulum"
         if pendulum:
-            if spec.distance_m is None or not hasattr(be, "apply_pendulum"):
+            if spec.distance_m is None or not isinstance(be, PendulumPushable):
                 raise ParameterError("--push-model pendulum needs a release distance (--dist) "
                                      "and the pybullet backend")
             be.apply_pendulum(push, release_distance(spec))
@@ -318,7 +319,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
             if judge.fell:
                 break
         written = rec.close() if rec is not None else None
-        delivered = getattr(rig.backend, "pendulum_impulse", None) if pendulum else None
+        delivered = rig.backend.pendulum_impulse if pendulum else None
     finally:
         rig.close()
     fell_at = None if judge.fell_at is None else judge.fell_at - t_push
@@ -355,7 +356,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
         detected=ev.state.name if ev else None,
         detect_latency=(reactor.first_seen - t_push) if reactor.first_seen is not None else None,
         impulse_ns=push.impulse, force_n=push.force, angle_deg=push.angle_deg,
-        model_label=getattr(rig.backend, "model_label", spec.backend),
+        model_label=model_label(rig.backend, spec.backend),
         plan=_plan_record(reactor.last_plan or plan) if plan else (),
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
         world=tuple(sorted(rig.world.items())),

@@ -9,7 +9,9 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from typing import TYPE_CHECKING, ClassVar, Protocol, runtime_checkable
 
-from polaris_cli.types import JointTargets, Observation, Push, Surface
+import numpy as np
+
+from polaris_cli.types import ImuSample, JointTargets, Observation, Push, Surface
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -50,8 +52,54 @@ class Backend(ABC):
         self.close()
 
 
+# ------------------------------------------------------------------ optional features
+# What some backends can do beyond the four calls.  Callers check a feature once (an
+# ``isinstance`` on these runtime-checkable protocols, or ``issubclass`` on the class
+# for the method-only ones) instead of probing attributes one by one.
+
+
 @runtime_checkable
 class Pushable(Protocol):
-    """Backends that can push the robot (simulators)."""
+    """Simulators: push the robot with a force pulse (push trials need it)."""
 
     def apply_push(self, push: Push) -> None: ...
+
+
+@runtime_checkable
+class PendulumPushable(Protocol):
+    """Simulators with a pendulum body (``--push-model pendulum``); after the hit, their
+    ``pendulum_impulse`` attribute is what it delivered (N·s; None before)."""
+
+    def apply_pendulum(self, push: Push, distance: float, mass: float | None = None,
+                       rope: float | None = None) -> None: ...
+
+
+@runtime_checkable
+class ImuBursts(Protocol):
+    """Backends whose IMU runs faster than the control tick: every sample since the
+    last tick (the detector and the estimator read them all)."""
+
+    def imu_burst(self) -> tuple[ImuSample, ...]: ...
+
+
+@runtime_checkable
+class SoleTracking(Protocol):
+    """Simulators that know where the soles are (judges measure slip with it)."""
+
+    def sole_positions(self) -> np.ndarray: ...
+
+
+def model_label(backend: object, default: str) -> str:
+    """The physics model a backend's results come from (``model_label``), else ``default``
+    (a real robot's results come from the robot)."""
+    label = getattr(backend, "model_label", None)
+    return label if isinstance(label, str) else default
+
+
+def sag_gain(backend: object, default: float) -> float | None:
+    """The servo P gain the gait's sag feed-forward should assume for ``backend``: its
+    ``p_gain`` (else ``default``), or None where its servos do not sag
+    (``servo_sag = False``: the fake backend)."""
+    if not getattr(backend, "servo_sag", True):
+        return None
+    return float(getattr(backend, "p_gain", default))

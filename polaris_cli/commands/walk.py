@@ -9,6 +9,7 @@ from typing import Any
 
 import typer
 
+from polaris_cli.backends.base import model_label
 from polaris_cli.commands import options
 from polaris_cli.output import console, print_json
 
@@ -94,7 +95,7 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
         be.close()
     out: dict[str, Any] = {
         "robot": spec.name, "backend": backend,
-        "model": getattr(be, "model_label", backend), "surface": surf.name, "seed": seed,
+        "model": model_label(be, backend), "surface": surf.name, "seed": seed,
         "seconds": n * be.dt, "version": __version__,
         "params": {k: getattr(params, k) for k in params.names()},
         "steps": gait.steps_taken, "clamped_steps": gait.clamped_steps,

@@ -67,20 +67,19 @@ def test_the_hand_table_snaps_onto_the_grid(polaris_spec: RobotSpec) -> None:
                  "step2": 0.0}
 
 
-def test_search_is_deterministic_keeps_ties_and_writes_a_table_that_loads(
+def test_search_keeps_ties_writes_a_table_that_loads_and_the_command_repeats_it(
         tmp_path: Path) -> None:
+    from polaris_cli import __version__
+
     cfg = TuneConfig(backend="fake", pushes=1, passes=1, seed=3)
     hand = load_table(HAND_TABLE)
     a = tune(cfg, SerialExecutor(), hand)
-    b = tune(cfg, SerialExecutor(), hand)
-    assert a.knobs == b.knobs and a.score == b.score
     assert a.pushes == cfg.total_pushes(load_robot_spec())
     for k in a.score:  # a change is kept only when it recovers strictly more
         assert a.score[k] >= a.start_score[k]
         if a.score[k] == a.start_score[k]:
             assert a.knobs[k] == entry_to_knobs(load_robot_spec(), State.parse(k), hand[k])
-    text = table_toml(cfg, a, "test")
-    assert text == table_toml(cfg, b, "test")  # no clock in the file
+    text = table_toml(cfg, a, __version__)
     path = tmp_path / "t.toml"
     path.write_text(text)
     table = load_table(path)
@@ -90,27 +89,26 @@ def test_search_is_deterministic_keeps_ties_and_writes_a_table_that_loads(
         want = knobs_to_entry(spec, State.parse(k), kn)
         for got, exp in zip(table[k], want, strict=False):
             assert got == pytest.approx(exp)
+    # the same search by the command, in another process: the same file, byte for byte
+    # (no clock in it), written where cmp looks, and cmp plays it
+    env = {"POLARIS_HOME": str(tmp_path / "home")}
+    r = run_cli("tune-cmp", "--backend", "fake", "--pushes", "1", "--passes", "1",
+                "--seed", "3", "--workers", "1", "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    written = Path(doc["table"])
+    assert written == tmp_path / "home" / "polaris" / "policies" / "cmp.toml"
+    assert written.read_text() == text
+    assert doc["score"] == sum(a.score.values()) and doc["of"] == 12
+    r = run_cli("push", "--backend", "fake", "--strategy", "cmp", "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["policy"] == str(written)
 
 
 def load_robot_spec() -> RobotSpec:
     from polaris_cli.robot import load_robot
 
     return load_robot("polaris")
-
-
-def test_cli_writes_the_table_cmp_then_uses(tmp_path: Path) -> None:
-    env = {"POLARIS_HOME": str(tmp_path / "home")}
-    r = run_cli("tune-cmp", "--backend", "fake", "--pushes", "1", "--passes", "1",
-                "--workers", "1", "--json", env=env)
-    assert r.returncode == 0, r.stderr
-    doc = json.loads(r.stdout)
-    table = Path(doc["table"])
-    assert table == tmp_path / "home" / "polaris" / "policies" / "cmp.toml"
-    assert doc["score"] >= doc["start_score"] and doc["of"] == 12
-    load_table(table)
-    r = run_cli("push", "--backend", "fake", "--strategy", "cmp", "--json", env=env)
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["policy"] == str(table)
 
 
 @pytest.mark.parametrize("args, needle", [
