@@ -34,6 +34,57 @@ THESIS_DIRECTIONS = ("front", "back", "left", "right")
 
 
 @dataclass(frozen=True)
+class TrialOptions:
+    """A trial's options, typed: what ``TrialSpec.options`` (pairs, as recorded) means.
+
+    Read through :attr:`TrialSpec.opts`; a key that is not a field here is refused when
+    the spec is made (an option no code reads would be silently ignored otherwise, as
+    ``--latency-ms`` once was).  The backend's own options are :data:`BACKEND` fields,
+    passed to its constructor when set.
+    """
+
+    gait: str = "feedback"  # gait.GAIT_MODES
+    push_model: str = "force"  # "force" (eqs. 3.27-3.32) | "pendulum" (the 2 kg body)
+    latency_ms: float = 0.0  # IMU samples reach the controller this late
+    world: str = "nominal"  # "random": a randomised world drawn from the trial seed
+    detector: str = "accel"
+    calibration: str | None = None  # an IMU calibration file; None: the usual lookup
+    first_foot: str = "left"  # which foot the walk starts on
+    push_after_cycles: float = 1.0  # two-step cycles walked before the push's cycle
+    # the backend's constructor options (None: its default)
+    imu_rate: float | None = None
+    imu_model: str | None = None
+    physics_hz: float | None = None
+    torque_scale: Any = None  # per-servo factors on the torque envelope (diagnostics)
+    p_gain: float | None = None
+    d_gain: float | None = None
+
+    BACKEND = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
+
+    def __post_init__(self) -> None:
+        for key, allowed in (("push_model", ("force", "pendulum")),
+                             ("world", ("nominal", "random"))):
+            if getattr(self, key) not in allowed:
+                raise ParameterError(f"trial option {key} = {getattr(self, key)!r}: give "
+                                     f"one of {', '.join(allowed)}")
+
+    @classmethod
+    def of(cls, pairs: Iterable[tuple[str, Any]]) -> TrialOptions:
+        """From ``TrialSpec.options``; unknown keys are a ParameterError naming the valid."""
+        d = dict(pairs)
+        known = [f.name for f in fields(cls)]
+        unknown = sorted(set(d) - set(known))
+        if unknown:
+            raise ParameterError(f"unknown trial option {', '.join(unknown)}: the options "
+                                 f"are {', '.join(known)}")
+        return cls(**d)
+
+    def backend_kwargs(self) -> dict[str, Any]:
+        """The backend constructor's options that are set."""
+        return {k: getattr(self, k) for k in self.BACKEND if getattr(self, k) is not None}
+
+
+@dataclass(frozen=True)
 class TrialSpec:
     """Everything one push trial needs; picklable, so workers can run it."""
 
@@ -54,8 +105,13 @@ class TrialSpec:
     release_offset_m: float = 0.0
     push_height_m: float = 0.0
 
-    def option(self, key: str, default: Any = None) -> Any:
-        return dict(self.options).get(key, default)
+    def __post_init__(self) -> None:
+        TrialOptions.of(self.options)  # refuse an option no code would read, now
+
+    @property
+    def opts(self) -> TrialOptions:
+        """The options, typed (:class:`TrialOptions`)."""
+        return TrialOptions.of(self.options)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready; :meth:`from_dict` gives the same spec back."""

@@ -118,16 +118,16 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
     operator = operator or Operator(yes=True)
     robot = load_robot(spec.robot)
     be = serial_backend(robot, serial, need_imu=True)  # nothing opens until reset
-    options = dict(spec.options)
+    opts = spec.opts
     surface = load_surface(spec.surface).name
     strategy = make_strategy(spec.strategy, spec.policy)
     strategy.set_surface(surface)
     strategy.reset(robot, spec.seed)
-    cal, cal_path = resolve_calibration(robot, options.get("calibration"), backend="serial",
+    cal, cal_path = resolve_calibration(robot, opts.calibration, backend="serial",
                                         surface=surface)
-    detector = make_detector(options.get("detector", "accel"), cal)
+    detector = make_detector(opts.detector, cal)
     reactor = _Reactor(detector, strategy, math.nan)
-    armed = _Armed(reactor, make_detector(options.get("detector", "accel"), cal))
+    armed = _Armed(reactor, make_detector(opts.detector, cal))
     watch = _TiltWatch(robot.fall_tilt)
     timeline: list[tuple[float, str]] = []
     stopped: str | None = None
@@ -141,11 +141,11 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
         operator.wait("stand the robot up on its feet and hold it; press Enter to switch "
                       "its servos on")
         be.reset(robot)
-        gait = SingleStepEngine.for_backend(robot, be, mode=options.get("gait", "feedback"),
-                                            first_foot=options.get("first_foot", "left"))
+        gait = SingleStepEngine.for_backend(robot, be, mode=opts.gait,
+                                            first_foot=opts.first_foot)
         loop = ControlLoop(be, robot, gait, hooks=[armed, watch],
                            estimator=StateEstimator(robot, cal),
-                           imu_latency=float(options.get("latency_ms", 0.0)) / 1000.0)
+                           imu_latency=float(opts.latency_ms) / 1000.0)
         loop.run(push_time(robot, spec))
         armed.armed = True
         nominal = make_push(spec, 0.0)

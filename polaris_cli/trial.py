@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.backends.base import PendulumPushable, Pushable, model_label
-from polaris_cli.experiment import TrialResult, TrialSpec
+from polaris_cli.experiment import TrialOptions, TrialResult, TrialSpec
 from polaris_cli.strategy import Strategy
 from polaris_cli.types import ImuSample, Observation, Push, PushEvent, StepPlan, Surface
 
@@ -85,7 +85,8 @@ def backend_class(name: str) -> Any:
 def make_backend(name: str, options: dict[str, Any], gui: bool = False,
                  **extra: Any) -> Any:
     """A backend instance from the registry with the options it understands."""
-    kw: dict[str, Any] = {k: v for k, v in options.items() if k in BACKEND_OPTIONS}
+    kw: dict[str, Any] = {k: v for k, v in options.items()
+                          if k in BACKEND_OPTIONS and v is not None}
     if gui:
         kw["gui"] = True
     return backend_class(name)(**{**kw, **extra})  # a randomised world's draw wins
@@ -94,7 +95,7 @@ def make_backend(name: str, options: dict[str, Any], gui: bool = False,
 #: TrialSpec options passed to the backend constructor (``torque_scale``: per servo
 #: factors on the torque envelope, for diagnostics such as benchmarks/torque_limit.py;
 #: ``p_gain`` / ``d_gain``: the servos' position-loop registers, for gain experiments)
-BACKEND_OPTIONS = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
+BACKEND_OPTIONS = TrialOptions.BACKEND
 
 #: ranges of the randomised world (issue "harder, fairer pushes"): each trial draws
 #: its own from its seed, and the values drawn are stored with the result
@@ -215,7 +216,7 @@ def push_time(robot: Any, spec: TrialSpec) -> float:
     two-step cycle; option ``push_after_cycles`` (default 1) walks that many two-step
     cycles first (diagnostics: the walk's start-up wobble lasts about 5 s)."""
     phase = 0.0 if spec.push_phase is None else float(spec.push_phase) % 1.0
-    cycles = float(spec.option("push_after_cycles", 1))
+    cycles = float(spec.opts.push_after_cycles)
     return 2 * robot.walk.step_pace * (cycles + phase)
 
 
@@ -230,24 +231,23 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
     from polaris_cli.surfaces import load_surface
 
     surface = load_surface(spec.surface)
-    options = dict(spec.options)
+    opts = spec.opts
     if not issubclass(backend_class(spec.backend), Pushable):
         raise ParameterError(f"backend '{spec.backend}' cannot push the robot: push trials "
                              "need a simulator (--backend pybullet or fake)")
     world: dict[str, float] = {}
     extra: dict[str, Any] = {}
-    if options.get("world") == "random":
+    if opts.world == "random":
         surface, extra, world = draw_world(surface, spec.seed, backend_class(spec.backend))
-    be = make_backend(spec.backend, options, gui, **extra)
+    be = make_backend(spec.backend, opts.backend_kwargs(), gui, **extra)
     try:
         be.reset(robot, surface, spec.seed)
-        mode = options.get("gait", "feedback")
-        gait = SingleStepEngine.for_backend(robot, be, mode=mode,
-                                            first_foot=options.get("first_foot", "left"))
+        gait = SingleStepEngine.for_backend(robot, be, mode=opts.gait,
+                                            first_foot=opts.first_foot)
         estimator = StateEstimator(robot, calibration)
         t_push = push_time(robot, spec)
         push = make_push(spec, t_push, robot)
-        pendulum = options.get("push_model", "force") == "pendulum"
+        pendulum = opts.push_model == "pendulum"
         if pendulum:
             if spec.distance_m is None or not isinstance(be, PendulumPushable):
                 raise ParameterError("--push-model pendulum needs a release distance (--dist) "
@@ -256,7 +256,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
         else:
             be.apply_push(push)
         judge = WalkJudge(robot.fall_tilt)
-        latency = float(options.get("latency_ms", 0.0)) / 1000.0
+        latency = float(opts.latency_ms) / 1000.0
         loop = ControlLoop(be, robot, gait, hooks=list(hooks), judges=[judge], on_tick=on_tick,
                            estimator=estimator, imu_latency=latency)
     except BaseException:
@@ -286,17 +286,16 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     from polaris_cli.surfaces import load_surface
 
     robot = load_robot(spec.robot)
-    options = dict(spec.options)
+    opts = spec.opts
     if strategy is None:
         strategy = make_strategy(spec.strategy, spec.policy)
     strategy.set_surface(load_surface(spec.surface).name)
     strategy.reset(robot, spec.seed)
     # explicit file, else what calibrate-imu wrote (for this surface first), else the
     # robot's shipped one(s)
-    cal, cal_path = resolve_calibration(robot, options.get("calibration"),
-                                        backend=spec.backend,
+    cal, cal_path = resolve_calibration(robot, opts.calibration, backend=spec.backend,
                                         surface=load_surface(spec.surface).name)
-    detector = make_detector(options.get("detector", "accel"), cal)
+    detector = make_detector(opts.detector, cal)
     t_push = push_time(robot, spec)
     reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
                        forced_at=t_push + forced_delay)

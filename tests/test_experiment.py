@@ -176,3 +176,18 @@ def test_a_device_that_stops_keeps_what_finished() -> None:
     assert isinstance(stop.value.cause, DeviceError)
     with pytest.raises(DeviceError):  # not asked to stop on it: an error as before
         run_specs(specs, trial, SerialExecutor())
+
+
+def test_trial_options_are_typed_and_unknown_ones_refused() -> None:
+    from polaris_cli.experiment import TrialOptions
+
+    spec = TrialSpec("open_loop", options=(("gait", "thesis"), ("latency_ms", 10.0),
+                                           ("p_gain", 40.0)))
+    assert spec.opts.gait == "thesis" and spec.opts.latency_ms == 10.0
+    assert spec.opts.push_model == "force" and spec.opts.world == "nominal"
+    assert spec.opts.backend_kwargs() == {"p_gain": 40.0}
+    with pytest.raises(ParameterError, match=r"unknown trial option latency: the options are "
+                                             r"gait, push_model, latency_ms"):
+        TrialSpec("open_loop", options=(("latency", 10.0),))
+    with pytest.raises(ParameterError, match="push_model = 'ball'"):
+        TrialOptions.of([("push_model", "ball")])

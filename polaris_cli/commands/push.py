@@ -111,19 +111,19 @@ def push_document(spec: Any, res: Any) -> dict[str, Any]:
     from polaris_cli import __version__
     from polaris_cli.push import robot_pendulum
 
-    opts = dict(spec.options)
+    opts = spec.opts
     pendulum = None if spec.distance_m is None else robot_pendulum(spec.robot).to_dict()
     return {
         "robot": spec.robot, "backend": spec.backend, "model": res.model_label,
         "surface": spec.surface, "strategy": spec.strategy, "policy": spec.policy,
-        "seed": spec.seed, "version": __version__, "gait": opts.get("gait", "feedback"),
+        "seed": spec.seed, "version": __version__, "gait": opts.gait,
         "calibration": res.calibration,
         "push": {"direction": spec.direction, "angle_deg": res.angle_deg,
                  "distance_cm": None if spec.distance_m is None else 100 * spec.distance_m,
                  "release_offset_cm": 100 * spec.release_offset_m,
                  "height_offset_cm": 100 * spec.push_height_m, "phase": spec.push_phase,
                  "impulse_ns": res.impulse_ns, "force_n": res.force_n,
-                 "model": opts.get("push_model", "force"),
+                 "model": opts.push_model,
                  "delivered_impulse_ns": res.delivered_impulse_ns, "pendulum": pendulum},
         "detected": res.detected, "detect_latency_s": res.detect_latency,
         "plan": list(res.plan), "acted": res.acted, "survived": res.survived,
