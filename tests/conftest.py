@@ -57,3 +57,20 @@ def robot_copy(tmp_path: Path, polaris_dir: Path) -> Path:
     for name in ("robot.toml", "polaris.urdf"):
         shutil.copy(polaris_dir / name, dst / name)
     return dst
+
+
+#: test folders whose devices are emulated on pseudo-terminals and answer against the
+#: wall clock (servo reply timeouts of a few ms): they run one at a time, after the
+#: parallel suite (`python -m pytest -m realtime -n 0`), where a neighbour test cannot
+#: starve the emulator (a 128 ms stall under pytest-xdist tripped a servo timeout)
+REALTIME_DIRS = ("backends/serial", "emulated")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    root = Path(__file__).parent
+    dirs = [root / d for d in REALTIME_DIRS]
+    for item in items:
+        path = Path(str(item.fspath))
+        if any(d in path.parents for d in dirs) and not (
+                item.get_closest_marker("e2e") or item.get_closest_marker("slow")):
+            item.add_marker(pytest.mark.realtime)

@@ -63,5 +63,8 @@ def serial_backend(robot: RobotSpec, serial: dict[str, Any], need_imu: bool = Fa
     silence = os.environ.get("POLARIS_IMU_SILENCE_MS")
     if silence:  # emulation on a shared or virtual machine (see emulated/operator.py)
         safety = replace(safety, imu_silence_s=float(silence) / 1000.0)
+    silence = os.environ.get("POLARIS_SERVO_SILENCE_MS")
+    if silence:  # the same for servo replies (the tests' emulated bus, tests/backends/serial)
+        safety = replace(safety, max_silence_s=float(silence) / 1000.0)
     return SerialBackend(port=given["port"], baud=int(given["baud"]),
                          protocol=float(given["protocol"]), imu=imu, safety=safety)

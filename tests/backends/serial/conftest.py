@@ -21,8 +21,10 @@ def pytest_configure(config: pytest.Config) -> None:
 @pytest.fixture(autouse=True)
 def _fair_threads(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
     """Emulators and host share one interpreter here; see soak.fair_threads."""
-    # the emulator shares this CPU with whatever else runs: reply timeouts get room
+    # the emulator shares this CPU with whatever else runs: reply timeouts get room, and
+    # a servo silent for 50 ms (a VM's pause: 58 ms seen) does not stop a command's walk
     monkeypatch.setenv("POLARIS_DXL_MARGIN_MS", "25")
+    monkeypatch.setenv("POLARIS_SERVO_SILENCE_MS", "200")
     with fair_threads():
         yield
 
