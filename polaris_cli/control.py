@@ -191,7 +191,7 @@ class ControlLoop:
                                         self.gait.phase())
             self.gait.sense(est)
         if self.hooks:
-            seen = blind if est is None else blind.without_truth(est)
+            seen = blind if est is None else blind.with_estimate(est)
             for hook in self.hooks:
                 plan = hook(seen, burst)
                 if plan is not None:

@@ -11,10 +11,13 @@ the end of a ``with`` block), so training's rounds reuse warm worker processes.
 from __future__ import annotations
 
 import itertools
+import logging
 import multiprocessing as mp
 import os
 import signal
+import socket
 import sys
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -143,8 +146,6 @@ class ProcessExecutor(_Closing):
 
 def _run_batch(fn: Callable[[T], R], items: list[T]) -> tuple[list[R], float]:
     """A Ray task: several trials in one worker, and the seconds they took."""
-    import time
-
     _one_thread()
     t0 = time.perf_counter()
     out = [fn(item) for item in items]
@@ -154,8 +155,6 @@ def _run_batch(fn: Callable[[T], R], items: list[T]) -> tuple[list[R], float]:
 def _check_reachable(address: str) -> None:
     """A HOST:PORT that takes no connection within 5 s is refused now: Ray itself
     would retry for minutes before it gave up."""
-    import socket
-
     host, sep, port = address.removeprefix("ray://").rpartition(":")
     if not sep or not port.isdigit():
         return  # "auto" and the like: Ray resolves them and fails fast
@@ -185,8 +184,6 @@ class RayExecutor(_Closing):
         except ImportError:
             raise ParameterError("--executor ray: ray is not installed; pip install "
                                  "'polaris[ray]' or use --executor local") from None
-        import logging
-
         self._ray = ray
         self.task_s = task_s
         address = address or os.environ.get("RAY_ADDRESS") or None
@@ -203,6 +200,9 @@ class RayExecutor(_Closing):
                 else:
                     ray.init(num_cpus=workers, **kw)
             except (ConnectionError, ValueError, RuntimeError) as e:
+                if not address:
+                    raise ParameterError(f"--executor ray: a local Ray instance did not "
+                                         f"start ({e}); use --executor local") from None
                 raise ParameterError(
                     f"--address {address}: no Ray cluster answers there ({e}); start one "
                     "with `ray start --head` or leave --address out for a local "

@@ -399,8 +399,7 @@ class SingleStepEngine:
         where its servos sag (``servo_sag``, true for pybullet and hardware), none where
         they do not (the fake backend)."""
         return cls(spec, default=default, sag_compensation=sag_gain(backend, P_GAIN_FOR_SAG),
-                   mode=mode,
-                   first_foot=first_foot)
+                   mode=mode, first_foot=first_foot)
 
     def set_default(self, params: WalkParams) -> None:
         """The parameters used whenever the queue is empty."""

@@ -82,20 +82,17 @@ def backend_class(name: str) -> Any:
     return get_registry().get("backend", name)
 
 
-def make_backend(name: str, options: dict[str, Any], gui: bool = False,
-                 **extra: Any) -> Any:
-    """A backend instance from the registry with the options it understands."""
-    kw: dict[str, Any] = {k: v for k, v in options.items()
-                          if k in BACKEND_OPTIONS and v is not None}
+def make_backend(name: str, opts: TrialOptions, gui: bool = False, **extra: Any) -> Any:
+    """A backend instance from the registry with the trial's backend options
+    (:meth:`TrialOptions.backend_kwargs`: ``torque_scale``, per servo factors on the
+    torque envelope for diagnostics such as benchmarks/torque_limit.py; ``p_gain`` /
+    ``d_gain``, the servos' position-loop registers for gain experiments; the IMU's
+    model and rate; the physics rate)."""
+    kw = opts.backend_kwargs()
     if gui:
         kw["gui"] = True
     return backend_class(name)(**{**kw, **extra})  # a randomised world's draw wins
 
-
-#: TrialSpec options passed to the backend constructor (``torque_scale``: per servo
-#: factors on the torque envelope, for diagnostics such as benchmarks/torque_limit.py;
-#: ``p_gain`` / ``d_gain``: the servos' position-loop registers, for gain experiments)
-BACKEND_OPTIONS = TrialOptions.BACKEND
 
 #: ranges of the randomised world (issue "harder, fairer pushes"): each trial draws
 #: its own from its seed, and the values drawn are stored with the result
@@ -239,7 +236,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
     extra: dict[str, Any] = {}
     if opts.world == "random":
         surface, extra, world = draw_world(surface, spec.seed, backend_class(spec.backend))
-    be = make_backend(spec.backend, opts.backend_kwargs(), gui, **extra)
+    be = make_backend(spec.backend, opts, gui, **extra)
     try:
         be.reset(robot, surface, spec.seed)
         gait = SingleStepEngine.for_backend(robot, be, mode=opts.gait,

@@ -86,11 +86,16 @@ class Observation:
     #: the tick's state estimate (estimation.Estimate) from the robot's own sensors
     estimate: Any = None
 
-    def without_truth(self, estimate: Any = None) -> Observation:
-        """The observation a strategy is allowed to see (with ``estimate`` when given).
-        Built directly: ``dataclasses.replace`` cost 6% of a fake-backend trial."""
+    def without_truth(self) -> Observation:
+        """The observation a strategy is allowed to see.  Built directly, as is
+        :meth:`with_estimate`: ``dataclasses.replace`` cost 6% of a fake-backend trial."""
         return Observation(self.t, self.q, self.dq, self.imu, None, self.servo,
-                           self.estimate if estimate is None else estimate)
+                           self.estimate)
+
+    def with_estimate(self, estimate: Any) -> Observation:
+        """This observation with the tick's state estimate attached."""
+        return Observation(self.t, self.q, self.dq, self.imu, self.truth, self.servo,
+                           estimate)
 
 
 @dataclass(frozen=True)
