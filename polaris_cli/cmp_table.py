@@ -22,7 +22,7 @@ from typing import Any
 
 from polaris_cli.errors import ConfigError, PolicyError
 from polaris_cli.robot import PARAM_UNITS, RobotSpec
-from polaris_cli.stepout import first_foot
+from polaris_cli.stepout import FIRST_FOOT_RULES, first_foot
 from polaris_cli.types import State, StepPlan, WalkParams
 
 PUSH_STATES = [s.name for s in State.all() if s.kind == "push"]
@@ -87,6 +87,22 @@ def table_robot(path: Path) -> str | None:
     return name
 
 
+def table_first_foot(path: Path) -> str:
+    """The table's first-foot rule (``[meta] first_foot``, :data:`FIRST_FOOT_RULES`).
+
+    ``thesis`` (the default, so older tables play as they were tuned): the right foot
+    first for back, front and right hits, the left for left hits (§3.4.3), the foot on
+    the side the robot is pushed away from for both side hits.  ``lateral``: for side
+    hits the foot on the side the robot is pushed toward, which the feedback gait can
+    put out at once (stepping with the other one only narrows the stance)."""
+    meta = _read(path).get("meta")
+    rule = meta.get("first_foot", "thesis") if isinstance(meta, dict) else "thesis"
+    if rule not in FIRST_FOOT_RULES:
+        raise ConfigError(path, "meta.first_foot", f"{rule!r} is not a first-foot rule",
+                          f"use one of {', '.join(FIRST_FOOT_RULES)}")
+    return rule
+
+
 def check_table_robot(path: Path, robot: RobotSpec, made_for: str | None = None) -> None:
     """Refuse (exit 2, one line) a table whose ``[meta] robot`` is another robot's:
     its step changes were written or tuned for that robot's walk, ranges and mass.
@@ -107,8 +123,9 @@ def apply_deltas(robot: RobotSpec, deltas: dict[str, float]) -> WalkParams:
 
 
 def cmp_plan(robot: RobotSpec, entry: tuple[dict[str, float], ...], state: State,
-             note: str = "") -> StepPlan:
+             note: str = "", rule: str = "thesis") -> StepPlan:
     """A table entry (per-step deltas) as the plan the walking engine takes, first foot
-    by the thesis's rule; the strategy, the tuner and the benchmarks all build it here."""
-    return StepPlan(tuple(apply_deltas(robot, d) for d in entry), first_foot(state),
+    by ``rule`` (:func:`table_first_foot`); the strategy, the tuner and the benchmarks
+    all build it here."""
+    return StepPlan(tuple(apply_deltas(robot, d) for d in entry), first_foot(state, rule),
                     note=note or f"cmp {state.name}")

@@ -88,8 +88,10 @@ The engine plans in its own odometry frame (x forward, y left, on the ground):
   covers 1.57 m in 20 s on concrete without a fall.  For comparison, P = 1700 without
   the feed-forward walks 2.30 m in 20 s (concrete) and does not fall either.  We keep
   the factory gain and the model-based feed-forward (it needs no sensor, and the real
-  servos have the same compliance; not tried on hardware).  ``sag_compensation`` is
-  the P gain it assumes (None turns it off): keep it equal to the backend's.
+  servos have the same compliance; not tried on hardware).  ``sag_compensation``:
+  True (default) assumes each joint's own gain (robot.toml ``[servo_gains]``), a
+  number one P gain for every joint, None turns it off; keep it equal to the backend's
+  (:meth:`SingleStepEngine.for_backend` does).
 
 Stride engine (:class:`StrideEngine`, Table 3.3)
 -----------------------------------------------
@@ -117,8 +119,6 @@ from polaris_cli.types import G, StepPlan, WalkParams
 
 SIDES = ("left", "right")
 _SIGN = {"left": 1.0, "right": -1.0}
-#: the servo P gain the sag feed-forward assumes (the pybullet backend's default)
-P_GAIN_FOR_SAG = 850.0
 FOOT_CLEARANCE = 0.0  # m, least gap between the two soles' inner edges
 #: the walking engine's modes: the thesis's open loop, and feedback stepping (default)
 GAIT_MODES = ("feedback", "thesis")
@@ -172,7 +172,7 @@ class SingleStepEngine:
     def __init__(self, spec: RobotSpec, default: WalkParams | None = None,
                  double_support: float = 0.2, first_foot: str = "left",
                  kinematics: object | None = None,
-                 sag_compensation: float | None = P_GAIN_FOR_SAG,
+                 sag_compensation: float | bool | None = True,
                  start_prep: float = 0.0, mode: str = "feedback") -> None:
         from polaris_cli.kinematics import Kinematics
 
@@ -197,9 +197,11 @@ class SingleStepEngine:
         self._first = first_foot
         self.queue: deque[WalkParams] = deque()
         self.walking = True
-        #: feed-forward for servo sag, modelled with this Position P Gain (None = off)
-        self.sag = None if sag_compensation is None else SagCompensation(
-            spec, self.kin, sag_compensation)
+        #: feed-forward for servo sag (None = off): each joint's Position P Gain (True)
+        #: or one for all
+        self.sag = None if sag_compensation is None or sag_compensation is False else \
+            SagCompensation(spec, self.kin, None if sag_compensation is True
+                            else float(sag_compensation))
         self.load = {"left": 0.5, "right": 0.5}
         self._ankle_pitch_idx = [spec.index(f"{s}_ankle_pitch") for s in SIDES]
         #: the URDF's sign of each ankle pitch axis (+1: about +y, as the formulas mean)
@@ -398,7 +400,7 @@ class SingleStepEngine:
         """The engine for ``backend``: sag feed-forward at the backend's servo P gain
         where its servos sag (``servo_sag``, true for pybullet and hardware), none where
         they do not (the fake backend)."""
-        return cls(spec, default=default, sag_compensation=sag_gain(backend, P_GAIN_FOR_SAG),
+        return cls(spec, default=default, sag_compensation=sag_gain(backend),
                    mode=mode, first_foot=first_foot)
 
     def set_default(self, params: WalkParams) -> None:
@@ -640,7 +642,8 @@ class SagCompensation:
     same compliance, so the same feed-forward serves hardware.
     """
 
-    def __init__(self, spec: RobotSpec, kin: object, p_gain: float) -> None:
+    def __init__(self, spec: RobotSpec, kin: object, p_gain: float | None = None) -> None:
+        """``p_gain``: one Position P Gain for every joint (None: each joint's own)."""
         import pinocchio as pin
 
         self.pin = pin
@@ -664,9 +667,12 @@ class SagCompensation:
         leg = [i for s in SIDES for i in spec.leg_indices(s)]
         self.leg = np.array(leg, dtype=np.intp)
         self.v_cols = np.asarray(kin.v_index, dtype=np.intp)[self.leg]  # type: ignore[attr-defined]
+        gains = spec.servo_gains(p_gain)[0]
+        models = [spec.servo_models[spec.joints[i].servo_model] for i in leg]
         self.inv_k = np.array([
-            1.0 / servo_gains(spec.servo_models[spec.joints[i].servo_model].stall_torque,
-                              p_gain)[0] for i in leg])
+            1.0 / servo_gains(m.stall_torque, float(gains[i]),
+                              ticks_per_rad=m.ticks_per_rev / (2.0 * math.pi),
+                              pwm_max=m.pwm_max)[0] for i, m in zip(leg, models, strict=True)])
         self.qp = kin._q.copy()  # type: ignore[attr-defined]
         self.q_index = kin.q_index  # type: ignore[attr-defined]
 
@@ -688,11 +694,12 @@ class SagCompensation:
         return out
 
 
-def standing_targets(spec: RobotSpec, p_gain: float | None = P_GAIN_FOR_SAG,
+def standing_targets(spec: RobotSpec, p_gain: float | bool | None = True,
                      params: WalkParams | None = None) -> np.ndarray:
     """The joint targets the single-step engine starts from: the stance of ``params``
     (default ``spec.walk``) through the IK, CoM over the feet, with the sag feed-forward
-    for servos at ``p_gain`` (None: without it).  Backends settle the robot on these."""
+    for servos at ``p_gain`` (True: each joint's own; None: without it).  Backends
+    settle the robot on these."""
     eng = SingleStepEngine(spec, default=params, sag_compensation=p_gain)
     eng.walking = False
     return eng.tick(0.0).copy()

@@ -59,6 +59,12 @@ class JointSpec:
     #: roll +x, pitch +y), -1 when it points the other way (a ROBOTIS-OP style flipped
     #: pitch): the analytic IK's angles are multiplied by it
     axis_sign: int = 1
+    #: the servo's Position P / D Gain registers (protocol 2.0 units, KPP = P/128 and
+    #: KPD = D/16): robot.toml ``[servo_gains]`` or the joint's ``p_gain`` / ``d_gain``,
+    #: else the servo model's factory value.  The physics backends' servo model, the
+    #: gait's sag feed-forward and the serial backend (which writes them) all read these.
+    p_gain: float = 850.0
+    d_gain: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -132,6 +138,14 @@ class RobotSpec:
     push: PushSpec = field(default_factory=PushSpec)
 
     # ------------------------------------------------------------------ lookups
+    def servo_gains(self, p_gain: float | None = None,
+                    d_gain: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Per joint (P, D) register values: the robot's (robot.toml), or ``p_gain`` /
+        ``d_gain`` for every joint where given (a backend option, for gain experiments)."""
+        p = np.array([j.p_gain if p_gain is None else p_gain for j in self.joints], float)
+        d = np.array([j.d_gain if d_gain is None else d_gain for j in self.joints], float)
+        return p, d
+
     @property
     def joint_names(self) -> list[str]:
         return [j.name for j in self.joints]
@@ -214,6 +228,7 @@ class RobotSpec:
                 {
                     "name": j.name, "role": j.role, "servo_id": j.servo_id,
                     "servo": j.servo_model, "axis_sign": j.axis_sign,
+                    "p_gain": j.p_gain, "d_gain": j.d_gain,
                     "lower_deg": round(j.lower * deg, 2),
                     "upper_deg": round(j.upper * deg, 2), "effort_nm": j.effort,
                     "velocity_rad_s": j.velocity,
@@ -546,6 +561,14 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
     walk = WalkParams(**_param_table(t, t.table("walk"), "walk", as_range=False))
 
     axes = _joint_axes(ET.parse(urdf_path).getroot(), urdf_path, frames["torso"])
+    gains = t.table("servo_gains", required=False) or {}
+    if set(gains) - {"p", "d", "source"}:
+        raise t.err(f"servo_gains.{sorted(set(gains) - {'p', 'd', 'source'})[0]}",
+                    "is not a servo_gains key", "use p, d (Position P / D Gain registers)")
+    gain_p = t.number(gains, "servo_gains", "p", positive=True) if "p" in gains else None
+    gain_d = t.number(gains, "servo_gains", "d") if "d" in gains else None
+    if gain_d is not None and gain_d < 0:
+        raise t.err("servo_gains.d", f"{gain_d:g} must be >= 0", "set d = 0 or more")
     raw_joints = data.get("joints")
     if not isinstance(raw_joints, list) or not raw_joints:
         raise t.err("joints", "no [[joints]] entries", "list each actuated joint as [[joints]]")
@@ -575,11 +598,18 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
         if sign not in (1, -1):
             raise t.err(f"{key}.sign", f"{sign!r} must be 1 or -1", "set sign = 1 or -1")
         u = urdf_joints[jname]
+        sm = servo_model(model, voltage)  # its factory gains are the default
+        p_gain = t.number(jt, key, "p_gain", sm.p_gain_default if gain_p is None else gain_p,
+                          positive=True)
+        d_gain = t.number(jt, key, "d_gain", sm.d_gain_default if gain_d is None else gain_d)
+        if d_gain < 0:
+            raise t.err(f"{key}.d_gain", f"{d_gain:g} must be >= 0", "set d_gain = 0 or more")
         joints.append(JointSpec(
             jname, role, sid, model, int(sign),
             math.radians(t.number(jt, key, "offset_deg", 0.0)),
             u["lower"], u["upper"], u["effort"], u["velocity"],
             axis_sign=_axis_sign(t, key, jname, role, axes[jname], ik_kind),
+            p_gain=p_gain, d_gain=d_gain,
         ))
     roles = [j.role for j in joints]
     dup = {r for r in roles if roles.count(r) > 1}

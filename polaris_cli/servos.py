@@ -51,6 +51,7 @@ class ServoModel:
     armature: float = 0.0  # kg*m^2, reflected rotor inertia
     pwm_max: float = 885.0  # PWM register value at 100 % duty
     p_gain_default: float = 850.0  # factory Position P Gain
+    d_gain_default: float = 0.0  # factory Position D Gain
     ticks_per_rev: int = 4096
 
     def torque_limit(self, omega: float) -> float:
@@ -74,6 +75,7 @@ class ServoDatasheet:
     backlash: float  # rad
     protocols: tuple[float, ...]  # the protocols the file has a control table for
     description: str = ""
+    d_gain_default: float = 0.0  # factory Position D Gain
 
     def at(self, voltage: float) -> ServoModel:
         """The model at the tabulated voltage nearest ``voltage``."""
@@ -82,7 +84,7 @@ class ServoDatasheet:
                           backlash=self.backlash, resolution=2.0 * math.pi / self.ticks_per_rev,
                           gear_ratio=self.gear_ratio, armature=self.armature,
                           pwm_max=self.pwm_max, p_gain_default=self.p_gain_default,
-                          ticks_per_rev=self.ticks_per_rev)
+                          d_gain_default=self.d_gain_default, ticks_per_rev=self.ticks_per_rev)
 
 
 #: armature when a file gives none: MuJoCo Menagerie's OP3 XM430 figure scaled by N^2
@@ -181,6 +183,7 @@ def _datasheet(path_str: str, mtime_ns: int, name: str | None) -> ServoDatasheet
         else _number(path, ds, "armature_kg_m2", positive=False),
         ticks_per_rev=ticks, pwm_max=float(_number(path, ds, "pwm_max", 885)),
         p_gain_default=float(_number(path, ds, "position_p_gain", 850)),
+        d_gain_default=float(_number(path, ds, "position_d_gain", 0, positive=False)),
         backlash=math.radians(_number(path, ds, "backlash_deg", 0.0, positive=False)),
         protocols=tuple(p for p in (1.0, 2.0) if f"protocol{int(p)}" in raw),
         description=str(ds.get("description", "")),
@@ -292,14 +295,18 @@ class ServoBank:
     drive their joints with the same numbers for the same state.
     """
 
-    def __init__(self, robot: RobotSpec, p_gain: float, d_gain: float = 0.0,
+    def __init__(self, robot: RobotSpec, p_gain: float | None = None,
+                 d_gain: float | None = None,
                  torque_scale: tuple[float, ...] | None = None) -> None:
+        """``p_gain`` / ``d_gain``: one register value for every joint (None: each
+        joint's own, robot.toml ``[servo_gains]``)."""
         kp, kd, stall, w0 = [], [], [], []
+        self.p_gains, self.d_gains = robot.servo_gains(p_gain, d_gain)
         for i, j in enumerate(robot.joints):
             m = robot.servo_models[j.servo_model]
             ts = torque_scale
             tau = m.stall_torque * (ts[i] if ts is not None and i < len(ts) else 1.0)
-            a, b = servo_gains(tau, p_gain, d_gain,
+            a, b = servo_gains(tau, float(self.p_gains[i]), float(self.d_gains[i]),
                                ticks_per_rad=m.ticks_per_rev / (2.0 * math.pi),
                                pwm_max=m.pwm_max)
             kp.append(a)

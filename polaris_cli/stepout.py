@@ -10,6 +10,8 @@ from polaris_cli.types import Direction, State, WalkParams
 #: thesis section 3.4.3: right foot first for back, front and right pushes, left for left
 THESIS_FIRST_FOOT = {Direction.BACK: "right", Direction.FRONT: "right",
                      Direction.RIGHT: "right", Direction.LEFT: "left"}
+#: the first-foot rules :func:`first_foot` knows
+FIRST_FOOT_RULES = ("thesis", "lateral")
 
 
 def first_foot(state: State, rule: str = "thesis") -> str:
@@ -24,7 +26,7 @@ def first_foot(state: State, rule: str = "thesis") -> str:
         return THESIS_FIRST_FOOT[d]
     if rule == "lateral":
         return {Direction.RIGHT: "left", Direction.LEFT: "right"}.get(d, "right")
-    raise ValueError(f"unknown first-foot rule {rule!r} (thesis, lateral)")
+    raise ValueError(f"unknown first-foot rule {rule!r} ({', '.join(FIRST_FOOT_RULES)})")
 
 
 def param_bounds(robot: RobotSpec) -> tuple[np.ndarray, np.ndarray]:

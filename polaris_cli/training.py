@@ -86,6 +86,9 @@ class TrainConfig:
     #: at any gait phase
     phase: str = "fixed"
     step1_share: float = 0.6  # of a model's iterations spent on step 1
+    #: which foot steps first (stepout.first_foot): "thesis" (§3.4.3) or "lateral" (side
+    #: hits: the foot the robot is pushed toward, which the feedback gait puts out at once)
+    first_foot: str = "thesis"
     q: QConfig = field(default_factory=QConfig)
     # drl
     net: dict[str, Any] = field(default_factory=dict)  # NetConfig fields
@@ -125,7 +128,7 @@ def presets() -> dict[str, TrainConfig]:
                             iterations=None, batch=4, mirror=False, per_surface=True,
                             budget=3600, net=asdict(netmod.DEFAULT_NET),
                             verify_share=0.2, drl_iterations=3000, step1_share=0.7,
-                            phase="random"),
+                            phase="random", first_foot="lateral"),
     }
 
 
@@ -290,7 +293,8 @@ class Trainer:
                                   backend=self.cfg.backend, direction=direction,
                                   distance_m=dist, seed=seed), self.cfg.phase)
         steps = [self.grid.values(first).tolist(), self.grid.values(second).tolist()]
-        return (spec, steps, first_foot(self._state_of(key)), self.cfg.window, self.cfg.delay)
+        return (spec, steps, first_foot(self._state_of(key), self.cfg.first_foot),
+                self.cfg.window, self.cfg.delay)
 
     def starts(self, key: str) -> tuple[list[tuple[int, ...]], list[tuple[int, ...]]]:
         """Warm starts per row: the CMP table's steps and/or the nominal walk, snapped."""
@@ -358,7 +362,8 @@ class Trainer:
             plans = by.setdefault(surface, {})
             steps = (self.grid.params(a1), self.grid.params(a2))
             m = self.learners[key]
-            plans[state] = plan_entry(steps, first_foot(self._state_of(key)), src,
+            plans[state] = plan_entry(steps, first_foot(self._state_of(key), self.cfg.first_foot),
+                                      src,
                                       levels=[list(a1), list(a2)], trained_pushes=m.pushes,
                                       trained_wins=m.wins)
             if self.cfg.mirror and state.startswith("right-"):

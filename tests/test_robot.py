@@ -8,6 +8,7 @@ import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from polaris_cli.errors import RobotSpecError
@@ -135,3 +136,26 @@ def test_show_human_output() -> None:
     assert res.returncode == 0, res.stderr
     assert "6.902 kg" in res.stderr
     assert "0.950 m" in res.stderr
+
+
+def test_servo_gains_come_from_the_robot_toml_else_the_servos_factory(robot_copy) -> None:  # noqa: ANN001
+    """[servo_gains] sets every joint, a joint's p_gain / d_gain wins, and without
+    either each joint runs at its servo model's factory value (MX-106: P 850, D 0)."""
+    spec = load_robot_folder(robot_copy)
+    assert {j.p_gain for j in spec.joints} == {850.0} and {j.d_gain for j in spec.joints} == {0.0}
+    toml = robot_copy / "robot.toml"
+    base = toml.read_text()
+    toml.write_text(base.replace('servo_id = 4\nservo = "MX-106"\n',
+                                 'servo_id = 4\nservo = "MX-106"\np_gain = 1700\nd_gain = 8\n')
+                    + "\n[servo_gains]\np = 1200\n")
+    spec = load_robot_folder(robot_copy)
+    p, d = spec.servo_gains()
+    knee = spec.index("left_knee")
+    assert p[knee] == 1700 and d[knee] == 8
+    assert set(np.delete(p, knee)) == {1200.0} and set(np.delete(d, knee)) == {0.0}
+    assert set(spec.servo_gains(p_gain=900)[0]) == {900.0}  # a backend's override
+    for bad, where in (("p = -1", "servo_gains.p"), ("p = 900\nq = 1", "servo_gains.q"),
+                       ('p = "high"', "servo_gains.p")):
+        toml.write_text(base + f"\n[servo_gains]\n{bad}\n")
+        with pytest.raises(RobotSpecError, match=where.replace(".", r"\.")):
+            load_robot_folder(robot_copy)

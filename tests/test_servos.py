@@ -249,6 +249,20 @@ def test_robot_with_x_servos_loads(robot_copy: Path) -> None:
     bank = ServoBank(spec, P_GAIN_DEFAULT)
     i = next(i for i, j in enumerate(spec.joints) if j.servo_model == "XM430-W350")
     assert bank.stall[i] == 4.8
+    # without an override each joint runs at its own servo's factory gain (XM430: 800)
+    own = ServoBank(spec)
+    assert own.p_gains[i] == 800 and own.kp[i] == servo_gains(4.8, 800.0)[0]
+    assert own.p_gains[0] == 850  # an MX-106 joint
+
+
+def test_an_xl430_joint_gets_its_factory_d_gain(robot_copy: Path) -> None:
+    toml = robot_copy / "robot.toml"
+    toml.write_text(toml.read_text().replace('servo = "MX-28"', 'servo = "XL430-W250"'))
+    spec = load_robot_folder(robot_copy)
+    bank = ServoBank(spec)
+    i = next(i for i, j in enumerate(spec.joints) if j.servo_model == "XL430-W250")
+    assert (bank.p_gains[i], bank.d_gains[i]) == (640, 4000)
+    assert bank.kd[i] == servo_gains(bank.stall[i], 640.0, 4000.0)[1] > 0 and bank.has_kd
 
 
 def test_robot_with_unknown_servo_lists_the_registry_names(robot_copy: Path) -> None:

@@ -318,3 +318,18 @@ def test_only_an_unreachable_step_is_a_failed_push(monkeypatch: pytest.MonkeyPat
     else:
         with pytest.raises(type(exc)):
             train_trial(item)
+
+
+def test_the_first_foot_rule_of_the_preset_reaches_the_policy(trained: Path) -> None:
+    """fast (the default) learns and writes plans that step first with the foot the
+    robot is pushed toward on side hits; the thesis preset keeps §3.4.3's rule."""
+    doc = json.loads((trained / "polaris" / "policies" / "rl.json").read_text())
+    plans = doc["plans"]
+    assert plans["left-medium"]["first_foot"] == "right"
+    assert plans["right-medium"]["first_foot"] == "left"
+    assert plans["front-medium"]["first_foot"] == "right"
+    assert presets()["thesis"].first_foot == "thesis"
+    cfg = replace(presets()["thesis"], backend="fake", surfaces=("concrete",))
+    t = Trainer(cfg, trained / "thesis-unused")
+    item = t._item(next(k for k in t.keys if "left" in k), 0, 0, (0,) * 9, (0,) * 9)
+    assert item[2] == "left"

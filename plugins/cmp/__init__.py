@@ -26,10 +26,12 @@ from polaris_plugins.cmp.tune import HAND_TABLE
 if TYPE_CHECKING:
     import typer
 
-__all__ = ["HAND_TABLE", "PUSH_STATES", "TABLE", "CmpStrategy", "apply_deltas", "cmp_plan",
-           "load_table"]
+__all__ = ["HAND_TABLE", "PUSH_STATES", "TABLE", "THESIS_TABLE", "CmpStrategy", "apply_deltas",
+           "cmp_plan", "load_table"]
 
 TABLE = Path(__file__).with_name("table.toml")
+#: the table the thesis-faithful figures play: tuned with §3.4.3's first-foot rule
+THESIS_TABLE = Path(__file__).with_name("thesis.toml")
 
 
 def load_table(path: Path = TABLE) -> dict[str, tuple[dict[str, float], ...]]:
@@ -39,7 +41,7 @@ def load_table(path: Path = TABLE) -> dict[str, tuple[dict[str, float], ...]]:
 
 
 class CmpStrategy(Strategy):
-    """Look the detected state up; step with the thesis's first foot."""
+    """Look the detected state up; step with the first foot its table's rule names."""
 
     name: ClassVar[str] = "cmp"
     description: ClassVar[str] = "hand-tuned look-up table: state -> nine parameter changes"
@@ -48,6 +50,7 @@ class CmpStrategy(Strategy):
         self.table_path = Path(table) if table else TABLE
         self.table = load_table(self.table_path)
         self.made_for = cmp_table.table_robot(self.table_path)  # its [meta] robot
+        self.rule = cmp_table.table_first_foot(self.table_path)  # its [meta] first_foot
         self.robot: RobotSpec | None = None
 
     def reset(self, robot: RobotSpec, seed: int = 0) -> None:
@@ -59,10 +62,10 @@ class CmpStrategy(Strategy):
         entry = self.table.get(event.state.name)
         if self.robot is None or entry is None:
             return None
-        return cmp_plan(self.robot, entry, event.state)
+        return cmp_plan(self.robot, entry, event.state, rule=self.rule)
 
     def info(self) -> dict[str, Any]:
-        return {"table": str(self.table_path), "robot": self.made_for}
+        return {"table": str(self.table_path), "robot": self.made_for, "first_foot": self.rule}
 
 
 @hookimpl

@@ -56,9 +56,11 @@ def run_tune(cfg: Any, out: Path, workers: int, quiet: bool = False,
     n = cfg.pushes * len(result.score)
     summary = {"table": str(out), "pushes_simulated": result.pushes, "wall_s": round(wall, 1),
                "score": sum(result.score.values()), "start_score":
-               sum(result.start_score.values()), "of": n, "per_state": {
+               sum(result.start_score.values()), "walk_on_score":
+               sum(result.walk_on_score.values()), "of": n, "per_state": {
                    k: {"recovered": result.score[k], "start": result.start_score[k],
-                       "of": cfg.pushes, "knobs": result.knobs[k]} for k in result.score},
+                       "walk_on": result.walk_on_score[k], "of": cfg.pushes,
+                       "knobs": result.knobs[k]} for k in result.score},
                "history": result.history, "config": vars(cfg) | {"surfaces": list(cfg.surfaces)},
                "version": __version__}
     if not quiet:
@@ -66,17 +68,20 @@ def run_tune(cfg: Any, out: Path, workers: int, quiet: bool = False,
 
         t = Table(title=f"polaris tune-cmp: {result.pushes} pushes in {wall:.0f} s "
                         f"(tuning pushes, optimistic: judge with polaris eval)")
-        for c in ("state", "start", "tuned", "step (cm)", "pace (s)", "lean", "step 2 share"):
+        for c in ("state", "start", "walk on", "tuned", "step (cm)", "pace (s)", "lean",
+                  "step 2 share"):
             t.add_column(c)
         for k, kn in result.knobs.items():
             lean = (f"{math.degrees(kn['lean']):.1f}°" if k.startswith(("front", "back"))
                     else f"{kn['lean'] * 100:.2f} cm")
             t.add_row(k, f"{result.start_score[k]}/{cfg.pushes}",
+                      f"{result.walk_on_score[k]}/{cfg.pushes}",
                       f"{result.score[k]}/{cfg.pushes}", f"{kn['step'] * 100:.1f}",
                       f"{kn['pace']:+.3f}", lean, f"{kn['step2']:.1f}")
         console.print(t)
         console.print(f"recovered {summary['score']}/{n} tuning pushes (start table "
-                      f"{summary['start_score']}/{n}); table: {out}")
+                      f"{summary['start_score']}/{n}, walking on {summary['walk_on_score']}/"
+                      f"{n}); table: {out}")
     return summary
 
 
@@ -102,6 +107,10 @@ def register(app: typer.Typer) -> None:
         address: str | None = options.ADDRESS,
         out: Path | None = typer.Option(None, "--out", help="Table file to write (default: "
                                         "the robot's policy folder, cmp.toml)."),
+        first_foot: str = typer.Option("lateral", "--first-foot",
+                                       help="Which foot steps first: lateral (side hits: "
+                                            "the foot the robot is pushed toward) or thesis "
+                                            "(section 3.4.3's rule)."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Tune the CMP table (state -> step changes) by simulated pushes.
@@ -122,7 +131,8 @@ def register(app: typer.Typer) -> None:
         surfaces = tuple(s.strip() for s in surface.split(",") if s.strip())
         cfg = TuneConfig(robot=robot, backend=backend, surfaces=surfaces, pushes=pushes,
                          passes=passes, seed=seed, random_phase=not fixed_phase,
-                         start="hand.toml" if start is None else str(start))
+                         start="hand.toml" if start is None else str(start),
+                         first_foot=first_foot).check()
         target = out if out is not None else policy_path(spec.name, "cmp").with_suffix(".toml")
         check_out_file(target)
         summary = run_tune(cfg, target, workers, quiet=json_out, executor_kind=executor,

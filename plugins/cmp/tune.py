@@ -16,12 +16,15 @@ Every push state's entry is described by four knobs (values from the robot's ran
 ``step2``  step 2's length as a share of step 1's: 0, 0.5, 1.
 
 Search.  Start from ``hand.toml`` (the hand-written table, snapped to the knob grid)
-and score each state's entry on ``pushes`` simulated pushes of that state.  Then, for
+and score each state's entry on ``pushes`` simulated pushes of that state; an entry
+that recovers fewer of them than walking on (every knob 0) is replaced by that.  Then, for
 each pass and each knob in the order above, try every other value of that knob for
 every state on the *same* pushes (common random numbers, so differences are the
 plan's, not the draw's) and keep a value only if it recovers strictly more of them.
 Pushes alternate over the surfaces and, with ``random_phase`` (default), land at a
 uniformly random phase of the gait cycle, so the table is not tuned to one instant.
+The first foot follows ``first_foot`` (default ``lateral``: for side hits the foot the
+robot is pushed toward; ``thesis``: §3.4.3's rule), written to the table's ``[meta]``.
 
 Trials run as in ``polaris train``: the plan for the true push state reaches the gait
 0.05 s after the push (``run_trial(forced_plan=...)``), so the table is tuned to the
@@ -43,6 +46,7 @@ import numpy as np
 
 from polaris_cli.cmp_table import cmp_plan
 from polaris_cli.robot import PARAM_UNITS, RobotSpec
+from polaris_cli.stepout import FIRST_FOOT_RULES
 from polaris_cli.types import Direction, State
 
 #: the hand-written table the search starts from (``--start`` default)
@@ -118,6 +122,8 @@ class TuneConfig:
     seed: int = 0
     random_phase: bool = True
     start: str = "hand.toml"  # the starting table (a path; "hand.toml" is the shipped one)
+    #: which foot steps first (polaris_cli.cmp_table.table_first_foot), written to [meta]
+    first_foot: str = "lateral"
 
     def check(self) -> TuneConfig:
         from polaris_cli.errors import ParameterError
@@ -128,12 +134,16 @@ class TuneConfig:
             raise ParameterError(f"--passes {self.passes} must be >= 1")
         if not self.surfaces:
             raise ParameterError("--surface is empty: give e.g. concrete,turf")
+        if self.first_foot not in FIRST_FOOT_RULES:
+            raise ParameterError(f"--first-foot {self.first_foot}: use one of "
+                                 f"{', '.join(FIRST_FOOT_RULES)}")
         return self
 
     def total_pushes(self, robot: RobotSpec) -> int:
         states = push_states()
         per_pass = sum(len(knob_values(robot, s)[k]) - 1 for s in states for k in KNOBS)
-        return self.pushes * (len(states) + self.passes * per_pass)
+        # the start, walking on (every knob 0), then the passes
+        return self.pushes * (2 * len(states) + self.passes * per_pass)
 
 
 @dataclass
@@ -141,6 +151,7 @@ class TuneResult:
     knobs: dict[str, dict[str, float]]
     score: dict[str, int]  # state -> pushes recovered by the chosen entry
     start_score: dict[str, int]
+    walk_on_score: dict[str, int]  # the entry that changes nothing (every knob 0)
     pushes: int  # simulated in all
     history: list[dict[str, Any]] = field(default_factory=list)
 
@@ -187,7 +198,7 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
         nonlocal done
         items, owner = [], []
         for c, (state, k) in enumerate(cands):
-            plan = cmp_plan(robot, knobs_to_entry(robot, state, k), state)
+            plan = cmp_plan(robot, knobs_to_entry(robot, state, k), state, rule=cfg.first_foot)
             steps = [p.to_array().tolist() for p in plan.steps]
             for sp in specs[state.name]:
                 items.append((sp, steps, plan.first_foot, WINDOW, 0.05))
@@ -204,6 +215,15 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
     best = dict(zip([s.name for s in states],
                     score([(s, knobs[s.name]) for s in states]), strict=True))
     start_score = dict(best)
+    # the floor: an entry that changes nothing walks on (the first foot aside); a start
+    # that recovers fewer tuning pushes than that is replaced by it, so the search never
+    # settles on a reaction that does worse than none on the pushes it saw
+    zero = {k: 0.0 for k in KNOBS}
+    walk_on = dict(zip([s.name for s in states],
+                       score([(s, zero) for s in states]), strict=True))
+    for s in states:
+        if walk_on[s.name] > best[s.name]:
+            best[s.name], knobs[s.name] = walk_on[s.name], dict(zero)
     history: list[dict[str, Any]] = []
     for p in range(cfg.passes):
         for knob in KNOBS:
@@ -218,7 +238,7 @@ def tune(cfg: TuneConfig, executor: Any, start: dict[str, tuple[dict[str, float]
                     best[s.name], knobs[s.name] = w, k
             history.append({"pass": p + 1, "knob": knob,
                             "score": sum(best.values()), "of": len(states) * cfg.pushes})
-    return TuneResult(knobs, best, start_score, done, history)
+    return TuneResult(knobs, best, start_score, walk_on, done, history)
 
 
 def _fmt(v: float) -> str:
@@ -247,7 +267,8 @@ def table_toml(cfg: TuneConfig, result: TuneResult, version: str) -> str:
     flags = (f"--robot {cfg.robot} --backend {cfg.backend} --surface {','.join(cfg.surfaces)} "
              f"--pushes {n} --passes {cfg.passes} --seed {cfg.seed}"
              f"{'' if cfg.random_phase else ' --fixed-phase'}"
-             f"{'' if cfg.start == 'hand.toml' else f' --start {cfg.start}'}")
+             f"{'' if cfg.start == 'hand.toml' else f' --start {cfg.start}'}"
+             f"{'' if cfg.first_foot == 'lateral' else f' --first-foot {cfg.first_foot}'}")
     total = sum(result.score.values())
     start_total = sum(result.start_score.values())
     lines = [
@@ -266,6 +287,7 @@ def table_toml(cfg: TuneConfig, result: TuneResult, version: str) -> str:
         f'command = "polaris tune-cmp {flags}"',
         f'version = "{version}"',
         f'robot = "{robot.name}"',  # the name the strategy checks, whatever --robot was
+        f'first_foot = "{cfg.first_foot}"',
         f'backend = "{cfg.backend}"',
         f"surfaces = [{', '.join(repr(s).replace(chr(39), chr(34)) for s in cfg.surfaces)}]",
         f"seed = {cfg.seed}",
@@ -277,7 +299,8 @@ def table_toml(cfg: TuneConfig, result: TuneResult, version: str) -> str:
     for s in push_states():
         s1, s2 = knobs_to_entry(robot, s, result.knobs[s.name])
         lines += ["", f"# recovered {result.score[s.name]}/{n} tuning pushes "
-                      f"(start {result.start_score[s.name]}/{n})",
+                      f"(start {result.start_score[s.name]}/{n}, walking on "
+                      f"{result.walk_on_score[s.name]}/{n})",
                   f"[states.{s.name}]", f"step1 = {_entry_toml(s1)}"]
         if s2:
             lines.append(f"step2 = {_entry_toml(s2)}")

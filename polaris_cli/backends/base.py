@@ -96,10 +96,12 @@ def model_label(backend: object, default: str) -> str:
     return label if isinstance(label, str) else default
 
 
-def sag_gain(backend: object, default: float) -> float | None:
-    """The servo P gain the gait's sag feed-forward should assume for ``backend``: its
-    ``p_gain`` (else ``default``), or None where its servos do not sag
+def sag_gain(backend: object) -> float | bool | None:
+    """What the gait's sag feed-forward should assume for ``backend``'s servos: its
+    ``p_gain`` option where one overrides every joint's, True (each joint's own gain,
+    robot.toml ``[servo_gains]``) where none does, None where its servos do not sag
     (``servo_sag = False``: the fake backend)."""
     if not getattr(backend, "servo_sag", True):
         return None
-    return float(getattr(backend, "p_gain", default))
+    p = getattr(backend, "p_gain", None)
+    return True if p is None else float(p)

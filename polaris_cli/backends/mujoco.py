@@ -137,13 +137,14 @@ from polaris_cli.backends.base import Backend
 from polaris_cli.backends.sim_common import (
     ImuUnit,
     SimulatedBackend,
+    gains_key,
     imu_batch,
     pendulum_release,
     standing,
     world_scales,
 )
 from polaris_cli.errors import DeviceError, ParameterError
-from polaris_cli.servos import ARMATURE, P_GAIN_DEFAULT, ServoBank
+from polaris_cli.servos import ARMATURE, ServoBank
 from polaris_cli.types import G, ImuSample, Observation, Push, SimTruth, Surface
 
 if TYPE_CHECKING:
@@ -216,8 +217,8 @@ class MujocoBackend(SimulatedBackend, Backend):
     servo_sag: ClassVar[bool] = True
 
     def __init__(self, physics_hz: float = 500.0, imu_rate: float | None = None,
-                 imu_model: str | None = None, p_gain: float = P_GAIN_DEFAULT,
-                 d_gain: float = 0.0, quantise: bool = True, truth: bool = True,
+                 imu_model: str | None = None, p_gain: float | None = None,
+                 d_gain: float | None = None, quantise: bool = True, truth: bool = True,
                  settle: float = 0.5, mass_scale: Sequence[float] | None = None,
                  torque_scale: Sequence[float] | None = None,
                  impratio: float = IMPRATIO, solver_iterations: int = 100,
@@ -227,7 +228,7 @@ class MujocoBackend(SimulatedBackend, Backend):
                                  "has no window)")
         if physics_hz <= 0 or not math.isfinite(physics_hz):
             raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
-        if p_gain <= 0 or d_gain < 0:
+        if (p_gain is not None and not p_gain > 0) or (d_gain is not None and not d_gain >= 0):
             raise ParameterError(f"servo gains P = {p_gain}, D = {d_gain}; need P > 0, D >= 0")
         if settle < 0 or not math.isfinite(settle):
             raise ParameterError(f"settle = {settle} s; it must be >= 0")
@@ -236,7 +237,9 @@ class MujocoBackend(SimulatedBackend, Backend):
         self.mj = _import_mujoco()
         self.physics_hz = float(physics_hz)
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
-        self.p_gain, self.d_gain = float(p_gain), float(d_gain)
+        #: one P / D register value for every joint; None: each joint's (robot.toml)
+        self.p_gain = None if p_gain is None else float(p_gain)
+        self.d_gain = None if d_gain is None else float(d_gain)
         self.quantise, self.want_truth = quantise, truth
         self.settle = float(settle)
         self.impratio, self.solver_iterations = float(impratio), int(solver_iterations)
@@ -268,7 +271,8 @@ class MujocoBackend(SimulatedBackend, Backend):
         The world is compiled and settled once per (robot, surface, options); later
         resets with the same ones copy that settled state back (bit-identical)."""
         key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz, self.settle,
-               self.p_gain, self.d_gain, self.mass_scale, self.torque_scale, self.impratio,
+               gains_key(robot, self.p_gain, self.d_gain), self.mass_scale, self.torque_scale,
+               self.impratio,
                self.solver_iterations)
         if self._pendulum is not None or self.pendulum_impulse is not None:
             self._key = None  # a pendulum body was added to this world: build it anew

@@ -104,6 +104,7 @@ from polaris_cli.backends.sim_common import (
     FULL_SCALE,
     ImuUnit,
     SimulatedBackend,
+    gains_key,
     imu_batch,
     pendulum_release,
     world_scales,
@@ -158,8 +159,9 @@ class PybulletBackend(SimulatedBackend, Backend):
     1000); ``solver_iterations`` (default 50, pybullet's default); ``imu_rate`` IMU
     samples per second (default: the IMU model's rate); ``imu_model`` overrides the
     robot's ``[imu] model`` ("phidget_spatial_precision" | "mpu6050" | "ideal");
-    ``p_gain`` / ``d_gain`` the Dynamixel position-loop registers (default 32 / 0, the
-    factory values); ``quantise`` encoder quantisation of the reading (default on);
+    ``p_gain`` / ``d_gain`` one Dynamixel Position P / D Gain register value for every
+    joint (default: each joint's, robot.toml ``[servo_gains]``); ``quantise`` encoder
+    quantisation of the reading (default on);
     ``truth`` compute SimTruth in every read (default on); ``settle`` seconds of
     physics before t = 0 holding the pose the walking engine starts from
     (gait.standing_targets; default 0.5 s: the robot is placed with its soles on the
@@ -174,19 +176,21 @@ class PybulletBackend(SimulatedBackend, Backend):
 
     def __init__(self, gui: bool = False, physics_hz: float = 500.0,
                  solver_iterations: int = 50, imu_rate: float | None = None,
-                 imu_model: str | None = None, p_gain: float = P_GAIN_DEFAULT,
-                 d_gain: float = 0.0,
+                 imu_model: str | None = None, p_gain: float | None = None,
+                 d_gain: float | None = None,
                  quantise: bool = True, truth: bool = True, settle: float = 0.5,
                  mass_scale: Sequence[float] | None = None,
                  torque_scale: Sequence[float] | None = None) -> None:
         if physics_hz <= 0 or not math.isfinite(physics_hz):
             raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
-        if p_gain <= 0 or d_gain < 0:
+        if (p_gain is not None and not p_gain > 0) or (d_gain is not None and not d_gain >= 0):
             raise ParameterError(f"servo gains P = {p_gain}, D = {d_gain}; need P > 0, D >= 0")
         self.gui, self.physics_hz = gui, float(physics_hz)
         self.solver_iterations = int(solver_iterations)
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
-        self.p_gain, self.d_gain = float(p_gain), float(d_gain)
+        #: one P / D register value for every joint; None: each joint's (robot.toml)
+        self.p_gain = None if p_gain is None else float(p_gain)
+        self.d_gain = None if d_gain is None else float(d_gain)
         self.quantise, self.want_truth = quantise, truth
         if settle < 0 or not math.isfinite(settle):
             raise ParameterError(f"settle = {settle} s; it must be >= 0")
@@ -230,7 +234,7 @@ class PybulletBackend(SimulatedBackend, Backend):
         tested), so a reset costs about a millisecond instead of about 50.
         """
         key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz,
-               self.solver_iterations, self.settle, self.p_gain, self.d_gain,
+               self.solver_iterations, self.settle, gains_key(robot, self.p_gain, self.d_gain),
                self.mass_scale, self.torque_scale)
         if self._pendulum is not None or self.pendulum_impulse is not None:
             self._saved = None  # a pendulum body was added to this world: build it anew

@@ -63,16 +63,24 @@ def noise_model(name: str, rng: np.random.Generator) -> Any:
     return noise_preset(name).draw_unit(rng)
 
 
-_STANDING: dict[tuple[str, str, float], np.ndarray] = {}
+_STANDING: dict[tuple[Any, ...], np.ndarray] = {}
 
 
-def standing(robot: RobotSpec, p_gain: float) -> np.ndarray:
-    """gait.standing_targets for this robot and P gain, computed once per process."""
-    key = (robot.name, str(robot.urdf_path), float(p_gain))
+def gains_key(robot: RobotSpec, p_gain: float | None, d_gain: float | None) -> tuple[float, ...]:
+    """The servo gains a world is built with, per joint, as a cache key: a robot.toml
+    whose gains changed is a new world even under the same robot name."""
+    p, d = robot.servo_gains(p_gain, d_gain)
+    return tuple(p) + tuple(d)
+
+
+def standing(robot: RobotSpec, p_gain: float | None) -> np.ndarray:
+    """gait.standing_targets for this robot and P gain (None: each joint's own),
+    computed once per process."""
+    key = (robot.name, str(robot.urdf_path), tuple(robot.servo_gains(p_gain)[0]))
     if key not in _STANDING:
         from polaris_cli.gait import standing_targets
 
-        _STANDING[key] = standing_targets(robot, p_gain)
+        _STANDING[key] = standing_targets(robot, True if p_gain is None else p_gain)
     return _STANDING[key]
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from polaris_cli.cmp_table import table_first_foot
 from polaris_cli.executor import SerialExecutor
 from polaris_cli.robot import RobotSpec
 from polaris_cli.testing import run_cli
@@ -75,15 +76,20 @@ def test_search_keeps_ties_writes_a_table_that_loads_and_the_command_repeats_it(
     hand = load_table(HAND_TABLE)
     a = tune(cfg, SerialExecutor(), hand)
     assert a.pushes == cfg.total_pushes(load_robot_spec())
+    zero = dict.fromkeys(KNOBS, 0.0)
     for k in a.score:  # a change is kept only when it recovers strictly more
-        assert a.score[k] >= a.start_score[k]
-        if a.score[k] == a.start_score[k]:
-            assert a.knobs[k] == entry_to_knobs(load_robot_spec(), State.parse(k), hand[k])
+        # ... than the start, and walking on replaces a start that does worse than it
+        floor = max(a.start_score[k], a.walk_on_score[k])
+        assert a.score[k] >= floor
+        start = entry_to_knobs(load_robot_spec(), State.parse(k), hand[k])
+        if a.score[k] == floor:
+            assert a.knobs[k] == (zero if a.walk_on_score[k] > a.start_score[k] else start)
     text = table_toml(cfg, a, __version__)
     path = tmp_path / "t.toml"
     path.write_text(text)
     table = load_table(path)
     assert set(table) == set(PUSH_STATES)
+    assert table_first_foot(path) == "lateral"  # the rule the search played, in [meta]
     spec = load_robot_spec()
     for k, kn in a.knobs.items():
         want = knobs_to_entry(spec, State.parse(k), kn)
@@ -116,6 +122,7 @@ def load_robot_spec() -> RobotSpec:
     (("--passes", "0"), "--passes 0"),
     (("--surface", "lava"), "lava"),
     (("--start", "nope.toml"), "--start nope.toml"),
+    (("--first-foot", "nearest"), "--first-foot nearest"),
 ])
 def test_bad_values_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...],
                                          needle: str) -> None:
@@ -128,3 +135,26 @@ def test_bad_values_exit_2_with_one_line(tmp_path: Path, args: tuple[str, ...],
 def test_config_is_checked() -> None:
     with pytest.raises(Exception, match="surface"):
         replace(TuneConfig(), surfaces=()).check()
+
+
+def test_the_first_foot_rule_reaches_the_plans_and_the_file(tmp_path: Path) -> None:
+    """--first-foot thesis: every tuning trial steps first with §3.4.3's foot, and the
+    table says so, so the cmp strategy plays it with the rule it was tuned with."""
+    from polaris_cli import __version__
+
+    seen: list[tuple[str, str]] = []
+
+    class Recording(SerialExecutor):
+        def imap(self, fn, items):  # noqa: ANN001, ANN202
+            items = list(items)
+            seen.extend((it[0].direction, it[2]) for it in items)
+            return super().imap(fn, items)
+
+    cfg = TuneConfig(backend="fake", pushes=1, passes=1, seed=3, first_foot="thesis")
+    result = tune(cfg, Recording(), load_table(HAND_TABLE))
+    assert {f for d, f in seen if d == "left"} == {"left"}
+    assert {f for d, f in seen if d == "right"} == {"right"}
+    path = tmp_path / "t.toml"
+    path.write_text(table_toml(cfg, result, __version__))
+    assert table_first_foot(path) == "thesis"
+    assert "--first-foot thesis" in path.read_text()

@@ -9,7 +9,14 @@ from polaris_cli.errors import ConfigError
 from polaris_cli.plugins import get_registry
 from polaris_cli.robot import load_robot
 from polaris_cli.types import PushEvent, State
-from polaris_plugins.cmp import PUSH_STATES, CmpStrategy, load_table
+from polaris_plugins.cmp import (
+    HAND_TABLE,
+    PUSH_STATES,
+    TABLE,
+    THESIS_TABLE,
+    CmpStrategy,
+    load_table,
+)
 
 ROBOT = load_robot("polaris")
 
@@ -45,18 +52,48 @@ def test_random_is_seeded_and_in_range() -> None:
     assert many.min() < lo + 0.1 * (hi - lo) and many.max() > hi - 0.1 * (hi - lo)
 
 
-def test_cmp_table_covers_every_push_state_and_stays_in_range() -> None:
-    table = load_table()
-    assert set(table) == set(PUSH_STATES)
-    s = CmpStrategy()
+@pytest.mark.parametrize("table", [TABLE, THESIS_TABLE, HAND_TABLE])
+def test_cmp_table_covers_every_push_state_and_stays_in_range(table: Path) -> None:
+    assert set(load_table(table)) == set(PUSH_STATES)
+    s = CmpStrategy(table)
     s.reset(ROBOT)
     for name in PUSH_STATES:
         plan = s.react(PushEvent(1.0, State.parse(name)), None)
         assert plan is not None and all(_in_range(p) for p in plan.steps)
-    # the thesis's example: a light push on the right -> step-y up, step-pace changed
+
+
+def test_the_hand_table_holds_the_thesis_example() -> None:
+    # a light push on the right -> step-y up, step-pace changed, the rest unchanged
+    s = CmpStrategy(HAND_TABLE)
+    s.reset(ROBOT)
     p = s.react(PushEvent(1.0, State.parse("right-light")), None).steps[0]
     assert p.step_y > ROBOT.walk.step_y and p.step_pace != ROBOT.walk.step_pace
     assert p.step_x == ROBOT.walk.step_x
+
+
+@pytest.mark.parametrize("table, left_hit, right_hit", [
+    (THESIS_TABLE, "left", "right"),  # §3.4.3: the foot on the side that was hit
+    (TABLE, "right", "left"),  # lateral: the foot the robot is pushed toward
+])
+def test_cmp_steps_first_with_the_foot_its_tables_rule_names(
+        table: Path, left_hit: str, right_hit: str) -> None:
+    s = CmpStrategy(table)
+    s.reset(ROBOT)
+    assert s.react(PushEvent(1.0, State.parse("left-medium")), None).first_foot == left_hit
+    assert s.react(PushEvent(1.0, State.parse("right-medium")), None).first_foot == right_hit
+    assert s.react(PushEvent(1.0, State.parse("front-medium")), None).first_foot == "right"
+
+
+def test_cmp_table_without_a_rule_plays_the_thesis_rule_and_a_bad_rule_is_named(
+        tmp_path: Path) -> None:
+    t = tmp_path / "t.toml"
+    t.write_text('[states.left-light]\nstep1 = { step_y_m = -0.02 }\n')
+    s = CmpStrategy(t)
+    s.reset(ROBOT)
+    assert s.react(PushEvent(1.0, State.parse("left-light")), None).first_foot == "left"
+    t.write_text('[meta]\nfirst_foot = "nearest"\n[states.left-light]\nstep1 = {}\n')
+    with pytest.raises(ConfigError, match=r"meta.first_foot.*thesis, lateral"):
+        CmpStrategy(t)
 
 
 def test_cmp_bad_table_names_the_key(tmp_path: Path) -> None:

@@ -48,6 +48,7 @@ from polaris_cli.backends.serial.bus import (
 )
 from polaris_cli.backends.serial.control_table import ControlTable, load_table
 from polaris_cli.backends.serial.imu import ImuReader, nan_sample
+from polaris_cli.backends.serial.setup import gain_registers
 from polaris_cli.errors import DeviceError, SafetyStop
 from polaris_cli.types import JointTargets, Observation, ServoStatus, Surface
 
@@ -265,6 +266,9 @@ class SerialBackend(Backend):
             reg = j.table.reg(j.table.torque_limit_register)
             value = int(round(self.safety.torque_limit * j.table.torque_limit_max))
             bus.write(j.spec.servo_id, reg, value)
+            # robot.toml's position-loop gains: RAM registers, so written at every start
+            for name, value in gain_registers(j.table, j.spec).items():
+                bus.write(j.spec.servo_id, j.table.reg(name), value)
         if self.imu is not None:  # before torque on: a dead IMU must leave the robot limp
             try:
                 self.imu.open()

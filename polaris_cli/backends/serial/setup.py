@@ -69,6 +69,23 @@ def limit_ticks(table: ControlTable, j: JointSpec) -> tuple[int, int]:
     return max(0, math.floor(a + 1e-9)), min(table.max_tick, math.ceil(b - 1e-9))
 
 
+def gain_registers(table: ControlTable, j: JointSpec) -> dict[str, int]:
+    """robot.toml's Position P / D Gain of joint ``j`` as the servo's registers.
+
+    The gains are kept in protocol 2.0 units (KPP = P/128, KPD = D/16, the MX(2.0) and
+    X e-manuals).  The 1.0 firmware's P Gain means Kp = P/8, so P/16 there gives the
+    same Kp by the two tables' formulas (our reading; not checked on a servo).  Its D
+    term has other units: a D gain under protocol 1.0 is refused rather than guessed.
+    Both are RAM: the serial backend writes them at every start.
+    """
+    if table.has("position_p_gain"):
+        return {"position_p_gain": int(round(j.p_gain)), "position_d_gain": int(round(j.d_gain))}
+    if j.d_gain:
+        raise DeviceError(f"{j.name}: robot.toml sets a D gain of {j.d_gain:g}, which protocol "
+                          "1.0 firmware takes in other units; set d_gain = 0 or use protocol 2.0")
+    return {"p_gain": min(254, max(1, int(round(j.p_gain / 16.0))))}
+
+
 def desired_registers(table: ControlTable, j: JointSpec, baud: int) -> dict[str, int]:
     """The EEPROM values a set-up servo of joint ``j`` holds, baud rate last."""
     lo, hi = limit_ticks(table, j)

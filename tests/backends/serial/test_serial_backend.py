@@ -335,3 +335,24 @@ def test_the_glob_skips_a_port_that_is_not_the_bus(robot: RobotSpec, tmp_path) -
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_the_robots_servo_gains_are_written_at_every_start(
+        robot_copy, protocol: float) -> None:  # noqa: ANN001
+    """robot.toml's Position P / D Gain reach the servos' RAM registers (lost at power
+    off, so the backend writes them on each reset)."""
+    from polaris_cli.robot import load_robot
+
+    toml = robot_copy / "robot.toml"
+    text = toml.read_text().replace('servo_id = 4\nservo = "MX-106"\n',
+                                    'servo_id = 4\nservo = "MX-106"\np_gain = 1700\n')
+    toml.write_text(text + "\n[servo_gains]\np = 1200\n")
+    spec = load_robot(robot_copy)
+    with robot_bus(spec, protocol) as bus, _backend(bus, protocol) as be:
+        be.reset(spec)
+        knee, hip = bus.servo(4), bus.servo(3)
+        if protocol == 2.0:
+            assert (knee.get("position_p_gain"), hip.get("position_p_gain")) == (1700, 1200)
+            assert hip.get("position_d_gain") == 0
+        else:  # the 1.0 firmware's Kp = P/8 against 2.0's P/128
+            assert (knee.get("p_gain"), hip.get("p_gain")) == (106, 75)
