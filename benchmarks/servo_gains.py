@@ -31,11 +31,11 @@ from typing import Any
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import numpy as np
-
 
 def walk_figures(p_gain: float, surface: str, seed: int) -> dict[str, float]:
     """Tracking, oscillation and effort of the unpushed walk at ``p_gain``."""
+    import numpy as np
+
     from polaris_cli.experiment import TrialSpec
     from polaris_cli.robot import load_robot
     from polaris_cli.trial import build_rig
@@ -84,6 +84,8 @@ def _one(spec: Any) -> bool:
 
 
 def main() -> None:
+    import numpy as np
+
     from polaris_cli import __version__
     from polaris_cli.executor import make_executor
     from polaris_cli.experiment import TrialSpec

@@ -58,6 +58,9 @@ class TrialOptions:
     torque_scale: Any = None  # per-servo factors on the torque envelope (diagnostics)
     p_gain: float | None = None
     d_gain: float | None = None
+    #: the P gain the gait's sag feed-forward assumes (None: the backend's); a diagnostic
+    #: that holds the feed-forward while ``p_gain`` and ``torque_scale`` trade off
+    sag_p_gain: float | None = None
 
     BACKEND = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
 

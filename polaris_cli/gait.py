@@ -396,11 +396,15 @@ class SingleStepEngine:
     @classmethod
     def for_backend(cls, spec: RobotSpec, backend: object,
                     default: WalkParams | None = None,
-                    mode: str = "feedback", first_foot: str = "left") -> SingleStepEngine:
+                    mode: str = "feedback", first_foot: str = "left",
+                    sag_p_gain: float | None = None) -> SingleStepEngine:
         """The engine for ``backend``: sag feed-forward at the backend's servo P gain
-        where its servos sag (``servo_sag``, true for pybullet and hardware), none where
-        they do not (the fake backend)."""
-        return cls(spec, default=default, sag_compensation=sag_gain(backend),
+        (or ``sag_p_gain``) where its servos sag (``servo_sag``, true for pybullet and
+        hardware), none where they do not (the fake backend)."""
+        sag = sag_gain(backend)
+        if sag is not None and sag_p_gain is not None:
+            sag = float(sag_p_gain)
+        return cls(spec, default=default, sag_compensation=sag,
                    mode=mode, first_foot=first_foot)
 
     def set_default(self, params: WalkParams) -> None:

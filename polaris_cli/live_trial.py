@@ -142,7 +142,8 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
                       "its servos on")
         be.reset(robot)
         gait = SingleStepEngine.for_backend(robot, be, mode=opts.gait,
-                                            first_foot=opts.first_foot)
+                                            first_foot=opts.first_foot,
+                                            sag_p_gain=opts.sag_p_gain)
         loop = ControlLoop(be, robot, gait, hooks=[armed, watch],
                            estimator=StateEstimator(robot, cal),
                            imu_latency=float(opts.latency_ms) / 1000.0)

@@ -59,6 +59,7 @@ from polaris_cli.qlearning import (
     write_policy,
 )
 from polaris_cli.stats import wilson
+from polaris_cli.stepout import FIRST_FOOT_RULES, first_foot
 from polaris_cli.types import Direction, State, Strength, WalkParams
 
 CHECKPOINT_FORMAT = "polaris-train-checkpoint"
@@ -280,8 +281,6 @@ class Trainer:
     def _item(self, key: str, prop_row: int, iteration: int, first: tuple[int, ...],
               second: tuple[int, ...], stream: int = 0) -> tuple[Any, ...]:
         from polaris_cli.experiment import TrialSpec, released
-        from polaris_cli.stepout import first_foot
-
         m = self.learners[key]
         rng = iteration_rng(self.cfg.seed, m.index, prop_row, iteration, 100 + stream)
         surface = self.cfg.surfaces[int(rng.integers(len(self.cfg.surfaces)))]
@@ -352,7 +351,6 @@ class Trainer:
         """All 12 push states, left pushes mirrored from right ones when learned so:
         the general plans and, for per-surface models, each surface's.  The general
         plans of per-surface training are the first surface's (``--surface`` order)."""
-        from polaris_cli.stepout import first_foot
         from polaris_cli.surfaces import load_surface
 
         by: dict[str | None, dict[str, dict[str, Any]]] = {}
@@ -672,6 +670,9 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
         raise ParameterError(f"--verify-share {cfg.verify_share} must be in [0, 1)")
     if not 0 < cfg.step1_share <= 1:
         raise ParameterError(f"--step1-share {cfg.step1_share} must be in (0, 1]")
+    if cfg.first_foot not in FIRST_FOOT_RULES:
+        raise ParameterError(f"--first-foot {cfg.first_foot}: use one of "
+                             f"{', '.join(FIRST_FOOT_RULES)}")
     cfg.q.validate()
     cfg.drl_q.validate()
     _ = WalkParams

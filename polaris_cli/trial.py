@@ -240,7 +240,8 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
     try:
         be.reset(robot, surface, spec.seed)
         gait = SingleStepEngine.for_backend(robot, be, mode=opts.gait,
-                                            first_foot=opts.first_foot)
+                                            first_foot=opts.first_foot,
+                                            sag_p_gain=opts.sag_p_gain)
         estimator = StateEstimator(robot, calibration)
         t_push = push_time(robot, spec)
         push = make_push(spec, t_push, robot)

@@ -408,3 +408,30 @@ def test_the_feedback_swing_sole_is_level_under_a_tilted_torso(polaris_spec, pol
     assert math.degrees(math.acos(min(1.0, sole_world[2, 2]))) < 0.5
     got = R @ np.array(poses["left"].translation) - soles["right"]
     np.testing.assert_allclose(got, [0.06, 0.12, 0.02], atol=2e-3)
+
+
+def test_the_sag_feed_forward_assumes_the_gains_the_servos_run_at(polaris_spec, polaris_kin):
+    """No override: each joint's robot.toml gain; a backend's p_gain option: that one;
+    sag_p_gain: what the gait is told to assume; no sag where the servos do not sag."""
+    from types import SimpleNamespace
+
+    from polaris_cli.gait import SagCompensation, SingleStepEngine
+
+    def inv_k(engine):  # noqa: ANN001, ANN202
+        return engine.sag.inv_k
+
+    own = SagCompensation(polaris_spec, polaris_kin).inv_k
+    stiff = SagCompensation(polaris_spec, polaris_kin, 1700.0).inv_k
+    np.testing.assert_allclose(stiff, own * 850.0 / 1700.0)
+    sim = SimpleNamespace(servo_sag=True, p_gain=None)
+    eng = SingleStepEngine.for_backend(polaris_spec, sim)
+    np.testing.assert_array_equal(inv_k(eng), own)
+    eng = SingleStepEngine.for_backend(polaris_spec, SimpleNamespace(servo_sag=True,
+                                                                      p_gain=1700.0))
+    np.testing.assert_array_equal(inv_k(eng), stiff)
+    eng = SingleStepEngine.for_backend(polaris_spec, SimpleNamespace(servo_sag=True,
+                                                                      p_gain=425.0),
+                                       sag_p_gain=1700.0)
+    np.testing.assert_array_equal(inv_k(eng), stiff)
+    assert SingleStepEngine.for_backend(polaris_spec, SimpleNamespace(servo_sag=False),
+                                        sag_p_gain=1700.0).sag is None

@@ -277,6 +277,11 @@ def register(app: typer.Typer) -> None:
                                          help="random: training pushes released as `eval` "
                                               "releases them (preset fast) | fixed: at the "
                                               "thesis's one moment (preset thesis)."),
+        first_foot: str | None = typer.Option(None, "--first-foot",
+                                              help="Which foot steps first: lateral (side "
+                                                   "hits: the foot the robot is pushed "
+                                                   "toward; preset fast) | thesis (section "
+                                                   "3.4.3's rule; preset thesis)."),
     ) -> None:
         """Train the rl or drl step-out policy by simulated pushes (thesis §3.4.5).
 
@@ -290,7 +295,7 @@ def register(app: typer.Typer) -> None:
         overrides = {"robot": robot, "backend": backend, "iterations": iterations,
                      "budget": budget, "seed": seed, "surfaces": surfaces, "batch": batch,
                      "mirror": mirror, "per_surface": per_surface, "window": window,
-                     "step1_share": step1_share,
+                     "step1_share": step1_share, "first_foot": first_foot,
                      "levels": levels, "n_explore": explore, "alpha": alpha, "gamma": gamma,
                      "reward": reward, "epsilon": epsilon, "replay": replay,
                      "start_box": start_box, "early_stop": early_stop,
