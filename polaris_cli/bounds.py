@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from polaris_cli.kinematics import Kinematics
 from polaris_cli.lipm import max_recoverable_impulse, max_recoverable_push, omega
 from polaris_cli.polygon import ray_to_polygon
+from polaris_cli.push import robot_pendulum
 from polaris_cli.robot import RobotSpec
 from polaris_cli.types import Direction, push_unit_vector
 
@@ -96,7 +97,6 @@ def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
             key = "F_inf" if n == math.inf else f"F{n}"
             row[key] = max_recoverable_push(n, mass, z0, fr, fl, dt_step, push_duration)
         out[d.label] = row
-    from polaris_cli.push import robot_pendulum
 
     pend = robot_pendulum(spec)
     pushes = {f"{round(d * 100):d}cm": pend.impulse(d) for d in pend.distances}

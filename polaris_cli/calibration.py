@@ -52,8 +52,13 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
+from polaris_cli import __version__
 from polaris_cli.backends.base import model_label
+from polaris_cli.control import ControlLoop
 from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.executor import make_executor
+from polaris_cli.experiment import check_phase, operator_release, trial_seed
+from polaris_cli.gait import SingleStepEngine
 from polaris_cli.imu import (
     CONDITION_LABELS,
     HOLDING_POSES_DEG,
@@ -67,8 +72,14 @@ from polaris_cli.imu import (
     holding_orientations,
     make_detector,
 )
+from polaris_cli.output import console
 from polaris_cli.paths import robot_dir
-from polaris_cli.types import G, ImuSample, State
+from polaris_cli.plugins import get_registry
+from polaris_cli.push import make_push, robot_pendulum
+from polaris_cli.robot import load_robot
+from polaris_cli.stats import Rate
+from polaris_cli.surfaces import load_surface
+from polaris_cli.types import G, ImuSample, JointTargets, State
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -254,7 +265,6 @@ class PybulletHold:
         p.changeDynamics(body, -1, mass=0.0, physicsClientId=cid)
 
     def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
-        from polaris_cli.types import JointTargets
 
         be = self.be
         p, cid, body = be.p, be.cid, be.body
@@ -474,7 +484,6 @@ class RunRecord:
 
 
 def _make_backend(name: str, options: dict[str, Any], robot: RobotSpec | None = None) -> Any:
-    from polaris_cli.plugins import get_registry
 
     if name == "serial":  # the real robot: the flags (option "serial") and robot.toml
         from polaris_cli.backends.serial.connect import serial_backend
@@ -493,11 +502,6 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
     On the serial backend ``operator`` is asked to stand the robot up first and, for
     a pushed run, told at ``t_push`` to push; the record's ``t_push`` is then the moment
     of that instruction (so its latency includes the person's reaction)."""
-    from polaris_cli.control import ControlLoop
-    from polaris_cli.gait import SingleStepEngine
-    from polaris_cli.push import make_push
-    from polaris_cli.robot import load_robot
-    from polaris_cli.surfaces import load_surface
 
     robot = load_robot(job.robot)
     surface = load_surface(job.surface)
@@ -665,7 +669,6 @@ def push_record(rec: RunRecord) -> PushRecord:
     assert j.direction is not None and j.distance_m is not None and j.t_push is not None
     early = [e for e in rec.events if e[0] < j.t_push]
     after = [e for e in rec.events if e[0] >= j.t_push and e[1] != "fall"]
-    from polaris_cli.push import robot_pendulum
 
     pr = PushRecord(j.direction, j.distance_m, j.seed, j.index, j.t_push, j.index % 2 == 0,
                     bool(after), early_events=len(early),
@@ -733,7 +736,6 @@ def _progress(total: int, label: str, show: bool) -> Any:
         TimeRemainingColumn,
     )
 
-    from polaris_cli.output import console
 
     return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), console=console,
@@ -743,7 +745,6 @@ def _progress(total: int, label: str, show: bool) -> Any:
 def _run_all(jobs: Sequence[RunJob], cs: CalibrationSettings, label: str, show: bool,
              workers: int | None = None) -> list[RunRecord]:
     """The walks ``jobs``, on the executor ``cs`` names (at most ``workers`` at once)."""
-    from polaris_cli.executor import make_executor
 
     if jobs and jobs[0].backend == "serial":  # one robot: one run after another, here
         return [run_walk(job, cs.operator) for job in jobs]
@@ -769,12 +770,6 @@ def _quantiles_ms(x: Sequence[float]) -> dict[str, float]:
 def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationReport:
     """Stationary, walk template and onset, pushes (fit half / test half), false
     positives; everything the report and the calibration file need."""
-    from polaris_cli import __version__
-    from polaris_cli.experiment import check_phase, operator_release, trial_seed
-    from polaris_cli.push import robot_pendulum
-    from polaris_cli.robot import load_robot
-    from polaris_cli.stats import Rate
-    from polaris_cli.surfaces import load_surface
 
     t_start = time.perf_counter()
     robot = load_robot(cs.robot)

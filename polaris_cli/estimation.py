@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from polaris_cli.kinematics import Kinematics
 from polaris_cli.types import G
 
 if TYPE_CHECKING:
@@ -89,7 +90,6 @@ class StateEstimator:
                  contact_height: float = 0.01, kinematics: Any = None) -> None:
         import imufusion
 
-        from polaris_cli.kinematics import Kinematics
 
         self.robot = robot
         self.kin = kinematics if kinematics is not None else Kinematics(robot)

@@ -23,10 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from polaris_cli.errors import ParameterError
+from polaris_cli import __version__
+from polaris_cli.errors import ConfigError, ParameterError, UnknownNameError
 from polaris_cli.executor import Executor
 from polaris_cli.output import to_jsonable, write_atomic
-from polaris_cli.stats import Rate, fit_logistic
+from polaris_cli.push import parse_direction, robot_pendulum
+from polaris_cli.stats import Rate, fit_logistic, mcnemar_exact
+from polaris_cli.types import Direction
 
 #: sides of the thesis protocol; its release distances are types.THESIS_DISTANCES, a
 #: robot's own are its pendulum's (:func:`protocol_distances`)
@@ -214,7 +217,6 @@ HEIGHT_SPREAD_M = 0.02
 
 def check_phase(phase: str) -> str:
     """``--phase`` names one of :data:`PHASES` (exit 2 otherwise)."""
-    from polaris_cli.errors import UnknownNameError
 
     if phase not in PHASES:
         raise UnknownNameError("push phase mode", phase, PHASES)
@@ -246,7 +248,6 @@ def released(spec: TrialSpec, phase: str) -> TrialSpec:
 def protocol_distances(robot: str) -> tuple[float, float, float]:
     """The protocol's three release distances (m) for ``robot`` (a name or folder): its
     pendulum's (robot.toml ``[push] distances_m``), else the thesis's 0.30 / 0.40 / 0.50."""
-    from polaris_cli.push import robot_pendulum
 
     return robot_pendulum(robot).distances
 
@@ -383,8 +384,6 @@ def side_label(direction: str) -> str:
     """The named side of a direction ('front', or degrees as text -> nearest side)."""
     if direction in THESIS_DIRECTIONS:
         return direction
-    from polaris_cli.push import parse_direction
-    from polaris_cli.types import Direction
 
     return Direction.nearest(parse_direction(direction)).label
 
@@ -517,7 +516,6 @@ def paired_comparisons(results: Iterable[TrialResult]) -> list[PairedComparison]
     """
     from itertools import combinations
 
-    from polaris_cli.stats import mcnemar_exact
 
     outcome: dict[tuple[str, str], dict[tuple[Any, ...], bool]] = {}
     for r in results:
@@ -562,7 +560,6 @@ def mixed_cells(results: Iterable[TrialResult]) -> int:
 
 def provenance(**extra: Any) -> dict[str, Any]:
     """What every published figure records."""
-    from polaris_cli import __version__
 
     return {"version": __version__, **extra}
 
@@ -604,7 +601,6 @@ def write_results(out_dir: Path, name: str, results: Sequence[TrialResult],
 
 def load_records(path: Path | str) -> dict[int, TrialResult]:
     """The records of an eval's ``.jsonl`` by protocol index (exit 2 on a bad file)."""
-    from polaris_cli.errors import ConfigError
 
     path = Path(path)
     try:

@@ -112,6 +112,7 @@ import numpy as np
 
 from polaris_cli.backends.base import sag_gain
 from polaris_cli.errors import KinematicsError, ParameterError, UnknownNameError
+from polaris_cli.kinematics import Kinematics
 from polaris_cli.lipm import lipm_coefficients, omega
 from polaris_cli.robot import RobotSpec
 from polaris_cli.servos import servo_gains
@@ -174,7 +175,6 @@ class SingleStepEngine:
                  kinematics: object | None = None,
                  sag_compensation: float | bool | None = True,
                  start_prep: float = 0.0, mode: str = "feedback") -> None:
-        from polaris_cli.kinematics import Kinematics
 
         if not 0.0 <= double_support < 0.9:
             raise ParameterError(f"double_support = {double_support}; use a fraction in "

@@ -40,9 +40,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from polaris_cli.calibration import load_default_calibration
+from polaris_cli.errors import KinematicsError
 from polaris_cli.experiment import THESIS_DIRECTIONS as DIRECTIONS
-from polaris_cli.trial import judge_success
-from polaris_cli.types import ImuSample, Observation, State, StepPlan
+from polaris_cli.experiment import TrialSpec
+from polaris_cli.imu import make_detector
+from polaris_cli.push import robot_pendulum
+from polaris_cli.robot import load_robot
+from polaris_cli.stepout import first_foot, param_bounds
+from polaris_cli.trial import build_rig, judge_success
+from polaris_cli.types import Direction, ImuSample, Observation, State, StepPlan, WalkParams
 
 ENV_ID = "polaris/PushRecovery-v0"
 STATES = State.all()
@@ -78,9 +85,6 @@ class PushRecoveryEnv(gym.Env):
                  distance: float | None = None, window: float = 3.0, delay: float = 0.05,
                  imu_samples: int = 20, detector: str = "accel",
                  options: dict[str, Any] | None = None) -> None:
-        from polaris_cli.push import robot_pendulum
-        from polaris_cli.robot import load_robot
-        from polaris_cli.stepout import param_bounds
 
         self.robot = load_robot(robot)
         #: the robot's pendulum (robot.toml [push]; the thesis's on Polaris)
@@ -129,10 +133,6 @@ class PushRecoveryEnv(gym.Env):
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        from polaris_cli.calibration import load_default_calibration
-        from polaris_cli.experiment import TrialSpec
-        from polaris_cli.imu import make_detector
-        from polaris_cli.trial import build_rig
 
         self._close_backend()
         rng = self.np_random
@@ -164,9 +164,6 @@ class PushRecoveryEnv(gym.Env):
         return self._obs(), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        from polaris_cli.errors import KinematicsError
-        from polaris_cli.stepout import first_foot
-        from polaris_cli.types import Direction, WalkParams
 
         if self._done:
             raise RuntimeError("call reset() before step()")

@@ -53,6 +53,7 @@ import numpy as np
 from polaris_cli import imu_models
 from polaris_cli.errors import ConfigError, ParameterError, UnknownNameError
 from polaris_cli.output import write_atomic
+from polaris_cli.push import pendulum_force, robot_mass, robot_pendulum
 from polaris_cli.types import (
     FALL,
     G0,
@@ -252,7 +253,6 @@ def _default_strength_cuts(robot_mass: float, pendulum: Any = None) -> tuple[flo
     """Cut points halfway between the pendulum forces over the robot mass (m/s²):
     ``pendulum`` (a :class:`polaris_cli.push.Pendulum`) at its three release distances,
     default the thesis's (2 kg, 1.4 m, 30 / 40 / 50 cm)."""
-    from polaris_cli.push import pendulum_force
 
     if pendulum is None:
         a = [pendulum_force(s.value) / robot_mass for s in Strength]
@@ -307,7 +307,6 @@ class DetectorThresholds:
         cuts from its URDF mass (Pinocchio; 6.902 kg on Polaris, whose cuts move 0.03 %
         from the bare 6.9 kg defaults) and its pendulum (robot.toml ``[push]``), and the
         fall tilt of its ``[fall] tilt_deg`` (50° on Polaris).  ``kw`` wins."""
-        from polaris_cli.push import robot_mass, robot_pendulum
 
         kw.setdefault("fall_tilt_deg", round(math.degrees(_spec(robot).fall_tilt), 9))
         return cls.for_robot_mass(robot_mass(robot), robot_pendulum(robot), **kw)

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from polaris_cli.errors import ConfigError, UnknownNameError
+from polaris_cli.plugins import kind_files
 from polaris_cli.types import G0
 
 #: the IMU files that ship with Polaris (the built-in plugin registers them)
@@ -166,7 +167,6 @@ def shipped_imus() -> dict[str, Path]:
 def imu_files() -> dict[str, Path]:
     """Every IMU model name and its file: the registry's ``imu`` kind, and the shipped
     files where nothing registered them (a source tree run without entry points)."""
-    from polaris_cli.plugins import kind_files
 
     return kind_files("imu", shipped_imus())
 

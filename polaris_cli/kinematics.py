@@ -45,6 +45,7 @@ import numpy as np
 from polaris_cli.errors import KinematicsError, ParameterError
 from polaris_cli.polygon import convex_hull
 from polaris_cli.types import LEG_ROLES, LegDims
+from polaris_cli.urdf import resolved_urdf
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -660,7 +661,6 @@ class Kinematics:
 
     def standing_height(self) -> float:
         """Zero pose, feet flat: top of the highest collision shape minus the lowest sole, m."""
-        from polaris_cli.urdf import resolved_urdf  # package:// and relative mesh paths
 
         pin = self._pin
         if self._geom is None:

@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from polaris_cli.errors import ParameterError
+
 #: human output; stderr so that ``--json`` stdout stays one clean document
 console = Console(stderr=True)
 
@@ -77,7 +79,6 @@ def _nearest_existing(path: Path) -> Path:
 def _probe_write(folder: Path, flag: str, path: Path) -> None:
     """Create and remove a file in ``folder``: the only test that root and read-only
     mounts answer honestly (``os.access`` says yes to root)."""
-    from polaris_cli.errors import ParameterError
 
     if not folder.is_dir():
         raise ParameterError(f"{flag} {path}: {folder} is a file, not a folder; choose "
@@ -92,7 +93,6 @@ def _probe_write(folder: Path, flag: str, path: Path) -> None:
 
 def check_out_dir(path: Path | str, flag: str = "--out") -> Path:
     """``path`` can be (or become) a folder we write into; exit 2 before any work if not."""
-    from polaris_cli.errors import ParameterError
 
     path = Path(path).expanduser()
     if path.exists() and not path.is_dir():
@@ -103,7 +103,6 @@ def check_out_dir(path: Path | str, flag: str = "--out") -> Path:
 
 def check_out_file(path: Path | str, flag: str = "--out") -> Path:
     """``path`` can be written as a file (atomically, beside it); exit 2 if not."""
-    from polaris_cli.errors import ParameterError
 
     path = Path(path).expanduser()
     if path.is_dir():

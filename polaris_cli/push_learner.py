@@ -47,7 +47,13 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.backends.base import PendulumPushable
-from polaris_cli.errors import ParameterError, PolicyError
+from polaris_cli.errors import KinematicsError, ParameterError, PolicyError
+from polaris_cli.experiment import TrialSpec, protocol_distances, released
+from polaris_cli.output import write_atomic
+from polaris_cli.plugins import get_registry
+from polaris_cli.reward_net import NetConfig, forward_np, train, weights_to_json
+from polaris_cli.training import TrainingInterrupted
+from polaris_cli.trial import backend_class, run_trial
 
 POLICY_FORMAT = "polaris-drl-residual"
 POLICY_VERSION = 1
@@ -104,7 +110,6 @@ class ResidualModel:
 
     def predict(self, x: np.ndarray, surface: str | None) -> np.ndarray:
         """P(recovered) of every action for the push ``x`` on ``surface``."""
-        from polaris_cli.reward_net import forward_np
 
         s = self.surfaces.index(surface) if surface in self.surfaces else -1
         return forward_np(self.weights, encode(x, len(self.actions), s, len(self.surfaces)))
@@ -123,7 +128,6 @@ class ResidualModel:
 
 
 def write_model(path: Path, model: ResidualModel, info: dict[str, Any]) -> Path:
-    from polaris_cli.output import write_atomic
 
     doc = {"format": POLICY_FORMAT, "version": POLICY_VERSION, "strategy": "drl",
            "robot": model.robot, "base": "dcm_step", "features": list(FEATURE_NAMES),
@@ -229,8 +233,6 @@ class ResidualConfig:
 def push_spec(cfg: ResidualConfig, index: int) -> Any:
     """Training push ``index``: its own seed, surface, angle, distance, phase, push model
     and world, all drawn from (seed, index), so a resumed run draws the same pushes."""
-    from polaris_cli.experiment import TrialSpec, protocol_distances, released
-    from polaris_cli.trial import backend_class
 
     rng = np.random.default_rng([cfg.seed, index, 0x0D21])
     lo, hi = min(protocol_distances(cfg.robot)), max(protocol_distances(cfg.robot))
@@ -262,9 +264,6 @@ def other_action(cfg: ResidualConfig, index: int) -> int:
 def residual_trial(item: tuple[Any, int]) -> tuple[bool, list[float] | None]:
     """Worker: one push with the residual strategy forced to an action; (recovered, the
     features it saw at detection, or None if the detector never fired)."""
-    from polaris_cli.errors import KinematicsError
-    from polaris_cli.plugins import get_registry
-    from polaris_cli.trial import run_trial
 
     spec, action = item
     # the strategy comes through the registry (the core never imports a plugin): the
@@ -298,7 +297,6 @@ class ResidualTrainer:
         return self.out_dir / "drl.ckpt.json"
 
     def save(self) -> Path:
-        from polaris_cli.output import write_atomic
 
         doc = {"format": CHECKPOINT_FORMAT, "config": self.cfg.to_json(), "state": self.state}
         return write_atomic(self.checkpoint_path, json.dumps(doc) + "\n")
@@ -330,7 +328,6 @@ class ResidualTrainer:
             stop_after_rounds: int | None = None) -> dict[str, Any]:
         """Train until the budget is spent (two trials per push), then fit and write.
         ``stop_after_rounds`` (tests) acts as a Ctrl-C after that many rounds."""
-        from polaris_cli.training import TrainingInterrupted
 
         cfg, st = self.cfg, self.state
         t0 = time.perf_counter() - st["wall_s"]
@@ -378,7 +375,6 @@ class ResidualTrainer:
                     < self.cfg.holdout)
 
     def fit(self, rows: Sequence[Any], seed: int) -> dict[str, Any]:
-        from polaris_cli.reward_net import NetConfig, train, weights_to_json
 
         cfg = NetConfig(**self.cfg.net)
         x, y = self._arrays(rows)
@@ -399,7 +395,6 @@ class ResidualTrainer:
         test_rows = [r for r in rows if self._held_out(r[0])]
         if not train_rows or not test_rows:
             return {"held_out_trials": len(test_rows)}
-        from polaris_cli.reward_net import forward_np
 
         w = self.fit(train_rows, self.cfg.seed + 1)
         x, y = self._arrays(test_rows)

@@ -43,7 +43,10 @@ from typing import Any
 
 import numpy as np
 
-from polaris_cli.errors import PolicyError
+from polaris_cli.errors import ParameterError, PolicyError
+from polaris_cli.output import to_jsonable, write_atomic
+from polaris_cli.push import robot_pendulum
+from polaris_cli.stepout import param_bounds
 from polaris_cli.types import Direction, State, StepPlan, Strength, WalkParams
 
 POLICY_FORMAT = "polaris-stepout-policy"
@@ -61,7 +64,6 @@ def distance_of(robot: Any = None) -> dict[str, float]:
     or on one that declares no ``[push]``, the thesis's :data:`DISTANCE_OF`."""
     if robot is None:
         return dict(DISTANCE_OF)
-    from polaris_cli.push import robot_pendulum
 
     pend = robot_pendulum(robot)
     return {s.label: pend.distance(s) for s in Strength}
@@ -88,7 +90,6 @@ class QConfig:
     widen: bool = False  # no success yet after exploring the box: explore the whole ranges
 
     def validate(self) -> QConfig:
-        from polaris_cli.errors import ParameterError
 
         checks = [
             (self.levels >= 2, f"--levels {self.levels} must be >= 2"),
@@ -123,7 +124,6 @@ class Grid:
 
     @classmethod
     def for_robot(cls, robot: Any, levels: int, start_box: float = 1.0) -> Grid:
-        from polaris_cli.stepout import param_bounds
 
         lo, hi = param_bounds(robot)
         return cls(lo, hi, robot.walk.to_array(), levels, start_box)
@@ -425,7 +425,6 @@ def write_policy(path: Path, strategy: str, robot: str, plans: dict[str, dict[st
     ``surfaces`` (optional): a full set of plans per surface name, learned on that
     ground alone; a trial on a listed surface plays those, any other surface ``plans``.
     """
-    from polaris_cli.output import to_jsonable, write_atomic
 
     for where, section in [("", plans)] + [(f"surfaces.{k}: ", v)
                                            for k, v in (surfaces or {}).items()]:

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.errors import ParameterError
+from polaris_cli.executor import make_executor
 from polaris_cli.experiment import TrialSpec
 from polaris_cli.robot import load_robot
 from polaris_cli.trial import build_rig
@@ -155,7 +156,6 @@ def measure(robot: str = "polaris", surface: str = "concrete",
             ref_length: float = 0.10, tol: float = 0.02, workers: int = 1,
             on_result: Callable[[dict[str, Any]], None] | None = None) -> dict[str, Any]:
     """Every step of the grid; the reach they give and the TOML table to write."""
-    from polaris_cli.executor import make_executor
 
     spec = load_robot(robot)
     if not lengths or any(not 0 < x < 1 for x in lengths):

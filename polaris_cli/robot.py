@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.errors import ParameterError, PolarisError, RobotSpecError
+from polaris_cli.imu_models import imu_model_names
 from polaris_cli.servos import ServoModel, servo_model, servo_names
 from polaris_cli.types import LEG_ROLES, THESIS_DISTANCES, LegDims, WalkParams
 from polaris_cli.urdf import check_meshes
@@ -538,7 +539,6 @@ def load_robot_folder(folder: Path | str) -> RobotSpec:
                       for k in ("length", "width", "toe", "heel")))
     imu = t.table("imu", required=False)
     imu_model = str(imu.get("model", "phidget_spatial_precision"))
-    from polaris_cli.imu_models import imu_model_names  # the registry's imu kind, "ideal"
 
     if imu_model not in (imu_known := imu_model_names()):
         raise t.err("imu.model", f"unknown IMU model '{imu_model}'",

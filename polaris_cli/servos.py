@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from polaris_cli.errors import ConfigError, UnknownNameError
+from polaris_cli.plugins import kind_files
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -199,7 +200,6 @@ def servo_files() -> dict[str, Path]:
     """Every servo model name and its file: the registry's ``servo`` kind (the built-in
     plugin registers the shipped files; a team's plugin adds its own), and the shipped
     files where nothing registered them (a source tree run without entry points)."""
-    from polaris_cli.plugins import kind_files
 
     return kind_files("servo", shipped_servos())
 

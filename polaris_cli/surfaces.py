@@ -57,6 +57,7 @@ from pathlib import Path
 from typing import Any
 
 from polaris_cli.errors import ConfigError, UnknownNameError
+from polaris_cli.plugins import get_registry
 from polaris_cli.types import Surface
 
 DATA = Path(__file__).parent / "data" / "surfaces"
@@ -77,7 +78,6 @@ def builtin_names() -> list[str]:
 
 
 def _registered() -> dict[str, Path]:
-    from polaris_cli.plugins import get_registry
 
     reg = get_registry()
     return {n: Path(reg.entries["surface"][n].target) for n in reg.names("surface")}

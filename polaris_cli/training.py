@@ -40,9 +40,12 @@ from typing import Any
 
 import numpy as np
 
+from polaris_cli import __version__
 from polaris_cli import reward_net as netmod
 from polaris_cli.cmp_table import apply_deltas, table_robot
-from polaris_cli.errors import ParameterError, PolicyError, RunInterrupted
+from polaris_cli.errors import KinematicsError, ParameterError, PolicyError, RunInterrupted
+from polaris_cli.experiment import TrialSpec, check_phase, released
+from polaris_cli.output import write_atomic
 from polaris_cli.plugins import get_registry
 from polaris_cli.qlearning import (
     Grid,
@@ -58,9 +61,15 @@ from polaris_cli.qlearning import (
     split_key,
     write_policy,
 )
+from polaris_cli.report import _plt, _save
+from polaris_cli.robot import load_robot
 from polaris_cli.stats import wilson
 from polaris_cli.stepout import FIRST_FOOT_RULES, first_foot
+from polaris_cli.surfaces import load_surface
+from polaris_cli.trial import run_trial
 from polaris_cli.types import Direction, State, Strength, WalkParams
+from polaris_cli.types import StepPlan as _SP
+from polaris_cli.types import WalkParams as _WP
 
 CHECKPOINT_FORMAT = "polaris-train-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -139,10 +148,6 @@ def presets() -> dict[str, TrainConfig]:
 def train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool:
     """Worker: one push with a forced plan; True if it recovered (top-level: picklable).
     Public: the cmp plugin's tuner (``polaris tune-cmp``) runs its pushes through it too."""
-    from polaris_cli.errors import KinematicsError
-    from polaris_cli.trial import run_trial
-    from polaris_cli.types import StepPlan as _SP
-    from polaris_cli.types import WalkParams as _WP
 
     spec, steps, foot, window, delay = item
     plan = _SP(tuple(_WP.from_array(np.array(s)) for s in steps), foot, note="training")
@@ -167,7 +172,6 @@ class Trainer:
 
     # ---------------------------------------------------------------- setup
     def __post_init__(self) -> None:
-        from polaris_cli.robot import load_robot
 
         self.robot = load_robot(self.cfg.robot)
         self.grid = Grid.for_robot(self.robot, self.cfg.q.levels, self.cfg.q.start_box)
@@ -239,7 +243,6 @@ class Trainer:
 
     # ---------------------------------------------------------------- checkpoints
     def save(self) -> Path:
-        from polaris_cli.output import write_atomic
 
         self.state["models"] = [self.learners[k].to_json() for k in self.keys]
         self.state["wall_s"] = round(self.wall_s, 3)
@@ -280,7 +283,6 @@ class Trainer:
 
     def _item(self, key: str, prop_row: int, iteration: int, first: tuple[int, ...],
               second: tuple[int, ...], stream: int = 0) -> tuple[Any, ...]:
-        from polaris_cli.experiment import TrialSpec, released
         m = self.learners[key]
         rng = iteration_rng(self.cfg.seed, m.index, prop_row, iteration, 100 + stream)
         surface = self.cfg.surfaces[int(rng.integers(len(self.cfg.surfaces)))]
@@ -351,7 +353,6 @@ class Trainer:
         """All 12 push states, left pushes mirrored from right ones when learned so:
         the general plans and, for per-surface models, each surface's.  The general
         plans of per-surface training are the first surface's (``--surface`` order)."""
-        from polaris_cli.surfaces import load_surface
 
         by: dict[str | None, dict[str, dict[str, Any]]] = {}
         for key, (a1, a2) in actions.items():
@@ -570,7 +571,6 @@ class Trainer:
 
     # ---------------------------------------------------------------- outputs
     def training_info(self) -> dict[str, Any]:
-        from polaris_cli import __version__
 
         return {"config": self.cfg.to_json(), "pushes": self.state["pushes"],
                 "rounds": self.state["round"], "wall_s": round(self.wall_s, 1),
@@ -633,7 +633,6 @@ class Trainer:
         return pts
 
     def learning_curve(self, path: Path) -> Path:
-        from polaris_cli.report import _plt, _save
 
         plt = _plt()
         pts = self.curve_points()
@@ -657,7 +656,6 @@ def check_config(cfg: TrainConfig) -> TrainConfig:
         raise ParameterError(f"--strategy {cfg.strategy!r}: choose rl or drl")
     if cfg.budget < 1:
         raise ParameterError(f"--budget {cfg.budget} must be >= 1")
-    from polaris_cli.experiment import check_phase
 
     check_phase(cfg.phase)
     if cfg.iterations is not None and cfg.iterations < 2:

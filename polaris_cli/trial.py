@@ -26,8 +26,20 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.backends.base import PendulumPushable, Pushable, model_label
+from polaris_cli.calibration import resolve_calibration
+from polaris_cli.control import ControlLoop, WalkJudge
+from polaris_cli.errors import ParameterError
+from polaris_cli.estimation import StateEstimator
 from polaris_cli.experiment import TrialOptions, TrialResult, TrialSpec
+from polaris_cli.gait import SingleStepEngine
+from polaris_cli.imu import make_detector
+from polaris_cli.paths import policy_path
+from polaris_cli.plugins import get_registry
+from polaris_cli.push import make_push as pendulum_push
+from polaris_cli.push import parse_direction
+from polaris_cli.robot import load_robot
 from polaris_cli.strategy import Strategy
+from polaris_cli.surfaces import load_surface
 from polaris_cli.types import ImuSample, Observation, Push, PushEvent, StepPlan, Surface
 
 #: seconds after the push in which a fall counts against the strategy
@@ -43,8 +55,6 @@ def make_push(spec: TrialSpec, t_start: float, robot: Any = None) -> Push:
     The pendulum is the robot's (``push.robot_pendulum``: robot.toml ``[push]``, the
     thesis's 2 kg / 1.4 m when it declares none, as on Polaris); ``robot`` is the loaded
     spec when the caller has it, else ``spec.robot`` is loaded."""
-    from polaris_cli.push import make_push as pendulum_push
-    from polaris_cli.push import parse_direction
 
     angle = parse_direction(spec.direction)
     if spec.impulse_ns is not None:
@@ -68,7 +78,6 @@ def release_distance(spec: TrialSpec) -> float:
 
 def make_strategy(name: str, policy: str | None = None) -> Strategy:
     """A strategy instance from the registry; learned ones take their policy file."""
-    from polaris_cli.plugins import get_registry
 
     cls = get_registry().get("strategy", name)
     if policy is not None:
@@ -77,7 +86,6 @@ def make_strategy(name: str, policy: str | None = None) -> Strategy:
 
 
 def backend_class(name: str) -> Any:
-    from polaris_cli.plugins import get_registry
 
     return get_registry().get("backend", name)
 
@@ -221,11 +229,6 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
               on_tick: Any = None, calibration: Any = None) -> TrialRig:
     """Backend (randomised world if asked), reset, engine, the push scheduled at
     :func:`push_time` (force model or pendulum body), judge and loop with ``hooks``."""
-    from polaris_cli.control import ControlLoop, WalkJudge
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.estimation import StateEstimator
-    from polaris_cli.gait import SingleStepEngine
-    from polaris_cli.surfaces import load_surface
 
     surface = load_surface(spec.surface)
     opts = spec.opts
@@ -278,10 +281,6 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     ``strategy`` (optional): this instance plays instead of a fresh one of
     ``spec.strategy`` (training's residual learner sets its action on it first).
     """
-    from polaris_cli.calibration import resolve_calibration
-    from polaris_cli.imu import make_detector
-    from polaris_cli.robot import load_robot
-    from polaris_cli.surfaces import load_surface
 
     robot = load_robot(spec.robot)
     opts = spec.opts
@@ -383,8 +382,6 @@ def _plan_record(plan: StepPlan) -> tuple[dict[str, float], ...]:
 def default_policy(strategy: str, robot: str) -> str | None:
     """The last policy ``polaris train`` (or ``polaris tune-cmp``) wrote for this strategy
     and robot, if any."""
-    from polaris_cli.paths import policy_path
-    from polaris_cli.robot import load_robot
 
     path = policy_path(load_robot(robot).name, strategy)
     for p in (path, path.with_suffix(".toml")):  # .toml: what `polaris tune-cmp` writes

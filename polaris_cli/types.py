@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from polaris_cli.errors import UnknownNameError
+
 # --------------------------------------------------------------------------- legs
 
 #: joint roles of one leg, hip to foot: what the gait and the leg IK look for
@@ -203,7 +205,6 @@ class State:
         for s in cls.all():
             if s.name == name:
                 return s
-        from polaris_cli.errors import UnknownNameError
 
         raise UnknownNameError("state", name, [s.name for s in cls.all()])
 

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.errors import ParameterError
+from polaris_cli.output import check_out_file
 
 FORMATS = (".gif", ".mp4")
 
@@ -31,7 +32,6 @@ def check_video_path(path: Path | str) -> Path:
     if ext == ".mp4" and importlib.util.find_spec("imageio_ffmpeg") is None:
         raise ParameterError(f"--video {path}: writing .mp4 needs imageio-ffmpeg "
                              "(pip install imageio-ffmpeg); or write a .gif")
-    from polaris_cli.output import check_out_file
 
     return check_out_file(path, "--video")
 

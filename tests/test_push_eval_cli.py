@@ -191,7 +191,7 @@ def test_ctrl_c_keeps_a_valid_partial_result_and_resume_completes_it(
         capsys: pytest.CaptureFixture[str]) -> None:
     """Ctrl-C arrives as KeyboardInterrupt inside the 20th trial (in-process, one worker);
     the partial files are valid, and --resume ends with what one uninterrupted run gives."""
-    import polaris_cli.trial as trial
+    import polaris_cli.commands.eval as trial  # eval's run_trial, where it is looked up
     from polaris_cli.cli import main
 
     whole = _eval(tmp_path / "whole", "--workers", "2")

@@ -141,10 +141,13 @@ def test_show_human_output() -> None:
 def test_servo_gains_come_from_the_robot_toml_else_the_servos_factory(robot_copy) -> None:  # noqa: ANN001
     """[servo_gains] sets every joint, a joint's p_gain / d_gain wins, and without
     either each joint runs at its servo model's factory value (MX-106: P 850, D 0)."""
+    toml = robot_copy / "robot.toml"
+    shipped = "[servo_gains]\np = 850\nd = 0\n"
+    assert shipped in toml.read_text()  # Polaris's own, which the copy starts without
+    base = toml.read_text().replace(shipped, "")
+    toml.write_text(base)
     spec = load_robot_folder(robot_copy)
     assert {j.p_gain for j in spec.joints} == {850.0} and {j.d_gain for j in spec.joints} == {0.0}
-    toml = robot_copy / "robot.toml"
-    base = toml.read_text()
     toml.write_text(base.replace('servo_id = 4\nservo = "MX-106"\n',
                                  'servo_id = 4\nservo = "MX-106"\np_gain = 1700\nd_gain = 8\n')
                     + "\n[servo_gains]\np = 1200\n")

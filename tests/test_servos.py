@@ -240,9 +240,14 @@ def test_bad_servo_file_names_file_and_key(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------- robot.toml
 
 
+def _without_robot_gains(toml: Path) -> str:
+    """Polaris's robot.toml without its [servo_gains] (every joint at its factory gain)."""
+    return toml.read_text().replace("[servo_gains]\np = 850\nd = 0\n", "")
+
+
 def test_robot_with_x_servos_loads(robot_copy: Path) -> None:
     toml = robot_copy / "robot.toml"
-    toml.write_text(toml.read_text().replace('servo = "MX-28"', 'servo = "XM430-W350"'))
+    toml.write_text(_without_robot_gains(toml).replace('servo = "MX-28"', 'servo = "XM430-W350"'))
     spec = load_robot_folder(robot_copy)
     assert "XM430-W350" in spec.servo_models and "MX-28" not in spec.servo_models
     assert spec.servo_models["XM430-W350"].voltage == 14.8  # Polaris's 4-cell battery
@@ -257,7 +262,7 @@ def test_robot_with_x_servos_loads(robot_copy: Path) -> None:
 
 def test_an_xl430_joint_gets_its_factory_d_gain(robot_copy: Path) -> None:
     toml = robot_copy / "robot.toml"
-    toml.write_text(toml.read_text().replace('servo = "MX-28"', 'servo = "XL430-W250"'))
+    toml.write_text(_without_robot_gains(toml).replace('servo = "MX-28"', 'servo = "XL430-W250"'))
     spec = load_robot_folder(robot_copy)
     bank = ServoBank(spec)
     i = next(i for i, j in enumerate(spec.joints) if j.servo_model == "XL430-W250")

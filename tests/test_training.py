@@ -99,7 +99,9 @@ def test_resume_refuses_other_settings(tmp_path: Path) -> None:
 
 
 def test_policy_files_are_json_not_pickle(tmp_path: Path) -> None:
-    Trainer(_cfg("drl", budget=80), tmp_path).run(make_executor(1))
+    # 120 pushes: enough that some models see both outcomes (80 left every model one
+    # class on this seed once the CMP warm start changed)
+    Trainer(_cfg("drl", budget=120), tmp_path).run(make_executor(1))
     for name in ("rl.json", "drl.json", "drl.ckpt.json"):
         raw = (tmp_path / name).read_bytes()
         assert not raw.startswith(b"\x80"), name  # pickle protocol 2+ header
@@ -107,8 +109,14 @@ def test_policy_files_are_json_not_pickle(tmp_path: Path) -> None:
     pol = load_policy(tmp_path / "drl.json", "drl")
     assert pol.doc["format"] == POLICY_FORMAT and len(pol.plans) == 12
     doc = json.loads((tmp_path / "drl.json").read_text())
-    layers = next(e for e in doc["net"].values() if "weights" in e)["weights"]["layers"]
-    assert len(layers) == 21 and len(layers[0]["w"][0]) == 9  # 20 hidden + output
+    nets = list(doc["net"].values())
+    assert any("weights" in e for e in nets)
+    for e in nets:
+        if "weights" in e:
+            layers = e["weights"]["layers"]
+            assert len(layers) == 21 and len(layers[0]["w"][0]) == 9  # 20 hidden + output
+        else:  # a constant only where every training label was one class
+            assert e["train_pos"] in (0, e["n_train"]) and e["constant"] in (0.0, 1.0)
 
 
 def _cli(*args: str, home: Path) -> subprocess.CompletedProcess:
@@ -304,14 +312,14 @@ def test_only_an_unreachable_step_is_a_failed_push(monkeypatch: pytest.MonkeyPat
                                                    counted_as_fall: bool) -> None:
     """A trial that raises: KinematicsError (legs asked past their reach mid-fall) is a
     failed push; a configuration error reaches the user instead of a 0% rate."""
-    import polaris_cli.trial
+    import polaris_cli.training
     from polaris_cli.experiment import TrialSpec
     from polaris_cli.training import train_trial
 
     def broken(*_a: object, **_k: object) -> None:
         raise exc
 
-    monkeypatch.setattr(polaris_cli.trial, "run_trial", broken)
+    monkeypatch.setattr(polaris_cli.training, "run_trial", broken)
     item = (TrialSpec("open_loop", backend="fake"), [[0.0] * 9] * 2, "left", 1.0, 0.05)
     if counted_as_fall:
         assert train_trial(item) is False

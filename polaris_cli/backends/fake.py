@@ -130,6 +130,9 @@ import numpy as np
 
 from polaris_cli.backends.base import Backend
 from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.imu import noise_preset
+from polaris_cli.lipm import judge_capture
+from polaris_cli.polygon import signed_distance
 from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
 
 if TYPE_CHECKING:
@@ -312,7 +315,6 @@ class FakeBackend(Backend):
 
     # ------------------------------------------------------------------ set-up
     def reset(self, robot: RobotSpec, surface: Surface, seed: int) -> Observation:
-        from polaris_cli.imu import noise_preset
 
         model = _model_for(robot)
         self._m = model
@@ -777,7 +779,6 @@ class FakeBackend(Backend):
     @property
     def capture_margin(self) -> float:
         """Signed distance (m) of ξ to the support polygon: negative inside (slow path)."""
-        from polaris_cli.polygon import signed_distance
 
         return signed_distance(self.capture_point, self.support_polygon())
 
@@ -839,7 +840,6 @@ class FakeBackend(Backend):
     def verdict(self, n_steps: int = 0, l_max: float = 0.0, dt_step: float = 0.3
                 ) -> CaptureVerdict:
         """``lipm.judge_capture`` on the current state and support polygon (slow path)."""
-        from polaris_cli.lipm import judge_capture
 
         return judge_capture((self._x, self._y), (self._vx, self._vy), self.support_polygon(),
                              self.z0, n_steps, l_max, dt_step, G)

@@ -146,6 +146,7 @@ from polaris_cli.backends.sim_common import (
 from polaris_cli.errors import DeviceError, ParameterError
 from polaris_cli.servos import ARMATURE, ServoBank
 from polaris_cli.types import G, ImuSample, Observation, Push, SimTruth, Surface
+from polaris_cli.urdf import resolved_urdf
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -290,7 +291,6 @@ class MujocoBackend(SimulatedBackend, Backend):
 
     def _compile(self, robot: RobotSpec, surface: Surface) -> None:
         mj = self.mj
-        from polaris_cli.urdf import resolved_urdf  # package:// and relative mesh paths
 
         spec = mj.MjSpec.from_file(str(resolved_urdf(robot, "mujoco")))
         spec.compiler.fusestatic = False  # keep the imu and sole links as bodies

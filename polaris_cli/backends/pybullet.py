@@ -119,7 +119,9 @@ from polaris_cli.servos import (
     ServoBank,
     servo_gains,
 )
+from polaris_cli.surfaces import apply_surface
 from polaris_cli.types import G, ImuSample, Observation, Push, SimTruth, Surface
+from polaris_cli.urdf import resolved_urdf
 
 if TYPE_CHECKING:
     from polaris_cli.robot import RobotSpec
@@ -250,7 +252,6 @@ class PybulletBackend(SimulatedBackend, Backend):
 
     def _build(self, robot: RobotSpec, surface: Surface) -> None:
         """Load the world, set the dynamics and let the robot settle (no IMU noise)."""
-        from polaris_cli.surfaces import apply_surface
 
         p = self.p
         self._connect()
@@ -273,7 +274,6 @@ class PybulletBackend(SimulatedBackend, Backend):
         self.ground = p.createMultiBody(0, col, vis, basePosition=[0, 0, -0.5],
                                         physicsClientId=cid)
 
-        from polaris_cli.urdf import resolved_urdf  # package:// and relative mesh paths
 
         self.body = p.loadURDF(str(resolved_urdf(robot, "pybullet")), [0, 0, 1.0],
                                useFixedBase=False,

@@ -18,6 +18,8 @@ import numpy as np
 
 from polaris_cli import imu_models
 from polaris_cli.errors import ParameterError, UnknownNameError
+from polaris_cli.imu import noise_preset
+from polaris_cli.push import contact_height, force_height, robot_pendulum, torso_box
 from polaris_cli.servos import TICKS_PER_RAD
 from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push
 
@@ -58,7 +60,6 @@ def noise_model(name: str, rng: np.random.Generator) -> Any:
     with one unit's bias drawn from ``rng``; None = ideal."""
     if name in imu_models.IDEAL_NAMES:
         return None
-    from polaris_cli.imu import noise_preset
 
     return noise_preset(name).draw_unit(rng)
 
@@ -208,7 +209,6 @@ class SimulatedBackend:
         if push.duration <= 0 or push.force < 0:
             raise ParameterError(f"push of {push.force} N for {push.duration} s; need "
                                  "force >= 0 and duration > 0")
-        from polaris_cli.push import force_height
 
         self._push_z0 = force_height(robot)
         self._pushes.append(push)
@@ -244,7 +244,6 @@ def pendulum_release(push: Push, distance: float, mass: float | None, rope: floa
     ball's centre starts the swing's bottom ``radius`` beyond the torso's face: half the
     torso box's depth for front / back hits, half its width for side hits
     (:meth:`~polaris_cli.push.TorsoBox.standoff`; 0.06 / 0.10 m on Polaris)."""
-    from polaris_cli.push import contact_height, robot_pendulum, torso_box
 
     pend = robot_pendulum(robot)
     mass = pend.mass if mass is None else mass

@@ -7,8 +7,12 @@ import math
 import typer
 from rich.table import Table
 
+from polaris_cli import __version__
+from polaris_cli.bounds import robot_bounds
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.output import console, print_json
+from polaris_cli.push import THESIS_ROBOT_MASS, pendulum_impulse, robot_pendulum
+from polaris_cli.robot import load_robot
 
 
 def register(app: typer.Typer) -> None:
@@ -22,10 +26,6 @@ def register(app: typer.Typer) -> None:
         N-step capturability of the LIPM (Koolen et al. 2012, eq. 26) from the robot's
         mass, CoM height, feet and step ranges.  An upper bound: a real robot does worse.
         """
-        from polaris_cli import __version__
-        from polaris_cli.bounds import robot_bounds
-        from polaris_cli.push import THESIS_ROBOT_MASS, pendulum_impulse, robot_pendulum
-        from polaris_cli.robot import load_robot
 
         spec = load_robot(robot)
         b = robot_bounds(spec)

@@ -15,8 +15,29 @@ from typing import Any
 
 import typer
 
+from polaris_cli.calibration import (
+    CalibrationSettings,
+    calibrate,
+    default_calibration_path,
+    resolve_calibration,
+    surface_calibration_name,
+)
 from polaris_cli.commands import options
-from polaris_cli.output import console, print_json
+from polaris_cli.commands.options import serial_flags
+from polaris_cli.errors import ParameterError, PolarisError
+from polaris_cli.experiment import check_phase
+from polaris_cli.imu import ImuCalibration
+from polaris_cli.output import (
+    Operator,
+    check_out_dir,
+    check_out_file,
+    console,
+    print_json,
+    write_atomic,
+)
+from polaris_cli.report import _plt, _save
+from polaris_cli.robot import load_robot
+from polaris_cli.surfaces import load_surface
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
 
@@ -37,7 +58,6 @@ def write_figures(out_dir: Path, pushes: list[Any], result: dict[str, Any]) -> l
     """Figure 3.27 (polar: detected angle vs peak acceleration of every push, coloured by
     the side hit, size by strength) and one figure per condition like 3.28-3.39
     (detected angles on top, accelerations below)."""
-    from polaris_cli.report import _plt, _save
 
     plt = _plt()
     tag = (f"n={len(pushes)}, seed {result['seed']}, {result['backend']}, "
@@ -167,8 +187,6 @@ def render(result: dict[str, Any]) -> None:
 
 def _describe(path: Path) -> str:
     """What a calibration file holds, in a few words, for the refusal to replace it."""
-    from polaris_cli.errors import PolarisError
-    from polaris_cli.imu import ImuCalibration
 
     try:
         cal = ImuCalibration.load(path)
@@ -263,20 +281,6 @@ def register(app: typer.Typer) -> None:
         stationary pose (Enter when it is still), to stand it up before each walk, and
         when and where to push it.
         """
-        from polaris_cli.calibration import (
-            CalibrationSettings,
-            calibrate,
-            default_calibration_path,
-            resolve_calibration,
-            surface_calibration_name,
-        )
-        from polaris_cli.commands.options import serial_flags
-        from polaris_cli.errors import ParameterError
-        from polaris_cli.experiment import check_phase
-        from polaris_cli.imu import ImuCalibration
-        from polaris_cli.output import Operator, check_out_dir, check_out_file, write_atomic
-        from polaris_cli.robot import load_robot
-        from polaris_cli.surfaces import load_surface
 
         serial = serial_flags(backend, port=port, baud=baud, protocol=protocol,
                               imu=imu if backend == "serial" else None, imu_port=imu_port)

@@ -11,6 +11,8 @@ from typing import Any
 
 import typer
 
+from polaris_cli import __version__
+from polaris_cli.bounds import robot_bounds
 from polaris_cli.commands import options
 from polaris_cli.commands.options import (
     GAIT_HELP,
@@ -19,7 +21,38 @@ from polaris_cli.commands.options import (
     serial_flags,
 )
 from polaris_cli.commands.robot import ROBOT_HELP
-from polaris_cli.output import console, print_json
+from polaris_cli.errors import ParameterError, RunInterrupted
+from polaris_cli.executor import make_executor
+from polaris_cli.experiment import (
+    Interrupted,
+    check_phase,
+    load_records,
+    mixed_cells,
+    paired_comparisons,
+    provenance,
+    push_sizes,
+    run_specs,
+    survival_curves,
+    sweep_protocol,
+    tabulate,
+    thesis_protocol,
+    write_results,
+)
+from polaris_cli.output import Operator, check_out_dir, console, print_json
+from polaris_cli.plugins import get_registry
+from polaris_cli.push import robot_pendulum
+from polaris_cli.report import (
+    bar_chart,
+    comparison_chart,
+    comparison_table,
+    paired_table,
+    survival_chart,
+    sweep_table,
+    thesis_table,
+)
+from polaris_cli.robot import load_robot
+from polaris_cli.surfaces import load_surface
+from polaris_cli.trial import default_policy, run_trial
 
 
 def _split(text: str) -> list[str]:
@@ -28,7 +61,6 @@ def _split(text: str) -> list[str]:
 
 def parse_policies(text: str | None) -> dict[str, str]:
     """``rl=path,drl=path`` -> {strategy: path}."""
-    from polaris_cli.errors import ParameterError
 
     out: dict[str, str] = {}
     for item in _split(text or ""):
@@ -41,7 +73,6 @@ def parse_policies(text: str | None) -> dict[str, str]:
 
 def parse_impulses(text: str, flag: str = "--impulses", unit: str = "N·s") -> list[float]:
     """``lo:hi:n`` (evenly spaced) or a comma list of levels (impulses in N·s)."""
-    from polaris_cli.errors import ParameterError
 
     try:
         if ":" in text:
@@ -60,8 +91,6 @@ def parse_impulses(text: str, flag: str = "--impulses", unit: str = "N·s") -> l
 
 def dv_to_impulses(dvs: list[float], robot: str) -> list[float]:
     """Velocity changes (m/s) as the impulses (N·s) that give them to this robot, J = m Δv."""
-    from polaris_cli.bounds import robot_bounds
-    from polaris_cli.robot import load_robot
 
     mass = robot_bounds(load_robot(robot)).mass
     return [dv * mass for dv in dvs]
@@ -97,21 +126,6 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from polaris_cli.bounds import robot_bounds
-    from polaris_cli.errors import ParameterError, RunInterrupted
-    from polaris_cli.executor import make_executor
-    from polaris_cli.experiment import (
-        Interrupted,
-        check_phase,
-        run_specs,
-        sweep_protocol,
-        thesis_protocol,
-    )
-    from polaris_cli.output import check_out_dir
-    from polaris_cli.plugins import get_registry
-    from polaris_cli.robot import load_robot
-    from polaris_cli.surfaces import load_surface
-    from polaris_cli.trial import default_policy, run_trial
 
     reg = get_registry()
     if not strategies:
@@ -199,8 +213,6 @@ def run_eval(strategies: list[str], surfaces: list[str], pushes: int, seed: int,
 
 def _resumable(records: Path, specs: list[Any]) -> dict[int, Any]:
     """The finished trials an earlier run of this same evaluation left in ``records``."""
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.experiment import load_records
 
     if not records.is_file():
         raise ParameterError(f"--resume: there is no {records} to resume from; run without "
@@ -237,26 +249,6 @@ class _EvalRun:
 def _summarise(run: _EvalRun, out: Path, name: str, results: list[Any], indices: list[int],
                wall: float, *, partial: bool, figures: bool, quiet: bool) -> dict[str, Any]:
     """Tables (or curves), paired comparisons, push sizes, files; the summary dict."""
-    from polaris_cli import __version__
-    from polaris_cli.experiment import (
-        mixed_cells,
-        paired_comparisons,
-        provenance,
-        push_sizes,
-        survival_curves,
-        tabulate,
-        write_results,
-    )
-    from polaris_cli.push import robot_pendulum
-    from polaris_cli.report import (
-        bar_chart,
-        comparison_chart,
-        comparison_table,
-        paired_table,
-        survival_chart,
-        sweep_table,
-        thesis_table,
-    )
 
     strategies, surf_names, pushes, seed = run.strategies, run.surf_names, run.pushes, run.seed
     backend, spec, bounds, phase = run.backend, run.spec, run.bounds, run.phase
@@ -394,8 +386,6 @@ def register(app: typer.Typer) -> None:
         (side and release distance, in an order drawn from --seed) and judged by the
         robot's IMU; --resume goes on after a battery change.
         """
-        from polaris_cli.errors import ParameterError
-        from polaris_cli.output import Operator
 
         serial = serial_flags(backend, port=port, baud=baud, protocol=protocol, imu=imu,
                               imu_port=imu_port)

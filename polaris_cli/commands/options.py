@@ -11,6 +11,11 @@ from typing import Any
 
 import typer
 
+from polaris_cli.bounds import robot_bounds
+from polaris_cli.errors import ParameterError, UnknownNameError
+from polaris_cli.gait import GAIT_MODES
+from polaris_cli.robot import load_robot
+
 GAIT_HELP = ("Walking engine: feedback (swing foot placed from the state estimate, plans "
              "act at once; default) | thesis (the thesis's open-loop engine, plans at the "
              "next step boundary).")
@@ -49,7 +54,6 @@ ADDRESS = typer.Option(None, "--address",
 def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:
     """The serial flags the user gave (None for the ones not given), or None when the
     backend is not serial; serial flags on a simulator are a user error (exit 2)."""
-    from polaris_cli.errors import ParameterError
 
     given = {k: v for k, v in flags.items() if v is not None}
     if backend != "serial":
@@ -66,8 +70,6 @@ def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:
 
 def check_gait(gait: str) -> None:
     """``--gait`` names one of the walking engine's modes (exit 2 otherwise)."""
-    from polaris_cli.errors import UnknownNameError
-    from polaris_cli.gait import GAIT_MODES
 
     if gait not in GAIT_MODES:
         raise UnknownNameError("gait mode", gait, list(GAIT_MODES))
@@ -80,9 +82,6 @@ MAX_DV = 3.0
 
 def check_impulses(levels: list[float], robot: str, flag: str = "--impulses") -> list[float]:
     """Impulses (N·s) a push test can mean for this robot (exit 2 beyond Δv MAX_DV)."""
-    from polaris_cli.bounds import robot_bounds
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.robot import load_robot
 
     mass = robot_bounds(load_robot(robot)).mass
     for j in levels:

@@ -9,6 +9,7 @@ from typing import Any
 import typer
 from rich.table import Table
 
+from polaris_cli import __version__
 from polaris_cli.commands import options
 from polaris_cli.commands.options import (
     GAIT_HELP,
@@ -17,7 +18,11 @@ from polaris_cli.commands.options import (
     serial_flags,
 )
 from polaris_cli.commands.robot import ROBOT_HELP
+from polaris_cli.errors import ParameterError
+from polaris_cli.experiment import PHASES, TrialSpec, load_records, released
 from polaris_cli.output import console, print_json
+from polaris_cli.push import parse_direction, robot_pendulum
+from polaris_cli.trial import default_policy, run_trial
 
 DIR_HELP = ("Side of the torso that is hit: front, back, left, right, or degrees "
             "(0 = back, 90 = right, 180 = front, 270 = left).")
@@ -30,10 +35,6 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
     """The TrialSpec the push flags describe (exit 2 on a bad value)."""
     import math
 
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.experiment import PHASES, TrialSpec, released
-    from polaris_cli.push import parse_direction
-    from polaris_cli.trial import default_policy
 
     parse_direction(direction)
     if impulse is not None and dv is not None:
@@ -83,8 +84,6 @@ def replay_spec(ref: str) -> tuple[Any, Any]:
     """``FILE.jsonl:INDEX`` -> (the spec to re-run, the recorded result)."""
     from pathlib import Path
 
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.experiment import load_records
 
     path, sep, index = ref.rpartition(":")
     if not sep or not index.isdigit():
@@ -108,8 +107,6 @@ def replay_spec(ref: str) -> tuple[Any, Any]:
 def push_document(spec: Any, res: Any) -> dict[str, Any]:
     """The ``--json`` document of one push trial (``push.pendulum``: the robot's
     pendulum the release distance was turned into a push with; None for ``--impulse``)."""
-    from polaris_cli import __version__
-    from polaris_cli.push import robot_pendulum
 
     opts = spec.opts
     pendulum = None if spec.distance_m is None else robot_pendulum(spec.robot).to_dict()
@@ -192,7 +189,6 @@ def register(app: typer.Typer) -> None:
         With ``--backend serial`` the robot walks in place on its servos and waits for a
         person's push (a pendulum released by hand); the outcome is judged from its IMU.
         """
-        from polaris_cli.trial import run_trial
 
         serial = serial_flags(backend, port=port, baud=baud, protocol=protocol, imu=imu,
                               imu_port=imu_port)

@@ -6,7 +6,11 @@ from __future__ import annotations
 import typer
 from rich.table import Table
 
-from polaris_cli.output import console, print_json
+from polaris_cli import __version__
+from polaris_cli.errors import ParameterError
+from polaris_cli.kinematics import Kinematics
+from polaris_cli.output import console, print_json, write_atomic
+from polaris_cli.reach import measure, reach_toml, replace_reach
 from polaris_cli.robot import load_robot
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
@@ -22,7 +26,6 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Mass, height, centre of mass, joints with limits and servos, parameter ranges."""
-        from polaris_cli.kinematics import Kinematics
 
         spec = load_robot(robot)
         kin = Kinematics(spec)
@@ -81,10 +84,6 @@ def register(app: typer.Typer) -> None:
         import shlex
         import sys
 
-        from polaris_cli import __version__
-        from polaris_cli.errors import ParameterError
-        from polaris_cli.output import write_atomic
-        from polaris_cli.reach import measure, reach_toml, replace_reach
 
         def floats(text: str | None, flag: str, scale: float) -> list[float] | None:
             if text is None:

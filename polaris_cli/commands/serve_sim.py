@@ -22,12 +22,16 @@ from typing import Any
 import typer
 
 from polaris_cli.commands.robot import ROBOT_HELP
+from polaris_cli.commands.servo import parse_protocols
+from polaris_cli.emulated.sim import serve
+from polaris_cli.errors import ParameterError
+from polaris_cli.push import parse_direction
+from polaris_cli.robot import load_robot
+from polaris_cli.surfaces import load_surface
 
 
 def parse_push(text: str) -> tuple[float, str, float, str]:
     """``AT:SIDE:CM[:MODEL]`` -> (at s, side, cm, model); exit 2 naming the form."""
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.push import parse_direction
 
     parts = text.split(":")
     try:
@@ -77,11 +81,6 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the IMU noise."),
     ) -> None:
         """Run the simulated robot in real time behind real packets on ptys."""
-        from polaris_cli.commands.servo import parse_protocols
-        from polaris_cli.emulated.sim import serve
-        from polaris_cli.errors import ParameterError
-        from polaris_cli.robot import load_robot
-        from polaris_cli.surfaces import load_surface
 
         if imu.lower().replace("-", "") not in ("mpu6050", "mpu"):
             raise ParameterError(f"--imu {imu}: serve-sim serves an mpu6050 (a Phidget talks "

@@ -15,8 +15,17 @@ import time
 import typer
 from rich.table import Table
 
+from polaris_cli.backends.serial.bus import (
+    ftdi_latency_ms,
+    latency_warning,
+    resolve_port,
+    scan_bauds,
+)
+from polaris_cli.backends.serial.imu import make_imu
+from polaris_cli.backends.serial.setup import apply_setup, capture_offsets, plan_setup, read_present
 from polaris_cli.errors import DeviceError, ParameterError
 from polaris_cli.output import console, print_json, write_atomic
+from polaris_cli.robot import load_robot
 
 PORT_HELP = (
     "Serial port of the U2D2 / USB2Dynamixel: a path or a glob such as '/dev/ttyUSB*' "
@@ -69,7 +78,6 @@ def parse_protocols(text: str, allow_auto: bool) -> list[float]:
 
 
 def _one_port(port: str) -> str:
-    from polaris_cli.backends.serial.bus import ftdi_latency_ms, latency_warning, resolve_port
 
     paths = resolve_port(port)
     if not paths:
@@ -107,7 +115,6 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Ping every id at every rate and protocol; list servos and their models."""
-        from polaris_cli.backends.serial.bus import scan_bauds
 
         spec = None
         if robot != "none":
@@ -184,8 +191,6 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """IDs, baud rate, angle limits, return delay: EEPROM with torque off, only if different."""
-        from polaris_cli.backends.serial.setup import apply_setup, plan_setup
-        from polaris_cli.robot import load_robot
 
         spec = load_robot(robot)
         proto = parse_protocols(protocol, False)[0]
@@ -260,8 +265,6 @@ def register(app: typer.Typer) -> None:
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Move to robot.toml's home pose (torque off at the end), or capture offsets."""
-        from polaris_cli.backends.serial.setup import capture_offsets, read_present
-        from polaris_cli.robot import load_robot
 
         if speed <= 0:
             raise ParameterError(f"--speed {speed}: give a positive rad/s, e.g. 0.5")
@@ -390,7 +393,6 @@ def _register_imu(servo_app: typer.Typer) -> None:
         """Listen to the IMU: sample rate, longest silence, gravity magnitude (should be 9.8)."""
         import numpy as np
 
-        from polaris_cli.backends.serial.imu import make_imu
 
         if seconds <= 0:
             raise ParameterError(f"--seconds {seconds}: give a positive duration")

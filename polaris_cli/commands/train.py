@@ -20,13 +20,20 @@ import typer
 
 from polaris_cli.commands import options
 from polaris_cli.commands.robot import ROBOT_HELP
-from polaris_cli.output import check_out_dir, console, print_json
+from polaris_cli.errors import ParameterError
+from polaris_cli.executor import make_executor
+from polaris_cli.output import check_out_dir, console, print_json, write_atomic
+from polaris_cli.paths import policy_path
+from polaris_cli.plugins import get_registry
+from polaris_cli.push_learner import ResidualTrainer, config_from
+from polaris_cli.reward_net import NetConfig
+from polaris_cli.robot import load_robot
+from polaris_cli.surfaces import load_surface
+from polaris_cli.training import Trainer, check_config, presets
 
 
 def build_config(strategy: str, preset: str, overrides: dict[str, Any]) -> Any:
     """The preset with every flag the user gave (None = keep the preset's)."""
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.training import check_config, presets
 
     ps = presets()
     if preset not in ps:
@@ -52,8 +59,6 @@ RESIDUAL_FLAGS = ("robot", "backend", "budget", "seed", "surfaces")
 
 def residual_config(strategy: str, overrides: dict[str, Any]) -> Any:
     """The residual learner's config, or exit 2 naming a flag it does not take."""
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.push_learner import config_from
 
     if strategy != "drl":
         raise ParameterError(f"--preset residual trains drl only (a residual over dcm_step); "
@@ -70,7 +75,6 @@ def run_residual(cfg: Any, out: Path, workers: int, resume: bool,
                  quiet: bool = False, executor_kind: str | None = None,
                  address: str | None = None) -> dict[str, Any]:
     """Train the residual drl model with a progress bar; print what it learned."""
-    from polaris_cli.push_learner import ResidualTrainer
 
     trainer = ResidualTrainer.resume(cfg, out) if resume else ResidualTrainer(cfg, out)
 
@@ -101,7 +105,6 @@ def run_residual(cfg: Any, out: Path, workers: int, resume: bool,
 
 
 def _net_cfg(d: dict[str, Any]) -> Any:
-    from polaris_cli.reward_net import NetConfig
 
     return NetConfig(**d)
 
@@ -120,9 +123,6 @@ def _run_with_bar(trainer: Any, cfg: Any, where: tuple[int, str | None, str | No
         TimeRemainingColumn,
     )
 
-    from polaris_cli.executor import make_executor
-    from polaris_cli.plugins import get_registry
-    from polaris_cli.surfaces import load_surface
 
     get_registry().get("backend", cfg.backend)
     for s in cfg.surfaces:
@@ -145,7 +145,6 @@ def _run_with_bar(trainer: Any, cfg: Any, where: tuple[int, str | None, str | No
 def run_train(cfg: Any, out: Path, workers: int, resume: bool,
               quiet: bool = False, executor_kind: str | None = None,
               address: str | None = None) -> dict[str, Any]:
-    from polaris_cli.training import Trainer
 
     trainer = Trainer.resume(cfg, out) if resume else Trainer(cfg, out)
     t0 = time.perf_counter()
@@ -189,8 +188,6 @@ def protect_previous_run(folder: Path, strategy: str, force: bool,
     unless ``force``; with it, copy each to FILE.bak first.  The default folder is the
     live policy folder that push and eval read, so a new run must not replace a good
     policy by accident."""
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.output import write_atomic
 
     names = [f"{strategy}.json", f"{strategy}.ckpt.json"] + (
         ["rl.json"] if strategy == "drl" and writes_rl else [])
@@ -288,8 +285,6 @@ def register(app: typer.Typer) -> None:
         Ctrl-C keeps the checkpoint of the last complete round; --resume with the
         same flags then ends with the same policy as an uninterrupted run.
         """
-        from polaris_cli.paths import policy_path
-        from polaris_cli.robot import load_robot
 
         surfaces = tuple(s.strip() for s in surface.split(",") if s.strip())
         overrides = {"robot": robot, "backend": backend, "iterations": iterations,

@@ -9,9 +9,18 @@ from typing import Any
 
 import typer
 
+from polaris_cli import __version__
 from polaris_cli.backends.base import model_label
 from polaris_cli.commands import options
+from polaris_cli.commands.servo import parse_protocols
+from polaris_cli.control import ControlLoop, WalkJudge
+from polaris_cli.errors import ParameterError
+from polaris_cli.gait import SingleStepEngine
 from polaris_cli.output import console, print_json
+from polaris_cli.plugins import get_registry
+from polaris_cli.robot import load_robot
+from polaris_cli.surfaces import load_surface
+from polaris_cli.video import VideoRecorder, check_video_path
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
 CM = 0.01
@@ -27,14 +36,6 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
     ``imu_model``: the simulated IMU's noise preset, or with the serial backend the IMU
     device (phidget | mpu6050 | none); ``serial``: the serial backend's ``port``, ``baud``,
     ``protocol`` and ``imu_port`` (a user's flags; None takes the backend's defaults)."""
-    from polaris_cli import __version__
-    from polaris_cli.control import ControlLoop, WalkJudge
-    from polaris_cli.errors import ParameterError
-    from polaris_cli.gait import SingleStepEngine
-    from polaris_cli.plugins import get_registry
-    from polaris_cli.robot import load_robot
-    from polaris_cli.surfaces import load_surface
-    from polaris_cli.video import VideoRecorder, check_video_path
 
     if not (math.isfinite(seconds) and seconds > 0):
         raise ParameterError(f"--seconds {seconds}: must be > 0")
@@ -158,7 +159,6 @@ def register(app: typer.Typer) -> None:
                  "step_pace": (step_pace, 1e-3), "hip_pitch": (hip_pitch, math.pi / 180),
                  "ankle_pitch": (ankle_pitch, math.pi / 180)}
         overrides = {k: v * s for k, (v, s) in given.items() if v is not None}
-        from polaris_cli.commands.servo import parse_protocols
 
         res = run_walk(robot, backend, surface, seconds, seed, gui,
                        Path(video) if video else None, overrides,

@@ -13,6 +13,7 @@ import time
 
 from polaris_cli.emulated.dynamixel import robot_bus
 from polaris_cli.emulated.imu import EmulatedImu
+from polaris_cli.robot import load_robot
 
 
 def main() -> None:
@@ -26,7 +27,6 @@ def main() -> None:
         help="factory EEPROM (return delay 500 us, full angle range)",
     )
     args = ap.parse_args()
-    from polaris_cli.robot import load_robot
 
     robot = load_robot(args.robot)
     with robot_bus(robot, args.protocol, baud=args.baud) as bus, EmulatedImu() as imu:

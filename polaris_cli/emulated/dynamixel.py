@@ -43,13 +43,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from polaris_cli.backends.serial.control_table import ControlTable, load_table
+from polaris_cli.errors import PolarisError
+from polaris_cli.servos import servo_model
 
 
 def no_load_rpm(model: str) -> float:
     """The model's datasheet no-load speed at its highest rated voltage (14.8 V for the
     MX series), rpm; 60 for a model the servo data does not know."""
-    from polaris_cli.errors import PolarisError
-    from polaris_cli.servos import servo_model
 
     try:
         return round(servo_model(model, 14.8).no_load_speed * 60.0 / (2.0 * math.pi), 6)

@@ -11,6 +11,8 @@ import os
 from dataclasses import replace
 from typing import Any
 
+from polaris_cli.backends.serial.backend import SafetyConfig, SerialBackend
+from polaris_cli.backends.serial.imu import make_imu
 from polaris_cli.errors import ConfigError, ParameterError
 from polaris_cli.robot import RobotSpec
 
@@ -50,8 +52,6 @@ def serial_defaults(robot: RobotSpec) -> dict[str, Any]:
 def serial_backend(robot: RobotSpec, serial: dict[str, Any], need_imu: bool = False) -> Any:
     """A SerialBackend from the user's flags (``port``, ``baud``, ``protocol``, ``imu``,
     ``imu_port``; None: not given); robot.toml's ``[serial]`` gives the defaults."""
-    from polaris_cli.backends.serial.backend import SafetyConfig, SerialBackend
-    from polaris_cli.backends.serial.imu import make_imu
 
     given = {**SERIAL_DEFAULTS, **serial_defaults(robot),
              **{k: v for k, v in serial.items() if v is not None}}

@@ -46,7 +46,7 @@ from collections import deque
 
 import numpy as np
 
-from polaris_cli.errors import DeviceError
+from polaris_cli.errors import DeviceError, UnknownNameError
 from polaris_cli.types import G0 as G  # datasheet g: standard gravity
 from polaris_cli.types import ImuSample
 
@@ -333,7 +333,6 @@ def make_imu(kind: str, port: str | None = None) -> ImuReader | None:
         if not port:
             raise DeviceError("the MPU-6050 IMU needs its Arduino's port: --imu-port /dev/ttyUSB1")
         return Mpu6050SerialReader(port)
-    from polaris_cli.errors import UnknownNameError
 
     raise UnknownNameError("IMU", kind, ["phidget", "mpu6050", "none"])
 

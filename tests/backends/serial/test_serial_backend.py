@@ -346,7 +346,7 @@ def test_the_robots_servo_gains_are_written_at_every_start(
     toml = robot_copy / "robot.toml"
     text = toml.read_text().replace('servo_id = 4\nservo = "MX-106"\n',
                                     'servo_id = 4\nservo = "MX-106"\np_gain = 1700\n')
-    toml.write_text(text + "\n[servo_gains]\np = 1200\n")
+    toml.write_text(text.replace("[servo_gains]\np = 850\n", "[servo_gains]\np = 1200\n"))
     spec = load_robot(robot_copy)
     with robot_bus(spec, protocol) as bus, _backend(bus, protocol) as be:
         be.reset(spec)
