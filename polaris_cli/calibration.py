@@ -55,6 +55,7 @@ import numpy as np
 from polaris_cli import __version__
 from polaris_cli.backends.base import model_label
 from polaris_cli.control import ControlLoop
+from polaris_cli.detectors import make_detector
 from polaris_cli.errors import DeviceError, ParameterError
 from polaris_cli.executor import make_executor
 from polaris_cli.experiment import check_phase, operator_release, trial_seed
@@ -70,7 +71,6 @@ from polaris_cli.imu import (
     fit_thresholds,
     gravity_direction,
     holding_orientations,
-    make_detector,
 )
 from polaris_cli.output import console
 from polaris_cli.paths import robot_dir

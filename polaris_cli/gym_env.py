@@ -41,10 +41,10 @@ import numpy as np
 from gymnasium import spaces
 
 from polaris_cli.calibration import load_default_calibration
+from polaris_cli.detectors import make_detector
 from polaris_cli.errors import KinematicsError
 from polaris_cli.experiment import THESIS_DIRECTIONS as DIRECTIONS
 from polaris_cli.experiment import TrialSpec
-from polaris_cli.imu import make_detector
 from polaris_cli.push import robot_pendulum
 from polaris_cli.robot import load_robot
 from polaris_cli.stepout import first_foot, param_bounds

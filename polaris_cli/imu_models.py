@@ -23,8 +23,8 @@ A file looks like ``polaris_cli/data/imus/mpu6050.toml``::
 Names resolve through the plugin registry's ``imu`` kind: the core's built-in plugin
 (backends/builtin.py) registers the shipped files, and a team's plugin adds an IMU by
 shipping a file (``registry.add_imu("icm42688", path)``).  This module reads the files
-into SI numbers; :func:`polaris_cli.imu.noise_preset` makes the
-:class:`~polaris_cli.imu.ImuNoiseModel` and the simulators take the full scale from
+into SI numbers; :func:`polaris_cli.imu_noise.noise_preset` makes the
+:class:`~polaris_cli.imu_noise.ImuNoiseModel` and the simulators take the full scale from
 :func:`full_scale`.  It imports nothing but the registry, so robot.toml's loader can
 check ``[imu] model`` at load time.
 """
@@ -54,7 +54,7 @@ Vec3 = tuple[float, float, float]
 
 @dataclass(frozen=True)
 class ImuFile:
-    """One IMU file read into SI units: the :class:`~polaris_cli.imu.ImuNoiseModel`
+    """One IMU file read into SI units: the :class:`~polaris_cli.imu_noise.ImuNoiseModel`
     fields (``noise``) and the full scale (m/s², rad/s; None: no saturation)."""
 
     name: str

@@ -30,11 +30,11 @@ from typing import Any
 from polaris_cli.backends.serial.connect import serial_backend
 from polaris_cli.calibration import resolve_calibration
 from polaris_cli.control import ControlLoop
+from polaris_cli.detectors import make_detector
 from polaris_cli.errors import DeviceError, ParameterError, SafetyStop
 from polaris_cli.estimation import StateEstimator
 from polaris_cli.experiment import TrialResult, TrialSpec
 from polaris_cli.gait import SingleStepEngine
-from polaris_cli.imu import make_detector
 from polaris_cli.output import Operator
 from polaris_cli.robot import load_robot
 from polaris_cli.surfaces import load_surface

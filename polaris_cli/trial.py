@@ -28,11 +28,11 @@ import numpy as np
 from polaris_cli.backends.base import PendulumPushable, Pushable, model_label
 from polaris_cli.calibration import resolve_calibration
 from polaris_cli.control import ControlLoop, WalkJudge
+from polaris_cli.detectors import make_detector
 from polaris_cli.errors import ParameterError
 from polaris_cli.estimation import StateEstimator
 from polaris_cli.experiment import TrialOptions, TrialResult, TrialSpec
 from polaris_cli.gait import SingleStepEngine
-from polaris_cli.imu import make_detector
 from polaris_cli.paths import policy_path
 from polaris_cli.plugins import get_registry
 from polaris_cli.push import make_push as pendulum_push

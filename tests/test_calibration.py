@@ -31,14 +31,9 @@ from polaris_cli.calibration import (
     stride_period,
     surface_calibration_name,
 )
+from polaris_cli.detectors import AccelDetector
 from polaris_cli.errors import ConfigError, ParameterError
-from polaris_cli.imu import (
-    AccelDetector,
-    DetectorThresholds,
-    ImuCalibration,
-    WalkTemplate,
-    gravity_direction,
-)
+from polaris_cli.imu import DetectorThresholds, ImuCalibration, WalkTemplate, gravity_direction
 from polaris_cli.surfaces import load_surface
 from polaris_cli.types import ImuSample
 

@@ -11,31 +11,35 @@ import pytest
 
 from polaris_cli import plugins
 from polaris_cli.backends.sim_common import FULL_SCALE, ImuUnit
-from polaris_cli.errors import ConfigError, ParameterError, RobotSpecError, UnknownNameError
-from polaris_cli.imu import (
-    CONDITION_LABELS,
-    MPU6050,
-    NOISE_PRESETS,
-    PHIDGET_SPATIAL_PRECISION,
-    STATE_LABELS,
+from polaris_cli.detectors import (
     AccelDetector,
-    DetectorThresholds,
-    ImuCalibration,
-    ImuNoiseModel,
     PushDetector,
     VelocityDetector,
     angle_of,
+    make_detector,
+)
+from polaris_cli.errors import ConfigError, ParameterError, RobotSpecError, UnknownNameError
+from polaris_cli.imu import (
+    CONDITION_LABELS,
+    STATE_LABELS,
+    DetectorThresholds,
+    ImuCalibration,
     calibrate_stationary,
     circular_mean_deg,
     confusion,
-    corrupt,
     fit_thresholds,
     gravity_direction,
     holding_orientations,
-    make_detector,
-    noise_preset,
     optimal_cuts,
     stationary_readings,
+)
+from polaris_cli.imu_noise import (
+    MPU6050,
+    NOISE_PRESETS,
+    PHIDGET_SPATIAL_PRECISION,
+    ImuNoiseModel,
+    corrupt,
+    noise_preset,
 )
 from polaris_cli.push import pendulum_force
 from polaris_cli.robot import load_robot_folder

@@ -89,7 +89,7 @@ IMU (rigid with the torso, reading the CoM's acceleration)
     LIPM), ``R`` the torso tilt (identity until a fall).  Joint motion does not shake
     the IMU (a speed-limited servo would give unbounded finite-difference spikes) and
     the LIPM's CoM height is constant, so ``a_z = 0`` before a fall.  Gyro: the tilt
-    rate (zero before a fall).  Noise: ``imu.noise_preset(robot.imu_model)`` (or the
+    rate (zero before a fall).  Noise: ``imu_noise.noise_preset(robot.imu_model)`` (or the
     ``imu_model`` option; ``"ideal"`` for none) at ``imu_rate`` via ``at_rate`` (white
     noise density fixed), one unit's bias drawn from the reset seed.  ``imu_rate``
     (default: the control rate, one sample per tick) gives ``imu_rate · dt`` samples per
@@ -130,7 +130,7 @@ import numpy as np
 
 from polaris_cli.backends.base import Backend
 from polaris_cli.errors import DeviceError, ParameterError
-from polaris_cli.imu import noise_preset
+from polaris_cli.imu_noise import noise_preset
 from polaris_cli.lipm import judge_capture
 from polaris_cli.polygon import signed_distance
 from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface

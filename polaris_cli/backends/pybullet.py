@@ -71,7 +71,7 @@ Specific force ``f = Rᵀ (a − g)`` with ``g = (0, 0, −9.81)`` and ``a`` the
 difference of the IMU link's world velocity over one IMU sample period (a boxcar
 average of the acceleration over the sample, like a sensor's integrating front end),
 so level and still it reads +9.81 on z.  Rate ``ω`` is ``Rᵀ ω_world``.  Bias and white
-noise come from :mod:`polaris_cli.imu` (PhidgetSpatial Precision by default, MPU-6050
+noise come from :mod:`polaris_cli.imu_noise` (PhidgetSpatial Precision by default, MPU-6050
 selectable, or "ideal"), one unit's bias drawn from the backend seed, σ scaled to the
 sample rate (``ImuNoiseModel.at_rate``), saturated at the sensor's full scale
 (:data:`FULL_SCALE`; "ideal" neither adds noise nor saturates).  ``imu_rate``

@@ -18,7 +18,7 @@ import numpy as np
 
 from polaris_cli import imu_models
 from polaris_cli.errors import ParameterError, UnknownNameError
-from polaris_cli.imu import noise_preset
+from polaris_cli.imu_noise import noise_preset
 from polaris_cli.push import contact_height, force_height, robot_pendulum, torso_box
 from polaris_cli.servos import TICKS_PER_RAD
 from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push
