@@ -40,13 +40,13 @@ def register(app: typer.Typer) -> None:
                       f"{[round(c, 4) for c in info['com_home_m']]} m (torso frame)")
         t = Table(title="joints")
         for c in ("#", "name", "role", "servo id", "servo", "axis", "lower°", "upper°", "N·m",
-                  "rad/s"):
+                  "rad/s", "P/D gain"):
             t.add_column(c)
         for i, j in enumerate(info["joints"]):
             t.add_row(str(i), j["name"], j["role"], str(j["servo_id"]), j["servo"],
                       "-" if j["axis_sign"] < 0 else "+",
                       f"{j['lower_deg']:.1f}", f"{j['upper_deg']:.1f}", f"{j['effort_nm']:.1f}",
-                      f"{j['velocity_rad_s']:.2f}")
+                      f"{j['velocity_rad_s']:.2f}", f"{j['p_gain']:g}/{j['d_gain']:g}")
         console.print(t)
         r = Table(title="single-step parameter ranges (Table 3.4)")
         for c in ("parameter", "min", "max"):
