@@ -128,4 +128,4 @@ def cmp_plan(robot: RobotSpec, entry: tuple[dict[str, float], ...], state: State
     by ``rule`` (:func:`table_first_foot`); the strategy, the tuner and the benchmarks
     all build it here."""
     return StepPlan(tuple(apply_deltas(robot, d) for d in entry), first_foot(state, rule),
-                    note=note or f"cmp {state.name}")
+                    note=note or f"cmp {state.name}", interrupt=False)

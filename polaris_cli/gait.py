@@ -262,8 +262,14 @@ class SingleStepEngine:
         Feedback mode, at once: if ``first_foot`` is the step in progress's swing foot
         (in the air, or about to lift in double support), that step is re-targeted
         (:meth:`_retarget`); in double support with the other foot named, the step in
-        progress is dropped and the plan's foot steps now; in single support with the
-        other foot in the air, that foot lands first and the plan starts after it.
+        progress is dropped and the plan's foot steps now (``plan.interrupt``, the
+        default; else as in single support); in single support with the other foot in
+        the air, that foot lands first and the plan starts after it.  Why the table
+        strategies do not interrupt: on their light pushes near a step boundary the drop
+        reversed a weight shift already under way and walking on survived where they fell;
+        with ``interrupt=False`` cmp recovers 622 of 720 protocol pushes instead of 607
+        (seed 2029, 16 / 1 discordant) and rl 610 instead of 600 (12 / 2), while dcm_step,
+        which re-plans every tick, is unchanged (659 / 658).
         A strategy may call this every tick: re-targeting the same step is smooth.
         """
         if plan.first_foot not in SIDES:
@@ -283,7 +289,7 @@ class SingleStepEngine:
             self._retarget(self.queue.popleft(), plan.foothold, plan.swing_time)
             self._plan_foot = None
             self._mark_plan("now" if in_ds else "swing")
-        elif in_ds:
+        elif in_ds and plan.interrupt:
             # both feet are down: the plan's first foot steps now
             self.centre = st.centre0.copy()
             self.com_vel = self._ref_vel.copy()

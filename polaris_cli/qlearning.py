@@ -520,7 +520,8 @@ def _plans(path: Path, doc: dict[str, Any], plans_doc: Any, where: str,
             raise PolicyError(path, f"{key}.first_foot", f"{foot!r} is not left/right",
                               fix_train)
         plans[state] = StepPlan(tuple(WalkParams.from_array(a) for a in arr), foot,
-                                note=f"{doc['strategy']} {state} ({e.get('source', '')})")
+                                note=f"{doc['strategy']} {state} ({e.get('source', '')})",
+                                interrupt=False)
     return plans
 
 

@@ -150,7 +150,9 @@ def train_trial(item: tuple[Any, list[list[float]], str, float, float]) -> bool:
     Public: the cmp plugin's tuner (``polaris tune-cmp``) runs its pushes through it too."""
 
     spec, steps, foot, window, delay = item
-    plan = _SP(tuple(_WP.from_array(np.array(s)) for s in steps), foot, note="training")
+    # as the table strategies play their plans (types.StepPlan.interrupt)
+    plan = _SP(tuple(_WP.from_array(np.array(s)) for s in steps), foot, note="training",
+               interrupt=False)
     try:
         return bool(run_trial(spec, window=window, forced_plan=plan, forced_delay=delay).success)
     except KinematicsError:  # a step the legs cannot reach mid-fall: a failed action

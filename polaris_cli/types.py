@@ -267,6 +267,11 @@ class StepPlan:
     #: level frame, instead of its step_x / step_y; and its touchdown, s from now
     foothold: tuple[float, float] | None = None
     swing_time: float | None = None
+    #: feedback gait, a plan arriving in double support that names the other foot: drop
+    #: the step in progress and step now (True), or let that step go on and start after
+    #: it (False: the table strategies', whose weight shift to the stance foot has begun
+    #: and would be reversed; measured in gait.py)
+    interrupt: bool = True
 
 
 # --------------------------------------------------------------------------- world

@@ -275,6 +275,24 @@ def test_a_plan_in_double_support_starts_its_step_now(polaris_spec, polaris_kin)
     assert eng.step.land[0] - eng.step.stance[0] == pytest.approx(0.04, abs=1e-9)
 
 
+def test_a_plan_that_does_not_interrupt_lets_the_step_in_progress_finish(polaris_spec,
+                                                                          polaris_kin):
+    """interrupt=False (the table strategies'): in double support with the other foot
+    named, the step in progress goes on and the plan's foot steps after it lands."""
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin)
+    _run_steps(eng, 2)
+    _tick_until(eng, lambda: eng.step is not None and eng.t - eng.step.t0 < eng.step.t_ds / 2)
+    swing_now, t0 = eng.step.swing, eng.step.t0
+    other = "left" if swing_now == "right" else "right"
+    step = replace(polaris_spec.walk, step_x=0.04, step_pace=0.25)
+    eng.set_plan(StepPlan((step,), first_foot=other, interrupt=False))
+    assert eng.step.swing == swing_now and eng.step.t0 == t0  # not dropped
+    assert eng.plan_started_at is None or eng.plan_start_kind != "now"
+    _tick_until(eng, lambda: eng.step is not None and eng.step.t0 > t0)
+    assert eng.step.swing == other and eng.plan_start_kind == "boundary"
+    assert eng.step.params.step_x == pytest.approx(0.04)
+
+
 @pytest.mark.parametrize(("when", "which"), [("double support", "swing"),
                                            ("double support", "other"),
                                            ("single support", "swing")])

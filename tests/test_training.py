@@ -336,6 +336,10 @@ def test_the_first_foot_rule_of_the_preset_reaches_the_policy(trained: Path) -> 
     assert plans["left-medium"]["first_foot"] == "right"
     assert plans["right-medium"]["first_foot"] == "left"
     assert plans["front-medium"]["first_foot"] == "right"
+    # played as trained: without dropping a step whose weight shift has begun
+    pol = load_policy(trained / "polaris" / "policies" / "rl.json", "rl")
+    assert pol.plans["left-medium"].first_foot == "right"
+    assert pol.plans["left-medium"].interrupt is False
     assert presets()["thesis"].first_foot == "thesis"
     cfg = replace(presets()["thesis"], backend="fake", surfaces=("concrete",))
     t = Trainer(cfg, trained / "thesis-unused")

@@ -12,6 +12,7 @@ surface gets the general table.  Steps are clipped into the robot's ranges at
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any, ClassVar
 
 from polaris_cli.errors import PolicyError
@@ -47,9 +48,8 @@ class LearnedStep(Strategy):
                               f"trained for robot {self.policy.robot!r}, not {robot.name!r}",
                               f"run `polaris train --strategy {self.name} --robot {robot.name}`")
         if self._clipped_for != (id(robot), self.surface):
-            self.plans = {k: StepPlan(tuple(self._in_range(robot, k, i, p)
-                                            for i, p in enumerate(v.steps)),
-                                      v.first_foot, v.note)
+            self.plans = {k: replace(v, steps=tuple(self._in_range(robot, k, i, p)
+                                                    for i, p in enumerate(v.steps)))
                           for k, v in self.policy.plans_for(self.surface).items()}
             self._clipped_for = (id(robot), self.surface)
         self.robot = robot

@@ -82,6 +82,8 @@ def test_cmp_steps_first_with_the_foot_its_tables_rule_names(
     assert s.react(PushEvent(1.0, State.parse("left-medium")), None).first_foot == left_hit
     assert s.react(PushEvent(1.0, State.parse("right-medium")), None).first_foot == right_hit
     assert s.react(PushEvent(1.0, State.parse("front-medium")), None).first_foot == "right"
+    # a table's plan lets a step whose weight shift has begun finish (StepPlan.interrupt)
+    assert s.react(PushEvent(1.0, State.parse("front-medium")), None).interrupt is False
 
 
 def test_cmp_table_without_a_rule_plays_the_thesis_rule_and_a_bad_rule_is_named(
