@@ -54,10 +54,9 @@ def walk_figures(p_gain: float, surface: str, seed: int) -> dict[str, float]:
                 gait.walking = False  # stop and stand
             obs = rig.loop.tick()
             q, dq = np.asarray(obs.q), np.asarray(obs.dq)
-            sent, goal = goal, np.asarray(be.goal).copy()
+            goal_then, goal = goal, np.asarray(be.goal).copy()
             if obs.t < 1.0:
                 continue
-            goal_then = sent
             if obs.t <= 10.0:
                 err.append(np.degrees(goal_then - q)[legs])
                 t = be.servos.torque(goal_then, q, dq)[legs]

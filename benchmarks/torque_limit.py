@@ -65,7 +65,7 @@ def main() -> None:
     ap.add_argument("--policy", default=None, help="an rl/drl policy JSON instead of cmp")
     args = ap.parse_args()
     robot, table, rule = load_robot("polaris"), load_table(), table_first_foot(TABLE)
-    p_own = set(robot.servo_gains()[0])
+    p_own = set(robot.position_gains()[0])
     if len(p_own) != 1:
         raise SystemExit("this benchmark holds stiffness with one P gain for every joint; "
                          f"robot {robot.name} has several ({sorted(p_own)})")

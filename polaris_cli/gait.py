@@ -677,7 +677,7 @@ class SagCompensation:
         leg = [i for s in SIDES for i in spec.leg_indices(s)]
         self.leg = np.array(leg, dtype=np.intp)
         self.v_cols = np.asarray(kin.v_index, dtype=np.intp)[self.leg]  # type: ignore[attr-defined]
-        gains = spec.servo_gains(p_gain)[0]
+        gains = spec.position_gains(p_gain)[0]
         models = [spec.servo_models[spec.joints[i].servo_model] for i in leg]
         self.inv_k = np.array([
             1.0 / servo_gains(m.stall_torque, float(gains[i]),

@@ -139,8 +139,8 @@ class RobotSpec:
     push: PushSpec = field(default_factory=PushSpec)
 
     # ------------------------------------------------------------------ lookups
-    def servo_gains(self, p_gain: float | None = None,
-                    d_gain: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def position_gains(self, p_gain: float | None = None,
+                       d_gain: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per joint (P, D) register values: the robot's (robot.toml), or ``p_gain`` /
         ``d_gain`` for every joint where given (a backend option, for gain experiments)."""
         p = np.array([j.p_gain if p_gain is None else p_gain for j in self.joints], float)

@@ -301,7 +301,7 @@ class ServoBank:
         """``p_gain`` / ``d_gain``: one register value for every joint (None: each
         joint's own, robot.toml ``[servo_gains]``)."""
         kp, kd, stall, w0 = [], [], [], []
-        self.p_gains, self.d_gains = robot.servo_gains(p_gain, d_gain)
+        self.p_gains, self.d_gains = robot.position_gains(p_gain, d_gain)
         for i, j in enumerate(robot.joints):
             m = robot.servo_models[j.servo_model]
             ts = torque_scale

@@ -152,11 +152,11 @@ def test_servo_gains_come_from_the_robot_toml_else_the_servos_factory(robot_copy
                                  'servo_id = 4\nservo = "MX-106"\np_gain = 1700\nd_gain = 8\n')
                     + "\n[servo_gains]\np = 1200\n")
     spec = load_robot_folder(robot_copy)
-    p, d = spec.servo_gains()
+    p, d = spec.position_gains()
     knee = spec.index("left_knee")
     assert p[knee] == 1700 and d[knee] == 8
     assert set(np.delete(p, knee)) == {1200.0} and set(np.delete(d, knee)) == {0.0}
-    assert set(spec.servo_gains(p_gain=900)[0]) == {900.0}  # a backend's override
+    assert set(spec.position_gains(p_gain=900)[0]) == {900.0}  # a backend's override
     for bad, where in (("p = -1", "servo_gains.p"), ("p = 900\nq = 1", "servo_gains.q"),
                        ('p = "high"', "servo_gains.p")):
         toml.write_text(base + f"\n[servo_gains]\n{bad}\n")

@@ -210,6 +210,15 @@ def test_bad_policy_exits_2_with_one_line(trained: Path, tmp_path: Path, damage:
         assert "plans.front-strong" in lines[0]
 
 
+def test_an_unknown_first_foot_rule_exits_2_and_writes_nothing(tmp_path: Path) -> None:
+    r = _cli("train", "--strategy", "rl", "--backend", "fake", "--budget", "4",
+             "--first-foot", "nearest", "--out", str(tmp_path / "out"), home=tmp_path)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--first-foot nearest" in lines[0] and "lateral" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_surface_named_twice_exits_2_and_writes_nothing(tmp_path: Path) -> None:
     r = _cli("train", "--strategy", "rl", "--backend", "fake", "--budget", "4",
              "--surface", "concrete,concrete", "--out", str(tmp_path / "out"), home=tmp_path)

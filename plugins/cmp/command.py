@@ -132,7 +132,7 @@ def register(app: typer.Typer) -> None:
         cfg = TuneConfig(robot=robot, backend=backend, surfaces=surfaces, pushes=pushes,
                          passes=passes, seed=seed, random_phase=not fixed_phase,
                          start="hand.toml" if start is None else str(start),
-                         first_foot=first_foot).check()
+                         first_foot=first_foot)
         target = out if out is not None else policy_path(spec.name, "cmp").with_suffix(".toml")
         check_out_file(target)
         summary = run_tune(cfg, target, workers, quiet=json_out, executor_kind=executor,

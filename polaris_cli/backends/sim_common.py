@@ -70,14 +70,14 @@ _STANDING: dict[tuple[Any, ...], np.ndarray] = {}
 def gains_key(robot: RobotSpec, p_gain: float | None, d_gain: float | None) -> tuple[float, ...]:
     """The servo gains a world is built with, per joint, as a cache key: a robot.toml
     whose gains changed is a new world even under the same robot name."""
-    p, d = robot.servo_gains(p_gain, d_gain)
+    p, d = robot.position_gains(p_gain, d_gain)
     return tuple(p) + tuple(d)
 
 
 def standing(robot: RobotSpec, p_gain: float | None) -> np.ndarray:
     """gait.standing_targets for this robot and P gain (None: each joint's own),
     computed once per process."""
-    key = (robot.name, str(robot.urdf_path), tuple(robot.servo_gains(p_gain)[0]))
+    key = (robot.name, str(robot.urdf_path), tuple(robot.position_gains(p_gain)[0]))
     if key not in _STANDING:
         from polaris_cli.gait import standing_targets
 
