@@ -28,6 +28,7 @@ def main() -> None:
     from polaris_cli.paths import policy_path
     from polaris_cli.reward_net import DEFAULT_NET, THESIS_NET
     from polaris_cli.training import TrainConfig, Trainer
+    from polaris_cli.training_drl import net_summary, train_nets
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--checkpoint", type=Path,
@@ -49,9 +50,9 @@ def main() -> None:
         tr = Trainer(replace(cfg, net=asdict(nets[name])), args.checkpoint.parent,
                      json.loads(json.dumps(state)))
         t = time.perf_counter()
-        tr._train_nets()
+        train_nets(tr)
         wall = time.perf_counter() - t
-        s = tr.net_summary()
+        s = net_summary(tr.state)
         results[name] = {"net": asdict(nets[name]), "held_out_trials": s["held_out_trials"],
                          "accuracy": s["accuracy"],
                          "majority_class_accuracy": s["majority_class_accuracy"],

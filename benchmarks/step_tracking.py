@@ -44,7 +44,7 @@ def _yaw(quat: np.ndarray) -> float:
 
 def run_one(side: str, phase: float, length: float, args: argparse.Namespace,
             seed: int) -> dict:
-    from polaris_cli.calibration import load_default_calibration
+    from polaris_cli.calibration_files import load_default_calibration
     from polaris_cli.detectors import make_detector
     from polaris_cli.experiment import TrialSpec
     from polaris_cli.robot import load_robot

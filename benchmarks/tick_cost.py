@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 def main() -> None:
     from polaris_cli import __version__
-    from polaris_cli.calibration import load_default_calibration
+    from polaris_cli.calibration_files import load_default_calibration
     from polaris_cli.detectors import make_detector
     from polaris_cli.experiment import TrialSpec
     from polaris_cli.robot import load_robot

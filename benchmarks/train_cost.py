@@ -131,6 +131,7 @@ def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
     from polaris_cli.executor import make_executor
     from polaris_cli.stats import Rate
     from polaris_cli.training import Trainer
+    from polaris_cli.training_outputs import write_rl_policy
 
     cfg = variant_config(name, args.seed, args.backend, args.max_pushes)
     tmp = Path(tempfile.mkdtemp(prefix=f"train_cost_{name}_"))
@@ -150,7 +151,7 @@ def run_variant(name: str, args: argparse.Namespace) -> dict[str, Any]:
             return
         state["next"] += args.eval_every
         train_wall = time.time() - state["t0"] - state["eval_wall"]
-        path = tr.write_rl_policy(tmp / "rl.json")
+        path = write_rl_policy(tr, tmp / "rl.json")
         t = time.time()
         ok, tot = evaluate(path, args.eval_pushes, args.eval_seed, args.backend, pool,
                            args.detection)

@@ -3,16 +3,11 @@
 ``polaris calibrate-imu`` is a thin layer over this module; other commands read its
 result through :func:`load_default_calibration`.
 
-Three procedures, each on any backend that can provide what it needs:
+Four procedures, each on any backend that can provide what it needs:
 
 1. **Stationary** (§3.2.1.5: 2800+ readings, three holding angles, gravity must read
-   9.8 m/s²).  A :class:`HoldSource` holds the robot still in each of the
-   :data:`~polaris_cli.imu.HOLDING_POSES_DEG` (level, on its front, on its side) and
-   returns the IMU readings; :func:`~polaris_cli.imu.calibrate_stationary` fits the
-   per-axis bias, noise σ and |g|.  pybullet: the torso is made static (mass 0) at each
-   orientation, so the physics IMU reads exactly ``Rᵀ g`` plus the simulated unit's
-   bias and noise; fake: the backend's own drawn IMU unit read at those orientations;
-   hardware: :class:`PromptedHold` asks the user to hold the robot and waits.
+   9.8 m/s²): the robot held still at each pose and its IMU fitted (stationary.py:
+   who holds it on which backend).
 2. **Walk** (no pushes).  Walking in place, the torso reads its own horizontal
    acceleration: ±2 m/s² of lateral weight shift and 3-4 m/s² jumps at touchdowns on
    the pybullet Polaris, as large as a 30 cm push (about 2 m/s² for 0.1 s).  The
@@ -35,56 +30,44 @@ Three procedures, each on any backend that can provide what it needs:
 4. **False positives**: a fresh walk (a seed used nowhere else) of ``fp_seconds``
    (60 s) with the calibrated detector; every event is a false positive.
 
-Where calibrations live (:func:`default_calibration_path`): ``$POLARIS_HOME`` (else
-``~/.polaris``) ``/<robot>/imu_calibration.json``; robots may ship one in their folder
-(``robots/polaris/imu_calibration.json``).
+Every walk is a :func:`~polaris_cli.trial.build_rig` rig, the same as a push trial's
+(push scheduled or none).  Where calibrations live and which one a command uses:
+calibration_files.py.
 """
 
 from __future__ import annotations
 
 import math
 import time
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from polaris_cli import __version__
 from polaris_cli.backends.base import model_label
-from polaris_cli.control import ControlLoop
 from polaris_cli.detectors import make_detector
-from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.errors import ParameterError
 from polaris_cli.executor import make_executor
-from polaris_cli.experiment import check_phase, operator_release, trial_seed
-from polaris_cli.gait import SingleStepEngine
+from polaris_cli.experiment import TrialSpec, check_phase, operator_release, trial_seed
 from polaris_cli.imu import (
     CONDITION_LABELS,
-    HOLDING_POSES_DEG,
     DetectorThresholds,
     ImuCalibration,
     WalkTemplate,
-    calibrate_stationary,
     confusion,
     fit_thresholds,
-    gravity_direction,
-    holding_orientations,
 )
 from polaris_cli.output import console
-from polaris_cli.paths import robot_dir
-from polaris_cli.plugins import get_registry
-from polaris_cli.push import make_push, robot_pendulum
+from polaris_cli.push import robot_pendulum
 from polaris_cli.robot import load_robot
+from polaris_cli.stationary import make_hold_source, run_stationary
 from polaris_cli.stats import Rate
 from polaris_cli.surfaces import load_surface
-from polaris_cli.types import G, ImuSample, JointTargets, State
+from polaris_cli.trial import build_rig, make_backend, push_time
+from polaris_cli.types import ImuSample, State
 
-if TYPE_CHECKING:
-    from polaris_cli.robot import RobotSpec
-
-CALIBRATION_FILE = "imu_calibration.json"
 #: strides of the walk recorded as they come before the template repeats one stride;
 #: the pybullet walk from standing keeps changing stride to stride for many strides
 TEMPLATE_STRIDES = 10
@@ -105,348 +88,6 @@ _STRENGTH_OF = {0.30: "light", 0.40: "medium", 0.50: "strong"}
 
 
 # --------------------------------------------------------------------------- where
-
-
-def default_calibration_path(robot: str) -> Path:
-    """Where ``polaris calibrate-imu`` writes by default: ``<home>/<robot>/<file>``."""
-    return robot_dir(robot) / CALIBRATION_FILE
-
-
-def shipped_calibration_path(robot_spec: RobotSpec) -> Path:
-    """The calibration a robot folder ships (may not exist)."""
-    return Path(robot_spec.root) / CALIBRATION_FILE
-
-
-def calibration_backend(cal: ImuCalibration) -> str:
-    """The backend a calibration was made on (its ``device`` is ``backend:imu model``)."""
-    return cal.device.split(":", 1)[0] if cal.device else ""
-
-
-#: backends whose calibration files keep the plain names: the real robot, and the
-#: default simulator (what robot folders ship); any other simulator puts its name in
-#: the file, so its calibration can sit beside pybullet's (imu_calibration.mujoco.json)
-PLAIN_NAME_BACKENDS = ("pybullet", "serial")
-
-
-def surface_calibration_name(surface: str | None, backend: str | None = None) -> str:
-    """The file name of a calibration made for one surface (None: any) on one backend:
-    ``imu_calibration[.<backend>][.<surface>].json`` (the walk template and thresholds
-    depend on the ground the robot walks on and on the physics that walks it)."""
-    parts = [Path(CALIBRATION_FILE).stem]
-    if backend and backend not in PLAIN_NAME_BACKENDS:
-        parts.append(backend)
-    if surface:
-        parts.append(surface)
-    return ".".join(parts) + ".json"
-
-
-def calibration_candidates(robot_spec: RobotSpec, surface: str | None = None,
-                           backend: str | None = None) -> list[Path]:
-    """The files :func:`load_default_calibration` looks at, in order (they may not exist):
-    in the home folder, then the robot folder, the backend's own surface file, its
-    own generic file, then the plain surface file and the plain generic file."""
-    names = [surface_calibration_name(sf, be) for be in dict.fromkeys((backend, None))
-             for sf in dict.fromkeys((surface, None))]
-    return [folder / n for folder in (default_calibration_path(robot_spec.name).parent,
-                                      shipped_calibration_path(robot_spec).parent)
-            for n in dict.fromkeys(names)]
-
-
-def find_calibration(robot_spec: RobotSpec, explicit: Path | str | None = None,
-                     surface: str | None = None, backend: str | None = None) -> Path | None:
-    """The first existing file :func:`load_default_calibration` would consider, or None."""
-    if explicit is not None:
-        return Path(explicit)
-    return next((p for p in calibration_candidates(robot_spec, surface, backend)
-                 if p.is_file()), None)
-
-
-def load_default_calibration(
-    robot_spec: RobotSpec,
-    explicit: Path | str | None = None,
-    warn: bool = True,
-    backend: str | None = None,
-    surface: str | None = None,
-) -> ImuCalibration:
-    """The calibration other commands use (:func:`resolve_calibration` without the path)."""
-    return resolve_calibration(robot_spec, explicit, warn, backend, surface)[0]
-
-
-def resolve_calibration(
-    robot_spec: RobotSpec,
-    explicit: Path | str | None = None,
-    warn: bool = True,
-    backend: str | None = None,
-    surface: str | None = None,
-) -> tuple[ImuCalibration, Path | None]:
-    """The calibration other commands use and the file it came from, in this order:
-
-    1. ``explicit`` (a missing or broken file is a ConfigError, exit 2);
-    2. ``$POLARIS_HOME/<robot>/`` (else ``~/.polaris/<robot>/``): with ``backend``
-       (other than pybullet and serial) ``imu_calibration.<backend>.<surface>.json`` and
-       ``imu_calibration.<backend>.json`` first, then ``imu_calibration.<surface>.json``,
-       then ``imu_calibration.json`` (:func:`calibration_candidates`; what
-       ``polaris calibrate-imu`` writes by default);
-    3. the robot folder's shipped files, in the same order;
-    4. no correction and the robot's default :class:`DetectorThresholds`
-       (:meth:`~DetectorThresholds.for_robot`: strength cuts from its URDF mass and its
-       pendulum, its fall tilt), with a warning (the defaults false-fire on a walking
-       robot: calibrate).
-
-    With ``backend``, files of 2 and 3 made on another backend are skipped with a
-    warning: the walk template and the thresholds describe one backend's walk (the
-    shipped file is pybullet's; on the fake backend it would see pybullet's walk as
-    pushes).  An explicit file is always used.
-    """
-    if explicit is not None:
-        return ImuCalibration.load(explicit), Path(explicit)
-    home, shipped = default_calibration_path(robot_spec.name), shipped_calibration_path(robot_spec)
-    for p in calibration_candidates(robot_spec, surface, backend):
-        if not p.is_file():
-            continue
-        cal = ImuCalibration.load(p)
-        made_on = calibration_backend(cal)
-        if backend is not None and made_on and made_on != backend:
-            if warn:
-                warnings.warn(f"IMU calibration {p} was made on the {made_on} backend, not "
-                              f"{backend}; not using it (run `polaris calibrate-imu "
-                              f"--backend {backend}`)", stacklevel=2)
-            continue
-        return cal, p
-    if warn:
-        warnings.warn(
-            f"no IMU calibration for robot '{robot_spec.name}'"
-            + (f" on the {backend} backend" if backend else "")
-            + f" (looked in {home} and {shipped}); using default detector thresholds, "
-            "which fire while the robot walks; run `polaris calibrate-imu`",
-            stacklevel=2,
-        )
-    return ImuCalibration.identity(default_thresholds(robot_spec)), None
-
-
-def default_thresholds(robot_spec: RobotSpec) -> DetectorThresholds:
-    """The detector's defaults for a robot with no calibration: strength cuts from its
-    URDF mass and its pendulum, its fall tilt (:meth:`DetectorThresholds.for_robot`);
-    the bare defaults (the thesis's 6.9 kg) for a stand-in that is no RobotSpec."""
-    from polaris_cli.robot import RobotSpec
-
-    if isinstance(robot_spec, RobotSpec):
-        return DetectorThresholds.for_robot(robot_spec)
-    return DetectorThresholds()
-
-
-# --------------------------------------------------------------------------- stationary
-
-
-class HoldSource(Protocol):
-    """Something that holds the IMU still at an orientation and reads it."""
-
-    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
-        """``n`` readings with the robot held still at (roll, pitch) rad."""
-        ...
-
-    def close(self) -> None: ...
-
-
-class PybulletHold:
-    """Holds the pybullet robot still: the torso made static (mass 0) at each pose.
-
-    With a static torso the finite-difference IMU of the backend reads exactly the
-    rotated gravity plus the unit's bias and noise.  The backend is reset first (with
-    ``seed``, which draws the unit's bias) and must be reset again before walking.
-    """
-
-    def __init__(self, backend: Any, robot: RobotSpec, surface: Any, seed: int,
-                 settle_s: float = 0.05) -> None:
-        self.be, self.robot, self.surface, self.seed = backend, robot, surface, seed
-        self.settle_s = settle_s
-        self.be.reset(robot, surface, seed)
-        p, cid, body = self.be.p, self.be.cid, self.be.body
-        p.changeDynamics(body, -1, mass=0.0, physicsClientId=cid)
-
-    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
-
-        be = self.be
-        p, cid, body = be.p, be.cid, be.body
-        quat = p.getQuaternionFromEuler([roll, pitch, 0.0])
-        p.resetBasePositionAndOrientation(body, [0.0, 0.0, 1.5], quat, physicsClientId=cid)
-        p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
-        be.read()
-        out: list[ImuSample] = []
-        settle = max(1, round(self.settle_s / be.dt))
-        ticks = 0
-        while len(out) < n:
-            be.write(JointTargets(self.robot.home_q.copy()))
-            be.step()
-            be.read()
-            ticks += 1
-            if ticks > settle:
-                out.extend(be.imu_burst())
-        return out[:n]
-
-    def true_bias(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.be.imu_bias
-
-    def close(self) -> None:
-        self.be.close()
-
-
-class FakeHold:
-    """The fake backend's IMU unit (its drawn bias and noise) read at each pose.
-
-    The fake backend has no rigid-body orientation to hold, so the readings are the
-    backend's own noise model (``backend.noise``, the unit drawn from the seed) applied
-    to gravity at the pose: the user holding the robot, in a model.
-    """
-
-    def __init__(self, backend: Any, robot: RobotSpec, surface: Any, seed: int,
-                 gravity: float = G) -> None:
-        self.be = backend
-        self.be.reset(robot, surface, seed)
-        self.noise = backend.noise  # None = ideal
-        self.rate = float(getattr(backend, "imu_rate", 1.0 / backend.dt))
-        self.rng = np.random.default_rng([seed, 0x57A7])
-        self.gravity = gravity
-        self.t = 0.0
-
-    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
-        acc = np.tile(self.gravity * gravity_direction(roll, pitch), (n, 1))
-        gyro = np.zeros((n, 3))
-        dt = 1.0 / self.rate
-        if self.noise is None:
-            out = [ImuSample(self.t + i * dt, acc[i], gyro[i]) for i in range(n)]
-        else:
-            out = self.noise.samples(acc, gyro, self.rng, t0=self.t)
-        self.t += (n + 1) * dt
-        return out
-
-    def true_bias(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.noise is None:
-            return np.zeros(3), np.zeros(3)
-        return np.array(self.noise.acc_bias), np.array(self.noise.gyro_bias)
-
-    def close(self) -> None:
-        self.be.close()
-
-
-class PromptedHold:
-    """Hardware: print where to hold the robot, wait for Enter, then read ``n`` samples.
-
-    ``read(n)`` is the IMU's reader (the serial backend's, once it lands); ``ask`` and
-    ``say`` default to the console."""
-
-    def __init__(self, read: Callable[[int], list[ImuSample]],
-                 ask: Callable[[str], str] | None = None,
-                 say: Callable[[str], None] | None = None,
-                 close: Callable[[], None] | None = None) -> None:
-        self.read = read
-        self.ask = ask or input
-        self.say = say or (lambda s: None)
-        self._close = close
-
-    def hold(self, name: str, roll: float, pitch: float, n: int) -> list[ImuSample]:
-        how = {"level": "upright and level", "forward": "lying on its front (face down)",
-               "side": "lying on its left side"}.get(name, name)
-        self.ask(f"Hold the robot still, {how} (roll {math.degrees(roll):.0f} deg, pitch "
-                 f"{math.degrees(pitch):.0f} deg), then press Enter: ")
-        self.say(f"reading {n} samples ...")
-        return self.read(n)
-
-    def close(self) -> None:
-        if self._close is not None:
-            self._close()
-
-
-def imu_reader_samples(reader: Any) -> Callable[[int], list[ImuSample]]:
-    """``read(n)`` for :class:`PromptedHold`: the next ``n`` samples of an IMU reader
-    (opened on first use; the reader's own clock)."""
-    opened = [False]
-
-    def read(n: int) -> list[ImuSample]:
-        if not opened[0]:
-            reader.open()
-            reader.wait_first(2.0)
-            opened[0] = True
-        reader.drain()  # what came while the robot was being moved is not still
-        out: list[ImuSample] = []
-        deadline = time.monotonic() + 5.0 + 0.01 * n
-        while len(out) < n:
-            if time.monotonic() > deadline:
-                raise DeviceError(f"{reader.name}: only {len(out)} of {n} samples in time; "
-                                  "check the IMU cable")
-            time.sleep(0.01)
-            out.extend(s for s, _ in reader.drain())
-        return out[:n]
-
-    return read
-
-
-def make_hold_source(backend_name: str, backend: Any, robot: RobotSpec, surface: Any,
-                     seed: int, operator: Any = None) -> HoldSource:
-    if backend_name == "serial":
-        if backend.imu is None:
-            raise ParameterError("calibrate-imu on the serial backend needs the IMU: --imu "
-                                 "mpu6050 --imu-port PORT (or --imu phidget)")
-        op = operator
-        return PromptedHold(imu_reader_samples(backend.imu),
-                            ask=op.wait if op is not None else input,
-                            say=op.say if op is not None else None, close=backend.imu.close)
-    if backend_name == "pybullet":
-        return PybulletHold(backend, robot, surface, seed)
-    if backend_name == "fake" or hasattr(backend, "noise"):
-        return FakeHold(backend, robot, surface, seed)
-    raise ParameterError(
-        f"backend '{backend_name}' cannot hold the robot for the stationary calibration "
-        "yet; use --backend pybullet or fake (the serial backend will prompt you)")
-
-
-@dataclass
-class StationaryResult:
-    calibration: ImuCalibration
-    true_acc_bias: np.ndarray | None = None
-    true_gyro_bias: np.ndarray | None = None
-
-    def to_dict(self) -> dict[str, Any]:
-        c = self.calibration
-        d: dict[str, Any] = {
-            "acc_bias": c.acc_bias.tolist(), "acc_bias_stderr": c.acc_bias_stderr.tolist(),
-            "gyro_bias": c.gyro_bias.tolist(), "acc_noise": c.acc_noise.tolist(),
-            "gyro_noise": c.gyro_noise.tolist(), "gravity": c.gravity,
-            "gravity_stderr": c.gravity_stderr, "n_samples": c.n_samples,
-            "n_poses": c.n_poses, "sample_rate": c.sample_rate,
-            "poses_deg": {k: list(v) for k, v in HOLDING_POSES_DEG.items()},
-        }
-        if self.true_acc_bias is not None:
-            err = c.acc_bias - self.true_acc_bias
-            n_pose = max(1, c.n_samples // max(c.n_poses, 1))
-            tol = 3.0 * c.acc_noise / math.sqrt(n_pose)
-            d["simulated_acc_bias"] = self.true_acc_bias.tolist()
-            d["acc_bias_error"] = err.tolist()
-            d["acc_bias_tolerance_3sigma_rootN"] = tol.tolist()
-            d["acc_bias_within_tolerance"] = bool(np.all(np.abs(err) <= tol))
-        if self.true_gyro_bias is not None:
-            d["simulated_gyro_bias"] = self.true_gyro_bias.tolist()
-            d["gyro_bias_error"] = (c.gyro_bias - self.true_gyro_bias).tolist()
-        return d
-
-
-def run_stationary(source: HoldSource, samples: int, device: str = "",
-                   poses_deg: dict[str, tuple[float, float]] = HOLDING_POSES_DEG
-                   ) -> StationaryResult:
-    """``samples`` readings in all, split evenly over the holding poses; the fit."""
-    if samples < 3 * len(poses_deg):
-        raise ParameterError(f"--samples {samples}: need at least {3 * len(poses_deg)} "
-                             f"({len(poses_deg)} poses, a few readings each)")
-    per = math.ceil(samples / len(poses_deg))
-    orients = holding_orientations(poses_deg)
-    groups = [source.hold(name, r, p, per) for name, (r, p) in zip(poses_deg, orients,
-                                                                   strict=True)]
-    cal = calibrate_stationary(groups, orients, device=device)
-    tb = getattr(source, "true_bias", None)
-    acc_b, gyro_b = tb() if tb is not None else (None, None)
-    return StationaryResult(cal, acc_b, gyro_b)
-
-
 # --------------------------------------------------------------------------- walking runs
 
 
@@ -469,6 +110,13 @@ class RunJob:
     release_offset_m: float = 0.0  # an operator's release (experiment.operator_release)
     push_height_m: float = 0.0
 
+    def trial_spec(self) -> TrialSpec:
+        """The walk as a trial spec (its push, if any, at ``t_push``)."""
+        return TrialSpec("open_loop", self.surface, self.robot, self.backend,
+                         self.direction or "front", self.distance_m, seed=self.seed,
+                         options=self.options, release_offset_m=self.release_offset_m,
+                         push_height_m=self.push_height_m)
+
 
 @dataclass
 class RunRecord:
@@ -483,18 +131,6 @@ class RunRecord:
     model_label: str = ""
 
 
-def _make_backend(name: str, options: dict[str, Any], robot: RobotSpec | None = None) -> Any:
-
-    if name == "serial":  # the real robot: the flags (option "serial") and robot.toml
-        from polaris_cli.backends.serial.connect import serial_backend
-        from polaris_cli.robot import load_robot
-
-        return serial_backend(robot or load_robot("polaris"), dict(options.get("serial", {})))
-    cls = get_registry().get("backend", name)
-    allowed = ("imu_rate", "imu_model", "physics_hz")
-    return cls(**{k: v for k, v in options.items() if k in allowed and v is not None})
-
-
 def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
     """Walk in place for ``job.seconds`` (pushed at ``t_push`` if the job has a push),
     feeding every IMU sample to the detector; module-level so workers can run it.
@@ -504,11 +140,9 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
     of that instruction (so its latency includes the person's reaction)."""
 
     robot = load_robot(job.robot)
-    surface = load_surface(job.surface)
     cal = (_parse_calibration(job.calibration) if job.calibration is not None
            else ImuCalibration.identity(DetectorThresholds.for_robot(robot, onset=1e9)))
     det = make_detector("accel", cal)
-    be = _make_backend(job.backend, dict(job.options), robot)
     live = job.backend == "serial"
     events: list[tuple[float, str, float, float, float | None]] = []
     kept: list[ImuSample] = []
@@ -528,24 +162,18 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
         return None
 
     told: list[float] = []
+    if live and operator is not None:  # nothing opens before the rig resets the backend
+        operator.wait("stand the robot up on its feet and hold it; press Enter to "
+                      "switch its servos on")
+    pushed = job.direction is not None and not live
+    assert not pushed or (job.distance_m is not None and job.t_push is not None)
+    rig = build_rig(job.trial_spec(), robot, [hook], push=pushed, t_push=job.t_push)
+    gait = rig.gait
     try:
-        if live and operator is not None:
-            operator.wait("stand the robot up on its feet and hold it; press Enter to "
-                          "switch its servos on")
-        be.reset(robot, surface, job.seed)
-        # the engine trial.py walks with (sag feed-forward where the backend's servos sag)
-        make = getattr(SingleStepEngine, "for_backend", None)
-        gait = make(robot, be) if make is not None else SingleStepEngine(robot)
-        if job.direction is not None and not live:
-            assert job.distance_m is not None and job.t_push is not None
-            push = make_push(job.direction, job.distance_m + job.release_offset_m, job.t_push,
-                             robot=robot)
-            be.apply_push(replace(push, height=job.push_height_m))
-        loop = ControlLoop(be, robot, gait, hooks=[hook])
         steps: list[float] = []
         last = gait.steps_taken
-        for _ in range(max(1, round(job.seconds / be.dt))):
-            obs = loop.tick()
+        for _ in range(max(1, round(job.seconds / rig.backend.dt))):
+            obs = rig.loop.tick()
             if (live and job.direction is not None and not told and job.t_push is not None
                     and obs.t >= job.t_push):
                 told.append(obs.t)
@@ -555,9 +183,9 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
             if gait.steps_taken != last:
                 last = gait.steps_taken
                 steps.append(obs.t)
-        label = model_label(be, job.backend)
+        label = model_label(rig.backend, job.backend)
     finally:
-        be.close()
+        rig.close()
     arr = None
     if job.keep_samples:
         arr = np.array([[s.t, *s.acc, *s.gyro] for s in kept])
@@ -784,7 +412,8 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
     }
 
     # 1. stationary
-    be = _make_backend(cs.backend, opts, robot)
+    be = make_backend(cs.backend, TrialSpec('open_loop', options=cs.options).opts,
+                      robot=robot)
     hold_seed = trial_seed(cs.seed, surface.name, 4_000_000)
     src = make_hold_source(cs.backend, be, robot, surface, hold_seed, cs.operator)
     try:
@@ -874,7 +503,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
                 for _k in range(cs.pushes):
                     seed = trial_seed(cs.seed, surface.name, idx)
                     phase, off, height = operator_release(seed, True) if spread else (0, 0, 0)
-                    tp = cycle * (1.0 + phase)  # as trial.push_time
+                    tp = push_time(robot, TrialSpec("open_loop", push_phase=phase))
                     jobs.append(RunJob(cs.robot, cs.backend, surface.name, seed,
                                        tp + AFTER_PUSH, cs.options, cal_text, d, x, tp,
                                        index=idx, release_offset_m=off, push_height_m=height))

@@ -64,6 +64,9 @@ class TrialOptions:
     #: the P gain the gait's sag feed-forward assumes (None: the backend's); a diagnostic
     #: that holds the feed-forward while ``p_gain`` and ``torque_scale`` trade off
     sag_p_gain: float | None = None
+    #: the serial backend's flags (port, baud, protocol, imu, imu_port; None: robot.toml's
+    #: ``[serial]`` and the defaults): the real robot's walks (calibration, ``polaris walk``)
+    serial: Any = None
 
     BACKEND = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
 

@@ -40,7 +40,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from polaris_cli.calibration import load_default_calibration
+from polaris_cli.calibration_files import load_default_calibration
 from polaris_cli.detectors import make_detector
 from polaris_cli.errors import KinematicsError
 from polaris_cli.experiment import THESIS_DIRECTIONS as DIRECTIONS

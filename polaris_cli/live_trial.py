@@ -24,24 +24,24 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from polaris_cli.backends.serial.connect import serial_backend
-from polaris_cli.calibration import resolve_calibration
+from polaris_cli.calibration_files import resolve_calibration
 from polaris_cli.control import ControlLoop
 from polaris_cli.detectors import make_detector
 from polaris_cli.errors import DeviceError, ParameterError, SafetyStop
-from polaris_cli.estimation import StateEstimator
 from polaris_cli.experiment import TrialResult, TrialSpec
-from polaris_cli.gait import SingleStepEngine
 from polaris_cli.output import Operator
 from polaris_cli.robot import load_robot
 from polaris_cli.surfaces import load_surface
 from polaris_cli.trial import (
     WINDOW,
+    TrialRig,
     _plan_record,
     _Reactor,
+    build_rig,
     judge_success,
     make_push,
     make_strategy,
@@ -117,7 +117,9 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
         raise ParameterError(f"--timeout {timeout_s}: must be > 0 s")
     operator = operator or Operator(yes=True)
     robot = load_robot(spec.robot)
-    be = serial_backend(robot, serial, need_imu=True)  # nothing opens until reset
+    serial_backend(robot, serial, need_imu=True)  # a missing IMU is refused before anything opens
+    spec_on = replace(spec, options=(*[kv for kv in spec.options if kv[0] != "serial"],
+                                     ("serial", dict(serial))))
     opts = spec.opts
     surface = load_surface(spec.surface).name
     strategy = make_strategy(spec.strategy, spec.policy)
@@ -136,17 +138,13 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
     steps_at_plan: int | None = None
     gait = None
     loop: ControlLoop | None = None
+    rig: TrialRig | None = None
     stopped_at = 0.0
     try:
         operator.wait("stand the robot up on its feet and hold it; press Enter to switch "
                       "its servos on")
-        be.reset(robot)
-        gait = SingleStepEngine.for_backend(robot, be, mode=opts.gait,
-                                            first_foot=opts.first_foot,
-                                            sag_p_gain=opts.sag_p_gain)
-        loop = ControlLoop(be, robot, gait, hooks=[armed, watch],
-                           estimator=StateEstimator(robot, cal),
-                           imu_latency=float(opts.latency_ms) / 1000.0)
+        rig = build_rig(spec_on, robot, [armed, watch], calibration=cal, push=False)
+        be, gait, loop = rig.backend, rig.gait, rig.loop
         loop.run(push_time(robot, spec))
         armed.armed = True
         nominal = make_push(spec, 0.0)
@@ -177,7 +175,8 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
         stopped = str(exc)
         stopped_at = loop.obs.t if loop is not None and loop.obs is not None else 0.0
     finally:
-        be.close()
+        if rig is not None:
+            rig.close()
     imu_fell = watch.fell_at is not None or stopped is not None
     fell = imu_fell
     if ask:
@@ -207,7 +206,9 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
         else watch.fell_at - t_detect,
         detected=ev.state.name if ev else None, detect_latency=None,
         impulse_ns=nominal.impulse, force_n=nominal.force, angle_deg=nominal.angle_deg,
-        model_label=f"serial (Dynamixel protocol {be.protocol:g}, {be.baud} bit/s)",
+        model_label=("serial" if rig is None else
+                     f"serial (Dynamixel protocol {rig.backend.protocol:g}, "
+                     f"{rig.backend.baud} bit/s)"),
         plan=_plan_record(plan) if plan else (),
         timeline=tuple(sorted(timeline, key=lambda e: e[0])),
         calibration=None if cal_path is None else str(cal_path))

@@ -40,7 +40,6 @@ from typing import Any
 
 import numpy as np
 
-from polaris_cli import __version__
 from polaris_cli import reward_net as netmod
 from polaris_cli.cmp_table import apply_deltas, table_robot
 from polaris_cli.errors import KinematicsError, ParameterError, PolicyError, RunInterrupted
@@ -53,19 +52,13 @@ from polaris_cli.qlearning import (
     Proposal,
     QConfig,
     iteration_rng,
-    mirror_foot,
-    mirror_params,
     model_keys,
-    plan_entry,
-    q_learn_offline,
     split_key,
-    write_policy,
 )
-from polaris_cli.report import _plt, _save
 from polaris_cli.robot import load_robot
-from polaris_cli.stats import wilson
 from polaris_cli.stepout import FIRST_FOOT_RULES, first_foot
-from polaris_cli.surfaces import load_surface
+from polaris_cli.training_drl import train_nets, verify
+from polaris_cli.training_outputs import finish
 from polaris_cli.trial import run_trial
 from polaris_cli.types import Direction, State, Strength, WalkParams
 from polaris_cli.types import StepPlan as _SP
@@ -279,11 +272,11 @@ class Trainer:
         return t
 
     # ---------------------------------------------------------------- plans
-    def _state_of(self, key: str) -> State:
+    def push_state(self, key: str) -> State:
         d, s = self.parts(key)[1].split("-")
         return State("push", Direction[d.upper()], Strength[s.upper()])
 
-    def _item(self, key: str, prop_row: int, iteration: int, first: tuple[int, ...],
+    def item(self, key: str, prop_row: int, iteration: int, first: tuple[int, ...],
               second: tuple[int, ...], stream: int = 0) -> tuple[Any, ...]:
         m = self.learners[key]
         rng = iteration_rng(self.cfg.seed, m.index, prop_row, iteration, 100 + stream)
@@ -296,7 +289,7 @@ class Trainer:
                                   backend=self.cfg.backend, direction=direction,
                                   distance_m=dist, seed=seed), self.cfg.phase)
         steps = [self.grid.values(first).tolist(), self.grid.values(second).tolist()]
-        return (spec, steps, first_foot(self._state_of(key), self.cfg.first_foot),
+        return (spec, steps, first_foot(self.push_state(key), self.cfg.first_foot),
                 self.cfg.window, self.cfg.delay)
 
     def starts(self, key: str) -> tuple[list[tuple[int, ...]], list[tuple[int, ...]]]:
@@ -349,35 +342,6 @@ class Trainer:
     def rl_plans(self) -> dict[str, tuple[tuple[int, ...], tuple[int, ...]]]:
         return {k: self.learners[k].plan_actions(self.grid) for k in self.keys}
 
-    def policy_plans(self, actions: dict[str, tuple[tuple[int, ...], tuple[int, ...]]],
-                     source: str) -> tuple[dict[str, dict[str, Any]],
-                                           dict[str, dict[str, dict[str, Any]]]]:
-        """All 12 push states, left pushes mirrored from right ones when learned so:
-        the general plans and, for per-surface models, each surface's.  The general
-        plans of per-surface training are the first surface's (``--surface`` order)."""
-
-        by: dict[str | None, dict[str, dict[str, Any]]] = {}
-        for key, (a1, a2) in actions.items():
-            surface, state = self.parts(key)
-            src = f"{source}, {surface}" if surface else source
-            plans = by.setdefault(surface, {})
-            steps = (self.grid.params(a1), self.grid.params(a2))
-            m = self.learners[key]
-            plans[state] = plan_entry(steps, first_foot(self._state_of(key), self.cfg.first_foot),
-                                      src,
-                                      levels=[list(a1), list(a2)], trained_pushes=m.pushes,
-                                      trained_wins=m.wins)
-            if self.cfg.mirror and state.startswith("right-"):
-                left = state.replace("right-", "left-")
-                plans[left] = plan_entry(tuple(mirror_params(p) for p in steps),
-                                         mirror_foot(plans[state]["first_foot"]),
-                                         f"{src}, mirrored from {state}")
-        if None in by:
-            return by[None], {}
-        # named as the trial names the declared ground (a surface file's own name)
-        surfaces = {load_surface(g).name: by[g] for g in self.cfg.surfaces}
-        return by[self.cfg.surfaces[0]], surfaces
-
     # ---------------------------------------------------------------- the loop
     def run(self, executor: Any, on_round: Callable[[Trainer, int, int], None] | None = None,
             stop_after_rounds: int | None = None) -> dict[str, Any]:
@@ -395,9 +359,9 @@ class Trainer:
                     self.state["stage"] = "net" if self.cfg.strategy == "drl" else "done"
                     self.save()
                     break
-                items = [self._item(p.model, p.row, p.iteration, p.first, p.second)
+                items = [self.item(p.model, p.row, p.iteration, p.first, p.second)
                          for p in props]
-                outcomes = self._run_items(executor, items)
+                outcomes = self.run_items(executor, items)
                 for p, ok in zip(props, outcomes, strict=True):
                     self.learners[p.model].learn(p, ok, self.cfg.q, self.grid)
                     self.state["log"][p.model].append(
@@ -413,11 +377,11 @@ class Trainer:
                 if on_round:
                     on_round(self, len(props), int(sum(outcomes)))
             if self.state["stage"] == "net":
-                self._train_nets()
+                train_nets(self)
                 self.state["stage"] = "verify"
                 self.save()
             if self.state["stage"] == "verify":
-                self._verify(executor, on_round)
+                verify(self, executor, on_round)
                 self.state["stage"] = "done"
                 self.wall_s = time.perf_counter() - t_start
                 self.save()
@@ -427,7 +391,7 @@ class Trainer:
                 f"({self.state['pushes']} pushes) in {self.checkpoint_path}; continue with "
                 f"the same flags and --resume") from None
         self.wall_s = time.perf_counter() - t_start
-        return self.finish()
+        return finish(self)
 
     def _rl_round_proposals(self) -> list[Proposal]:
         budget = self._rl_budget() - self.state["pushes"]
@@ -441,217 +405,11 @@ class Trainer:
         return props
 
     @staticmethod
-    def _run_items(executor: Any, items: list[Any]) -> list[bool]:
+    def run_items(executor: Any, items: list[Any]) -> list[bool]:
         out: list[bool] = [False] * len(items)
         for i, ok in executor.imap(train_trial, items):
             out[i] = bool(ok)
         return out
-
-    # ---------------------------------------------------------------- drl
-    def _dataset(self, key: str, row: int) -> tuple[np.ndarray, np.ndarray]:
-        rows = [e for e in self.state["log"][key] if row == 0 or e[0] == 1]
-        x = np.array([self.grid.normalised(e[1] if row == 0 else e[2]) for e in rows])
-        y = np.array([e[3] for e in rows], dtype=float)
-        return x.reshape(-1, 9), y
-
-    def _train_nets(self) -> None:
-        cfg = netmod.NetConfig(**self.cfg.net)
-        nets: dict[str, Any] = {}
-        timing: dict[str, float] = {}  # not in the policy: wall time differs run to run
-        for k in self.keys:
-            m = self.learners[k]
-            for row in (0, 1):
-                x, y = self._dataset(k, row)
-                rng = iteration_rng(self.cfg.seed, m.index, row, 0, 7)
-                test = rng.random(len(y)) < self.cfg.holdout
-                xtr, ytr, xte, yte = x[~test], y[~test], x[test], y[test]
-                entry: dict[str, Any] = {"n_train": int(len(ytr)), "n_test": int(len(yte)),
-                                         "train_pos": int(ytr.sum())}
-                if len(ytr) == 0 or ytr.min() == ytr.max():
-                    # one class only: the net would learn a constant; store the prior
-                    entry["constant"] = float(ytr.mean()) if len(ytr) else 0.0
-                    p_te = np.full(len(yte), entry["constant"])
-                else:
-                    t0 = time.perf_counter()
-                    net, losses = netmod.train(xtr, ytr, cfg, self.cfg.seed * 1000 + m.index
-                                               * 10 + row)
-                    entry["weights"] = netmod.weights_to_json(net, cfg)
-                    entry["final_loss"] = losses[-1] if losses else None
-                    timing[f"{k}/{row}"] = round(time.perf_counter() - t0, 2)
-                    p_te = netmod.forward_np(entry["weights"], xte) if len(yte) else p_te_empty()
-                    p_tr = netmod.forward_np(entry["weights"], xtr)
-                    entry["train_accuracy"] = float(((p_tr >= 0.5) == (ytr > 0.5)).mean())
-                if len(yte):
-                    entry["test_accuracy"] = float(((p_te >= 0.5) == (yte > 0.5)).mean())
-                    prior = float(ytr.mean()) if len(ytr) else 0.0
-                    entry["test_majority_accuracy"] = float(((prior >= 0.5) == (yte > 0.5))
-                                                            .mean())
-                    entry["test_pos"] = int(yte.sum())
-                nets[f"{k}/{row}"] = entry
-        self.state["net"] = nets
-        self.state["net_train_s"] = timing
-
-    def net_summary(self) -> dict[str, Any]:
-        nets = self.state.get("net") or {}
-        n = sum(e.get("n_test", 0) for e in nets.values())
-        if not n:
-            return {}
-        acc = sum(e.get("test_accuracy", 0) * e.get("n_test", 0) for e in nets.values()) / n
-        maj = sum(e.get("test_majority_accuracy", 0) * e.get("n_test", 0)
-                  for e in nets.values()) / n
-        return {"held_out_trials": n, "accuracy": acc, "majority_class_accuracy": maj,
-                "per_model": {k: {kk: v for kk, v in e.items() if kk != "weights"}
-                              for k, e in nets.items()}}
-
-    def _p(self, key: str, row: int) -> Callable[[tuple[int, ...]], float]:
-        e = self.state["net"][f"{key}/{row}"]
-        cache: dict[tuple[int, ...], float] = {}
-
-        def p(a: tuple[int, ...]) -> float:
-            if a not in cache:
-                cache[a] = (e["constant"] if "constant" in e else float(
-                    netmod.forward_np(e["weights"], self.grid.normalised(a)[None])[0]))
-            return cache[a]
-
-        return p
-
-    def drl_candidates(self) -> dict[str, list[tuple[tuple[int, ...], tuple[int, ...]]]]:
-        """Per model: net-rewarded Q-learning from scratch; ranked two-step plans."""
-        # the same levels as the RL grid (the nets read those), the DRL's own start box
-        drl_grid = Grid.for_robot(self.robot, self.cfg.q.levels, self.cfg.drl_q.start_box)
-        out = {}
-        for k in self.keys:
-            m = self.learners[k]
-            rows = []
-            for row in (0, 1):
-                p = self._p(k, row)
-                t = q_learn_offline(lambda a, p=p: p(a) >= self.cfg.drl_threshold, drl_grid,
-                                    self.cfg.drl_q, self.cfg.drl_iterations, self.cfg.seed,
-                                    m.index, row)
-                order = sorted((j for j in range(len(t.actions)) if t.visits[0][j]),
-                               key=lambda j: (-t.q[0][j], -t.visits[0][j], j))
-                rows.append([t.actions[j] for j in order])
-            seconds = rows[1][:1] or [tuple(int(v) for v in self.grid.nominal)]
-            firsts = rows[0][:max(1, self.cfg.verify_candidates)] or [seconds[0]]
-            out[k] = [(a, seconds[0]) for a in firsts]
-        return out
-
-    def _verify(self, executor: Any, on_round: Any) -> None:
-        cands = self.drl_candidates()
-        rl = self.rl_plans()
-        v = self.state["verify"]
-        if self.cfg.verify_share <= 0:
-            v["chosen"] = {k: [list(c[0][0]), list(c[0][1])] for k, c in cands.items()}
-            return
-        plans = {k: c + [rl[k]] for k, c in cands.items()}
-        n_plans = sum(len(c) for c in plans.values())
-        per = max(1, (self.cfg.budget - self.state["pushes"]) // max(1, n_plans))
-        items, where = [], []
-        for k in self.keys:
-            for ci, (a1, a2) in enumerate(plans[k]):
-                for i in range(per):
-                    items.append(self._item(k, 2 + ci, i, a1, a2, stream=1))
-                    where.append((k, ci))
-        outcomes = self._run_items(executor, items) if items else []
-        wins: dict[tuple[str, int], int] = {}
-        for w, ok in zip(where, outcomes, strict=True):
-            wins[w] = wins.get(w, 0) + int(ok)
-        self.state["pushes"] += len(items)
-        self.state["curve"].append([self.state["pushes"], len(items), int(sum(outcomes))])
-        chosen, table = {}, {}
-        for k in self.keys:
-            scored = [(wilson(wins.get((k, ci), 0), per)[0], -ci, ci)
-                      for ci in range(len(plans[k]))]
-            best = max(scored)[2]
-            chosen[k] = [list(plans[k][best][0]), list(plans[k][best][1])]
-            table[k] = [{"plan": [list(a) for a in plans[k][ci]], "wins": wins.get((k, ci), 0),
-                         "n": per, "source": "rl" if ci == len(plans[k]) - 1 else f"net#{ci}"}
-                        for ci in range(len(plans[k]))]
-        v["chosen"], v["candidates"] = chosen, table
-        if on_round:
-            on_round(self, len(items), int(sum(outcomes)))
-
-    # ---------------------------------------------------------------- outputs
-    def training_info(self) -> dict[str, Any]:
-
-        return {"config": self.cfg.to_json(), "pushes": self.state["pushes"],
-                "rounds": self.state["round"], "wall_s": round(self.wall_s, 1),
-                "polaris": __version__,
-                "per_model": {k: {"pushes": m.pushes, "wins": m.wins}
-                              for k, m in self.learners.items()}}
-
-    def write_rl_policy(self, path: Path) -> Path:
-        tables = {k: self.learners[k].table.to_json() for k in self.keys}
-        info = self.training_info() | {"grid": {"levels": self.grid.k,
-                                                "lo": self.grid.lo.tolist(),
-                                                "hi": self.grid.hi.tolist()}}
-        plans, surfaces = self.policy_plans(self.rl_plans(), "q-learning")
-        return write_policy(path, "rl", self.robot.name, plans, info, tables,
-                            surfaces=surfaces)
-
-    def write_drl_policy(self, path: Path) -> Path:
-        chosen = {k: (tuple(v[0]), tuple(v[1])) for k, v in self.state["verify"]["chosen"].items()}
-        info = self.training_info() | {"net_accuracy": {k: v for k, v in self.net_summary().items()
-                                                        if k != "per_model"},
-                                       "verify": self.state["verify"].get("candidates", {})}
-        net = {k: e for k, e in self.state["net"].items()}
-        plans, surfaces = self.policy_plans(chosen, "drl")
-        return write_policy(path, "drl", self.robot.name, plans, info, net=net,
-                            surfaces=surfaces)
-
-    def finish(self) -> dict[str, Any]:
-        files = {"checkpoint": str(self.checkpoint_path)}
-        rl_path = self.out_dir / "rl.json"
-        files["rl"] = str(self.write_rl_policy(rl_path))
-        if self.cfg.strategy == "drl":
-            files["drl"] = str(self.write_drl_policy(self.policy_path))
-        try:
-            files["curve"] = str(self.learning_curve(self.curve_path))
-        except Exception as exc:  # noqa: BLE001 - a figure must not lose a trained policy
-            files["curve_error"] = str(exc)
-        info = self.training_info()
-        return {"strategy": self.cfg.strategy, "files": files,
-                "provenance": {k: v for k, v in info.items() if k != "per_model"},
-                "pushes": self.state["pushes"], "wall_s": round(self.wall_s, 1),
-                "pushes_per_s": round(self.state["pushes"] / self.wall_s, 2)
-                if self.wall_s > 0 else None,
-                "curve": self.curve_points(), "per_model": info["per_model"],
-                "net": self.net_summary() if self.cfg.strategy == "drl" else None,
-                "verify": self.state["verify"].get("candidates")
-                if self.cfg.strategy == "drl" else None}
-
-    def curve_points(self, window: int = 200) -> list[dict[str, float]]:
-        """Pushes so far -> success rate of the last ``window`` training pushes."""
-        pts, hist = [], []
-        for pushes, n, k in self.state["curve"]:
-            hist.append((n, k))
-            tot_n = tot_k = 0
-            for nn, kk in reversed(hist):
-                tot_n += nn
-                tot_k += kk
-                if tot_n >= window:
-                    break
-            pts.append({"pushes": pushes, "success_recent": tot_k / max(1, tot_n)})
-        return pts
-
-    def learning_curve(self, path: Path) -> Path:
-
-        plt = _plt()
-        pts = self.curve_points()
-        fig, ax = plt.subplots(figsize=(6.4, 3.6))
-        ax.plot([p["pushes"] for p in pts], [100 * p["success_recent"] for p in pts], lw=1.5)
-        ax.set_xlabel("training pushes")
-        ax.set_ylabel("success of the last 200 training pushes (%)")
-        ax.set_ylim(0, 100)
-        ax.grid(alpha=0.3)
-        ax.set_title(f"polaris train --strategy {self.cfg.strategy}: seed {self.cfg.seed}, "
-                     f"{self.cfg.backend}, {','.join(self.cfg.surfaces)}", fontsize=9)
-        return _save(fig, path)
-
-
-def p_te_empty() -> np.ndarray:
-    return np.zeros(0)
-
 
 def check_config(cfg: TrainConfig) -> TrainConfig:
     if cfg.strategy not in ("rl", "drl"):

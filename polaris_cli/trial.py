@@ -26,7 +26,8 @@ from typing import Any
 import numpy as np
 
 from polaris_cli.backends.base import PendulumPushable, Pushable, model_label
-from polaris_cli.calibration import resolve_calibration
+from polaris_cli.backends.serial.connect import serial_backend
+from polaris_cli.calibration_files import resolve_calibration
 from polaris_cli.control import ControlLoop, WalkJudge
 from polaris_cli.detectors import make_detector
 from polaris_cli.errors import ParameterError
@@ -90,12 +91,18 @@ def backend_class(name: str) -> Any:
     return get_registry().get("backend", name)
 
 
-def make_backend(name: str, opts: TrialOptions, gui: bool = False, **extra: Any) -> Any:
-    """A backend instance from the registry with the trial's backend options
+def make_backend(name: str, opts: TrialOptions, gui: bool = False, robot: Any = None,
+                 **extra: Any) -> Any:
+    """A backend instance with the trial's backend options
     (:meth:`TrialOptions.backend_kwargs`: ``torque_scale``, per servo factors on the
     torque envelope for diagnostics such as benchmarks/torque_limit.py; ``p_gain`` /
     ``d_gain``, the servos' position-loop registers for gain experiments; the IMU's
-    model and rate; the physics rate)."""
+    model and rate; the physics rate).  ``serial`` is the real robot: its flags
+    (``opts.serial``) over robot.toml's ``[serial]`` (``robot``, the loaded spec); nothing
+    opens until the backend is reset."""
+    if name == "serial":
+        return serial_backend(robot if robot is not None else load_robot("polaris"),
+                              dict(opts.serial or {}))
     kw = opts.backend_kwargs()
     if gui:
         kw["gui"] = True
@@ -198,9 +205,11 @@ class _Reactor:
 
 @dataclass
 class TrialRig:
-    """A trial's world set up and its push scheduled: the robot on its surface, the
-    walking engine, the fall judge and the control loop.  ``run_trial`` and the Gym
-    environment (gym_env.py) both drive one; ``close`` releases the backend."""
+    """A walk set up: the robot on its surface, the walking engine, the fall judge and
+    the control loop, and the push scheduled when it is a push trial.  Every command
+    that walks the robot drives one (push and eval through ``run_trial``, training, the
+    Gym environment, calibration walks, ``polaris walk``); ``close`` releases the
+    backend."""
 
     robot: Any
     backend: Any
@@ -208,7 +217,7 @@ class TrialRig:
     judge: Any
     loop: Any
     t_push: float
-    push: Push
+    push: Push | None  # None: a walk with no push scheduled
     pendulum: bool
     world: dict[str, float]
 
@@ -226,36 +235,42 @@ def push_time(robot: Any, spec: TrialSpec) -> float:
 
 
 def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = False,
-              on_tick: Any = None, calibration: Any = None) -> TrialRig:
+              on_tick: Any = None, calibration: Any = None, *, push: bool = True,
+              t_push: float | None = None, walk: Any = None) -> TrialRig:
     """Backend (randomised world if asked), reset, engine, the push scheduled at
-    :func:`push_time` (force model or pendulum body), judge and loop with ``hooks``."""
+    :func:`push_time` (force model or pendulum body), judge and loop with ``hooks``.
+
+    ``push=False``: a walk with nothing scheduled, on any backend (the real robot too;
+    calibration walks, ``polaris walk``); ``t_push``: the push at this time instead;
+    ``walk``: the engine's default :class:`~polaris_cli.robot.WalkParams` instead of
+    robot.toml's."""
 
     surface = load_surface(spec.surface)
     opts = spec.opts
-    if not issubclass(backend_class(spec.backend), Pushable):
+    if push and not issubclass(backend_class(spec.backend), Pushable):
         raise ParameterError(f"backend '{spec.backend}' cannot push the robot: push trials "
                              "need a simulator (--backend pybullet or fake)")
     world: dict[str, float] = {}
     extra: dict[str, Any] = {}
     if opts.world == "random":
         surface, extra, world = draw_world(surface, spec.seed, backend_class(spec.backend))
-    be = make_backend(spec.backend, opts, gui, **extra)
+    be = make_backend(spec.backend, opts, gui, robot, **extra)
     try:
         be.reset(robot, surface, spec.seed)
-        gait = SingleStepEngine.for_backend(robot, be, mode=opts.gait,
+        gait = SingleStepEngine.for_backend(robot, be, default=walk, mode=opts.gait,
                                             first_foot=opts.first_foot,
                                             sag_p_gain=opts.sag_p_gain)
         estimator = StateEstimator(robot, calibration)
-        t_push = push_time(robot, spec)
-        push = make_push(spec, t_push, robot)
-        pendulum = opts.push_model == "pendulum"
-        if pendulum:
+        when = push_time(robot, spec) if t_push is None else float(t_push)
+        the_push = make_push(spec, when, robot) if push else None
+        pendulum = push and opts.push_model == "pendulum"
+        if the_push is not None and pendulum:
             if spec.distance_m is None or not isinstance(be, PendulumPushable):
                 raise ParameterError("--push-model pendulum needs a release distance (--dist) "
                                      "and the pybullet backend")
-            be.apply_pendulum(push, release_distance(spec))
-        else:
-            be.apply_push(push)
+            be.apply_pendulum(the_push, release_distance(spec))
+        elif the_push is not None:
+            be.apply_push(the_push)
         judge = WalkJudge(robot.fall_tilt)
         latency = float(opts.latency_ms) / 1000.0
         loop = ControlLoop(be, robot, gait, hooks=list(hooks), judges=[judge], on_tick=on_tick,
@@ -263,7 +278,7 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
     except BaseException:
         be.close()
         raise
-    return TrialRig(robot, be, gait, judge, loop, t_push, push, pendulum, world)
+    return TrialRig(robot, be, gait, judge, loop, when, the_push, pendulum, world)
 
 
 def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
@@ -305,6 +320,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
                     on_tick=(lambda _o: rec.capture(rig.backend)) if rec else None,
                     calibration=cal)
     gait, judge, push, pendulum = rig.gait, rig.judge, rig.push, rig.pendulum
+    assert push is not None
     try:
         steps_at_plan: int | None = None
         n = round((t_push + window) / rig.backend.dt)

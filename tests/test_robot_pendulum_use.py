@@ -167,7 +167,7 @@ def _trainer(tmp_path: Path, robot: str) -> Any:
 def test_training_pushes_with_the_robots_distances_and_skips_another_robots_cmp_table(
         robot_copy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     tr = _trainer(tmp_path, str(_mini(robot_copy)))
-    spec = tr._item("front-strong", 0, 0, (0,) * 9, (0,) * 9)[0]
+    spec = tr.item("front-strong", 0, 0, (0,) * 9, (0,) * 9)[0]
     assert spec.distance_m == 0.3
     nominal = tuple(int(v) for v in tr.grid.nominal)
     assert tr.starts("front-strong") == ([nominal], [nominal])  # no CMP rows
@@ -181,7 +181,7 @@ def test_training_pushes_with_the_robots_distances_and_skips_another_robots_cmp_
 def test_polaris_training_still_warm_starts_from_the_cmp_table(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     tr = _trainer(tmp_path, "polaris")
-    assert tr._item("front-strong", 0, 0, (0,) * 9, (0,) * 9)[0].distance_m == 0.5
+    assert tr.item("front-strong", 0, 0, (0,) * 9, (0,) * 9)[0].distance_m == 0.5
     rows = tr.starts("front-strong")
     assert len(rows[0]) >= 1 and len(rows[1]) >= 1
     assert "warm start" not in capsys.readouterr().err

@@ -66,7 +66,7 @@ def test_per_surface_models_train_on_their_own_ground(tmp_path: Path) -> None:
     assert len(t.keys) == 24 and t.keys[0] == "concrete/front-light"
     for key in ("concrete/back-strong", "turf/back-strong", "turf/left-light"):
         for it in range(6):  # the surface draw would pick either; the model's wins
-            spec = t._item(key, 0, it, t.grid.nominal, t.grid.nominal)[0]
+            spec = t.item(key, 0, it, t.grid.nominal, t.grid.nominal)[0]
             assert spec.surface == key.split("/")[0]
             assert spec.direction == key.split("/")[1].split("-")[0]
     res = t.run(make_executor(1))
@@ -303,11 +303,11 @@ def test_a_configuration_error_is_not_counted_as_a_fall() -> None:
 def test_training_pushes_come_as_eval_releases_them_by_default(tmp_path: Path) -> None:
     fast = Trainer(replace(presets()["fast"], strategy="rl", backend="fake"), tmp_path / "f")
     key = fast.keys[0]
-    specs = [fast._item(key, 0, i, fast.grid.nominal, fast.grid.nominal)[0] for i in range(8)]
+    specs = [fast.item(key, 0, i, fast.grid.nominal, fast.grid.nominal)[0] for i in range(8)]
     assert len({s.push_phase for s in specs}) == 8 and all(s.push_phase is not None
                                                           for s in specs)
     thesis = Trainer(replace(presets()["thesis"], strategy="rl", backend="fake"), tmp_path / "t")
-    spec = thesis._item(thesis.keys[0], 0, 0, thesis.grid.nominal, thesis.grid.nominal)[0]
+    spec = thesis.item(thesis.keys[0], 0, 0, thesis.grid.nominal, thesis.grid.nominal)[0]
     assert spec.push_phase is None and spec.push_height_m == 0.0
 
 
@@ -352,5 +352,5 @@ def test_the_first_foot_rule_of_the_preset_reaches_the_policy(trained: Path) -> 
     assert presets()["thesis"].first_foot == "thesis"
     cfg = replace(presets()["thesis"], backend="fake", surfaces=("concrete",))
     t = Trainer(cfg, trained / "thesis-unused")
-    item = t._item(next(k for k in t.keys if "left" in k), 0, 0, (0,) * 9, (0,) * 9)
+    item = t.item(next(k for k in t.keys if "left" in k), 0, 0, (0,) * 9, (0,) * 9)
     assert item[2] == "left"

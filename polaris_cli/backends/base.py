@@ -89,6 +89,16 @@ class SoleTracking(Protocol):
     def sole_positions(self) -> np.ndarray: ...
 
 
+@runtime_checkable
+class HoldsStill(Protocol):
+    """Simulators that can hold the robot's body still at an orientation, so the
+    stationary IMU calibration (stationary.py) reads their IMU there; their
+    ``imu_bias`` (after reset) is the simulated unit's true bias, to check the fit
+    against."""
+
+    def hold_still(self, roll: float, pitch: float, n: int) -> list[ImuSample]: ...
+
+
 def model_label(backend: object, default: str) -> str:
     """The physics model a backend's results come from (``model_label``), else ``default``
     (a real robot's results come from the robot)."""

@@ -120,7 +120,7 @@ from polaris_cli.servos import (
     servo_gains,
 )
 from polaris_cli.surfaces import apply_surface
-from polaris_cli.types import G, ImuSample, Observation, Push, SimTruth, Surface
+from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
 from polaris_cli.urdf import resolved_urdf
 
 if TYPE_CHECKING:
@@ -533,6 +533,32 @@ class PybulletBackend(SimulatedBackend, Backend):
 
 
     # ------------------------------------------------------------------ pushes
+    def hold_still(self, roll: float, pitch: float, n: int,
+                   settle_s: float = 0.05) -> list[ImuSample]:
+        """``n`` IMU readings with the torso held static (mass 0) at (roll, pitch) rad,
+        after ``settle_s`` of it: the finite-difference IMU then reads exactly the
+        rotated gravity plus the unit's bias and noise (the stationary calibration).
+        The held world is not the walking one: the next reset builds it anew."""
+        robot = self._require()
+        p, cid, body = self.p, self.cid, self.body
+        p.changeDynamics(body, -1, mass=0.0, physicsClientId=cid)
+        self._saved = None
+        quat = p.getQuaternionFromEuler([roll, pitch, 0.0])
+        p.resetBasePositionAndOrientation(body, [0.0, 0.0, 1.5], quat, physicsClientId=cid)
+        p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+        self.read()
+        out: list[ImuSample] = []
+        settle = max(1, round(settle_s / self.dt))
+        ticks = 0
+        while len(out) < n:
+            self.write(JointTargets(robot.home_q.copy()))
+            self.step()
+            self.read()
+            ticks += 1
+            if ticks > settle:
+                out.extend(self.imu_burst())
+        return out[:n]
+
     def apply_pendulum(self, push: Push, distance: float, mass: float | None = None,
                        rope: float | None = None, hit_height: float | None = None,
                        radius: float = 0.05) -> None:

@@ -2,7 +2,7 @@
 
 Thin: parses, calls :func:`polaris_cli.calibration.calibrate`, renders, writes the
 calibration file (JSON, atomically) that the other commands read
-(:func:`polaris_cli.calibration.load_default_calibration`), and the figures.
+(:func:`polaris_cli.calibration_files.load_default_calibration`), and the figures.
 """
 
 from __future__ import annotations
@@ -15,9 +15,8 @@ from typing import Any
 
 import typer
 
-from polaris_cli.calibration import (
-    CalibrationSettings,
-    calibrate,
+from polaris_cli.calibration import CalibrationSettings, calibrate
+from polaris_cli.calibration_files import (
     default_calibration_path,
     resolve_calibration,
     surface_calibration_name,

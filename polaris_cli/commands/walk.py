@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -13,13 +14,13 @@ from polaris_cli import __version__
 from polaris_cli.backends.base import model_label
 from polaris_cli.commands import options
 from polaris_cli.commands.servo import parse_protocols
-from polaris_cli.control import ControlLoop, WalkJudge
 from polaris_cli.errors import ParameterError
-from polaris_cli.gait import SingleStepEngine
+from polaris_cli.experiment import TrialSpec
 from polaris_cli.output import console, print_json
 from polaris_cli.plugins import get_registry
 from polaris_cli.robot import load_robot
 from polaris_cli.surfaces import load_surface
+from polaris_cli.trial import build_rig
 from polaris_cli.video import VideoRecorder, check_video_path
 
 ROBOT_HELP = "Robot name (a plugin registered it) or path to a folder with robot.toml."
@@ -47,39 +48,34 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
         check_video_path(video)
         if backend != "pybullet":
             raise ParameterError(f"--video needs the pybullet backend (not '{backend}')")
-    kw: dict[str, Any] = {}
+    opts: dict[str, Any] = {}
     given = {k: v for k, v in (serial or {}).items() if v is not None}
-    be = None
     if backend == "serial":
-        from polaris_cli.backends.serial.connect import serial_backend
-
-        be = serial_backend(spec, {**given, "imu": imu_model})
+        opts["serial"] = {**given, "imu": imu_model}
     elif given:
         flags = ", ".join("--" + k.replace("_", "-") for k in given)
         raise ParameterError(f"{flags}: only with --backend serial (not '{backend}')")
     elif imu_model is not None:
-        kw["imu_model"] = imu_model
+        opts["imu_model"] = imu_model
     # simulator options go to the backends whose constructor takes them (pybullet, mujoco)
-    import inspect
-
-    takes = inspect.signature(cls).parameters if be is None else {}
+    takes = inspect.signature(cls).parameters if backend != "serial" else {}
     for name, value, flag in (("gui", gui, "--gui"), ("physics_hz", physics_hz, "--physics-hz")):
         if value is None or value is False:
             continue
         if name not in takes:
             raise ParameterError(f"{flag}: backend '{backend}' has no such option (pybullet "
                                  "and mujoco do)")
-        kw[name] = value
-    be = be if be is not None else cls(**kw)
+        if name == "physics_hz":
+            opts[name] = value
+    trial = TrialSpec("open_loop", surface, robot,
+                      backend, seed=seed, options=tuple(opts.items()))
     rec = VideoRecorder(video) if video is not None else None
-    judge = WalkJudge(spec.fall_tilt)
+    rig = build_rig(trial, spec, [], gui, push=False, walk=params,
+                    on_tick=(lambda _o: rec.capture(rig.backend)) if rec else None)
+    be, gait, judge, loop = rig.backend, rig.gait, rig.judge, rig.loop
     try:
-        obs0 = be.reset(spec, surf, seed)
-        gait = SingleStepEngine.for_backend(spec, be, default=params)
-        loop = ControlLoop(be, spec, gait, judges=[judge],
-                           on_tick=(lambda _o: rec.capture(be)) if rec else None)
         if rec is not None:
-            rec.capture(be, obs0.t)
+            rec.capture(be, 0.0)
         n = max(1, round(seconds / be.dt))
         if progress:
             from rich.progress import Progress
@@ -93,7 +89,7 @@ def run_walk(robot: str = "polaris", backend: str = "pybullet", surface: str = "
             loop.run(seconds)
         written = rec.close() if rec is not None else None
     finally:
-        be.close()
+        rig.close()
     out: dict[str, Any] = {
         "robot": spec.name, "backend": backend,
         "model": model_label(be, backend), "surface": surf.name, "seed": seed,

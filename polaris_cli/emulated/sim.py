@@ -222,7 +222,7 @@ class SimulatedRobot:
 
     def _hold(self, roll_deg: float, pitch_deg: float) -> None:
         """The torso made static (mass 0) at the pose, 1.5 m up: the IMU reads only the
-        rotated gravity, its bias and noise (as calibration.PybulletHold)."""
+        rotated gravity, its bias and noise (as the pybullet backend's hold_still)."""
         be = self.backend
         p, cid, body = be.p, be.cid, be.body
         if self.holding is None:
