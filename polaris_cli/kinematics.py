@@ -522,17 +522,34 @@ class Kinematics:
 
     def _num_ik(self, side: str, ankle: Sequence[float], rot: np.ndarray | None,
                 strict: bool, max_iter: int = 25, tol: float = 1e-7) -> np.ndarray:
-        """Damped least squares for the ankle joint's placement (position ``ankle``,
-        orientation ``rot`` · its zero-pose one), warm-started from this leg's last
-        solution and clamped to the joint limits every step.  ``strict``: raise
-        KinematicsError unless it ends within 0.1 mm and 0.01 rad."""
-        pin = self._pin
+        """The walking engine's leg IK: :meth:`_dls` for the ankle joint's placement
+        (position ``ankle``, orientation ``rot`` · its zero-pose one), warm-started from
+        this leg's last solution.  ``strict``: raise KinematicsError unless it ends
+        within 0.1 mm and 0.01 rad."""
         st = self._num_state(side)
         R = st["R0"] if rot is None else rot @ st["R0"]
-        target = pin.SE3(R, np.asarray(ankle, dtype=float))
-        model, data, qp, jid = self.model, st["data"], st["qp"], st["jid"]
-        qcols, vcols = st["qcols"], st["vcols"]
+        target = self._pin.SE3(R, np.asarray(ankle, dtype=float))
+        qp, qcols = st["qp"], st["qcols"]
         start = qp[qcols].copy()
+        pos_err, rot_err = self._dls(st, target, qp, max_iter, tol)
+        if strict and (pos_err > 1e-4 or rot_err > 1e-2):
+            qp[qcols] = start  # the next tick starts from a pose that was reachable
+            p = target.translation
+            raise KinematicsError(
+                f"{side} ankle target ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m not reached "
+                f"within the joint limits: {pos_err * 1000:.2f} mm, {rot_err:.4f} rad off")
+        return qp[qcols].copy()
+
+    def _dls(self, st: dict[str, Any], target: Any, qp: np.ndarray, max_iter: int,
+             tol: float) -> tuple[float, float]:
+        """Damped least squares on one leg's six joints (``st``: :meth:`_num_state`) for
+        its ankle joint's placement ``target`` (pin.SE3, torso frame), iterating ``qp`` (a
+        whole Pinocchio configuration) in place, clamped to the joint limits every step;
+        the final (position m, rotation rad) error.  The one numerical leg IK: the
+        walking engine's per tick and :meth:`numerical_ik` both run it."""
+        pin = self._pin
+        model, data, jid = self.model, st["data"], st["jid"]
+        qcols, vcols = st["qcols"], st["vcols"]
         eye = 1e-8 * np.eye(6)
         n = 0
         for n in range(1, max_iter + 1):  # noqa: B007 - n counts the iterations
@@ -548,15 +565,8 @@ class Kinematics:
         st["iters"] += n
         st["calls"] += 1
         cur = data.oMi[jid]
-        pos_err = float(np.linalg.norm(cur.translation - target.translation))
-        rot_err = float(np.linalg.norm(pin.log3(cur.rotation.T @ target.rotation)))
-        if strict and (pos_err > 1e-4 or rot_err > 1e-2):
-            qp[qcols] = start  # the next tick starts from a pose that was reachable
-            p = target.translation
-            raise KinematicsError(
-                f"{side} ankle target ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m not reached "
-                f"within the joint limits: {pos_err * 1000:.2f} mm, {rot_err:.4f} rad off")
-        return qp[qcols].copy()
+        return (float(np.linalg.norm(cur.translation - target.translation)),
+                float(np.linalg.norm(pin.log3(cur.rotation.T @ target.rotation))))
 
     def ik_iterations(self) -> float:
         """Mean numerical-IK iterations per leg solve so far (0 for analytic IK)."""
@@ -603,47 +613,38 @@ class Kinematics:
         return self._sole_offset[side]
 
     def numerical_ik(self, side: str, target: Any, q0: np.ndarray | None = None,
-                     max_iter: int = 200, damping: float = 1e-6) -> np.ndarray:
-        """Leg angles (6,) putting the sole frame at ``target`` (pin.SE3, torso frame).
-
-        Damped least squares on the leg's six joints, clamped to the joint limits each
-        step; raises KinematicsError unless it ends within 0.1 mm and 0.01 rad.
-        """
-        pin = self._pin
+                     max_iter: int = 200) -> np.ndarray:
+        """Leg angles (6,) putting the sole frame at ``target`` (pin.SE3, torso frame),
+        from ``q0`` (the leg's six angles or all joints; default the home pose): the
+        walking engine's damped least squares (:meth:`_dls`) to a tight tolerance; raises
+        KinematicsError unless it ends within 0.1 mm and 0.01 rad."""
+        st = self._num_state(side)
         idx = self._leg_idx[side]
-        fid = self._sole_fid[side]
         q = self.spec.home_q.copy() if q0 is None else np.array(q0, dtype=float)
         if q.shape == (6,):
             qq = self.spec.home_q.copy()
             qq[idx] = q
             q = qq
-        lo, hi = self.spec.lower[idx], self.spec.upper[idx]
-        vcols = self.v_index[idx]
         qp = self.to_pin(q)
-        qcols = self.q_index[idx]
-        err = np.full(6, np.inf)
-        for _ in range(max_iter):
-            pin.framesForwardKinematics(self.model, self.data, qp)
-            cur = self.data.oMf[fid]
-            i_m_d = cur.actInv(target)
-            err = pin.log6(i_m_d).vector
-            if np.linalg.norm(err[:3]) < 1e-8 and np.linalg.norm(err[3:]) < 1e-8:
-                break
-            jac = pin.computeFrameJacobian(self.model, self.data, qp, fid, pin.LOCAL)[:, vcols]
-            jac = pin.Jlog6(i_m_d.inverse()) @ jac
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
-            qp[qcols] = np.clip(qp[qcols] + dq, lo, hi)
-        pin.framesForwardKinematics(self.model, self.data, qp)
-        final = self.data.oMf[fid]
-        pos_err = float(np.linalg.norm(final.translation - target.translation))
-        rot_err = float(np.linalg.norm(pin.log3(final.rotation.T @ target.rotation)))
+        pos_err, rot_err = self._dls(st, target * self._sole_in_ankle(side, st).inverse(),
+                                     qp, max_iter, 1e-10)
         if pos_err > 1e-4 or rot_err > 1e-2:
             p = target.translation
             raise KinematicsError(
                 f"{side} sole target ({p[0]:.4f}, {p[1]:.4f}, {p[2]:.4f}) m not reached within "
                 f"the joint limits: {pos_err * 1000:.2f} mm, {rot_err:.4f} rad off after "
                 f"{max_iter} iterations")
-        return qp[qcols].copy()
+        return qp[st["qcols"]].copy()
+
+    def _sole_in_ankle(self, side: str, st: dict[str, Any]) -> Any:
+        """The sole frame's placement in the ankle joint's frame (constant: rigid)."""
+        key = f"sole_in_ankle_{side}"
+        if key not in st:
+            pin = self._pin
+            data = self.model.createData()
+            pin.framesForwardKinematics(self.model, data, self.to_pin(np.zeros(self.spec.dof)))
+            st[key] = data.oMi[st["jid"]].actInv(data.oMf[self._sole_fid[side]])
+        return st[key]
 
     # ------------------------------------------------------------- support and summary
     def support_polygon(self, q: np.ndarray, contacts: tuple[bool, bool] = (True, True),

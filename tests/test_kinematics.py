@@ -212,20 +212,15 @@ def test_total_mass_and_height(polaris_kin: Kinematics) -> None:
 
 def test_home_com_height_is_the_one_the_models_use(polaris_spec: RobotSpec,
                                                   polaris_kin: Kinematics) -> None:
-    """The bounds, the fake backend and the capture-point strategy share one z0 (they
-    each computed it once; this pins their copies to Kinematics.home_com_height)."""
+    """The bounds and the fake backend share one z0 (they each computed it once; this
+    pins their copies to Kinematics.home_com_height)."""
     from polaris_cli.backends.fake import _model_for
     from polaris_cli.bounds import robot_bounds
-    from polaris_cli.types import G
-    from polaris_plugins.capture_point import CapturePoint
 
     z0 = polaris_kin.home_com_height()
     assert 0.3 < z0 < 0.5  # Polaris: about 0.42 m
     assert robot_bounds(polaris_spec).z0 == z0
     assert _model_for(polaris_spec).z0 == pytest.approx(z0, abs=1e-12)
-    cp = CapturePoint()
-    cp.reset(polaris_spec)
-    assert cp.omega == pytest.approx(math.sqrt(G / z0), rel=1e-12)
 
 
 def test_com_matches_pybullet(polaris_kin: Kinematics) -> None:

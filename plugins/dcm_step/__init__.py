@@ -69,8 +69,15 @@ class DcmStep(Strategy):
     def __init__(self, w_u: float = 1.0, w_b: float = 50.0, w_t: float = 2.0,
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
                  capture_tilt: float = 0.05, min_swing: float = 0.06,
-                 overstep: float = 1.0, hurry: float = 1.0, swing: float = 1.0) -> None:
+                 overstep: float = 1.0, hurry: float = 1.0, swing: float = 1.0,
+                 adapt_timing: bool = True, predict: bool = True) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
+        #: False: every step touches down when the walk would (its foothold adapts, its
+        #: timing does not): the capture-point stepping baseline (plugins/capture_point)
+        self.adapt_timing = adapt_timing
+        #: False: aim at the DCM as it is now (the instantaneous capture point), not as
+        #: the LIPM predicts it at touchdown; re-planned every tick, the two meet there
+        self.predict = predict
         # residual knobs a learner may set per push (1.0 = the analytic plan): the
         # foothold's distance from the nominal one x overstep, the touchdown grid cut to
         # the first hurry of its window (soonest .. nominal), and the swing speed the
@@ -127,8 +134,9 @@ class DcmStep(Strategy):
         u_nom = np.array([0.0, (1.0 if foot == "left" else -1.0) * 2.0 * self.y_off])
         b_nom = nominal_offset(self.y_off, w, walk.step_pace, foot)
         # every candidate touchdown at once (a Python loop over them cost ~0.3 ms a tick)
-        T = np.linspace(t_lo, t_lo + self.hurry * (t_nom - t_lo), self.grid)
-        xi_t = np.outer(np.exp(w * T), xi)
+        T = (np.linspace(t_lo, t_lo + self.hurry * (t_nom - t_lo), self.grid)
+             if self.adapt_timing else np.array([t_nom]))
+        xi_t = np.outer(np.exp(w * T) if self.predict else np.ones_like(T), xi)
         u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
         if self.overstep != 1.0:
             u = u_nom + self.overstep * (u - u_nom)
