@@ -50,7 +50,7 @@ def test_resume_equals_uninterrupted(tmp_path: Path, strategy: str) -> None:
 
 
 def test_per_surface_resume_equals_uninterrupted(tmp_path: Path) -> None:
-    cfg = _cfg("rl", budget=96, surfaces=("concrete", "turf"))
+    cfg = _cfg("rl", budget=72, surfaces=("concrete", "turf"))  # 24 models, two rounds
     a = Trainer(cfg, tmp_path / "a")
     a.run(make_executor(1))
     b = Trainer(cfg, tmp_path / "b")
@@ -61,7 +61,7 @@ def test_per_surface_resume_equals_uninterrupted(tmp_path: Path) -> None:
 
 
 def test_per_surface_models_train_on_their_own_ground(tmp_path: Path) -> None:
-    cfg = _cfg("rl", budget=96, surfaces=("concrete", "turf"))
+    cfg = _cfg("rl", budget=48, surfaces=("concrete", "turf"))  # 24 models, 2 pushes each
     t = Trainer(cfg, tmp_path)
     assert len(t.keys) == 24 and t.keys[0] == "concrete/front-light"
     for key in ("concrete/back-strong", "turf/back-strong", "turf/left-light"):
@@ -270,6 +270,7 @@ def test_the_budget_is_a_limit(tmp_path: Path) -> None:
     r = _cli("train", "--strategy", "drl", "--preset", "fast", "--backend", "fake",
              "--budget", "75",
              "--surface", "concrete", "--workers", "1", "--out", str(tmp_path / "b"),
+             "--net-epochs", "20", "--drl-iterations", "300",  # the budget is the point
              "--json", home=tmp_path)  # 12 models: 24 RL pushes + 48 re-tests at least
     assert r.returncode == 0, r.stderr
     assert 72 <= json.loads(r.stdout)["pushes"] <= 75
