@@ -12,7 +12,7 @@ import math
 import tomllib
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -107,6 +107,11 @@ class PushSpec:
     scale: str = "none"
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 @dataclass(frozen=True)
 class RobotSpec:
     """Everything the toolchain knows about one robot."""
@@ -155,13 +160,15 @@ class RobotSpec:
     def dof(self) -> int:
         return len(self.joints)
 
-    @property
+    @cached_property
     def lower(self) -> np.ndarray:
-        return np.array([j.lower for j in self.joints])
+        """Joint lower limits, joint order (read-only: built once, read every tick)."""
+        return _frozen(np.array([j.lower for j in self.joints]))
 
-    @property
+    @cached_property
     def upper(self) -> np.ndarray:
-        return np.array([j.upper for j in self.joints])
+        """Joint upper limits, joint order (read-only)."""
+        return _frozen(np.array([j.upper for j in self.joints]))
 
     def index(self, role: str) -> int:
         """Position of the joint with ``role`` in the robot's joint order."""
@@ -179,7 +186,8 @@ class RobotSpec:
 
     def clamp(self, q: np.ndarray) -> np.ndarray:
         """Joint angles limited to the URDF range: nothing outside ever leaves."""
-        return np.clip(q, self.lower, self.upper)
+        # the ufuncs, not np.clip: called twice a tick, np.clip's dispatch was most of it
+        return np.minimum(np.maximum(q, self.lower), self.upper)
 
     def check_params(self, p: WalkParams) -> WalkParams:
         """``p`` if every Table 3.4 parameter lies in this robot's range, else an error."""
@@ -195,8 +203,23 @@ class RobotSpec:
         return lo, hi
 
     def check_step(self, p: WalkParams) -> WalkParams:
-        """``p`` if the walking engine can take it (:meth:`step_range`), else an error."""
-        return self._check(p, self.step_range, "reach", "[ranges] and [reach]")
+        """``p`` if the walking engine can take it (:meth:`step_range`), else an error.
+
+        Steps already accepted are remembered (a strategy that re-plans every tick hands
+        the engine the same parameters each time; NaN never compares equal, so it is
+        always checked)."""
+        ok = self._steps_ok
+        if p in ok:
+            return p
+        self._check(p, self.step_range, "reach", "[ranges] and [reach]")
+        if len(ok) >= 4096:
+            ok.clear()
+        ok.add(p)
+        return p
+
+    @cached_property
+    def _steps_ok(self) -> set[WalkParams]:
+        return set()
 
     def _check(self, p: WalkParams, range_of: Any, what: str, where: str) -> WalkParams:
         for name in WalkParams.names():

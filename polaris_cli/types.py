@@ -246,7 +246,7 @@ class WalkParams:
 
     @classmethod
     def names(cls) -> list[str]:
-        return [f.name for f in fields(cls)]
+        return list(_WALK_PARAM_NAMES)
 
     def to_array(self) -> np.ndarray:
         return np.array([getattr(self, n) for n in self.names()], dtype=float)
@@ -255,6 +255,10 @@ class WalkParams:
     def from_array(cls, a: np.ndarray) -> WalkParams:
         return cls(**{n: float(v) for n, v in zip(cls.names(), a, strict=True)})
 
+
+
+#: the nine parameters in Table 3.4's order (dataclasses.fields, read once)
+_WALK_PARAM_NAMES = tuple(f.name for f in fields(WalkParams))
 
 @dataclass(frozen=True)
 class StepPlan:
