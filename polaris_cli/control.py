@@ -106,6 +106,8 @@ class WalkJudge:
     _soles: np.ndarray | None = None
     _contacts: tuple[bool, bool] = (False, False)
     max_tilt: float = 0.0
+    _tracks: bool | None = None  # the backend knows its soles (checked once: a Protocol
+    # isinstance every tick cost 14 µs)
 
     def update(self, obs: Observation, backend: Any) -> None:
         tr = obs.truth
@@ -123,7 +125,9 @@ class WalkJudge:
         self.n += 1
         if not self.fell and truth_fallen(tr, self.fall_tilt):
             self.fell, self.fell_at = True, obs.t
-        if isinstance(backend, SoleTracking):
+        if self._tracks is None:
+            self._tracks = isinstance(backend, SoleTracking)
+        if self._tracks:
             soles = backend.sole_positions()
             if self._soles is not None:
                 for i in range(2):
