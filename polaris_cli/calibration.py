@@ -50,7 +50,13 @@ from polaris_cli.backends.base import model_label
 from polaris_cli.detectors import make_detector
 from polaris_cli.errors import ParameterError
 from polaris_cli.executor import make_executor
-from polaris_cli.experiment import TrialSpec, check_phase, operator_release, trial_seed
+from polaris_cli.experiment import (
+    TrialOptions,
+    TrialSpec,
+    check_phase,
+    operator_release,
+    trial_seed,
+)
 from polaris_cli.imu import (
     CONDITION_LABELS,
     DetectorThresholds,
@@ -412,8 +418,7 @@ def calibrate(cs: CalibrationSettings, progress: bool = False) -> CalibrationRep
     }
 
     # 1. stationary
-    be = make_backend(cs.backend, TrialSpec('open_loop', options=cs.options).opts,
-                      robot=robot)
+    be = make_backend(cs.backend, TrialOptions.of(cs.options), robot=robot)
     hold_seed = trial_seed(cs.seed, surface.name, 4_000_000)
     src = make_hold_source(cs.backend, be, robot, surface, hold_seed, cs.operator)
     try:

@@ -638,7 +638,7 @@ class Kinematics:
 
     def _sole_in_ankle(self, side: str, st: dict[str, Any]) -> Any:
         """The sole frame's placement in the ankle joint's frame (constant: rigid)."""
-        key = f"sole_in_ankle_{side}"
+        key = "sole_in_ankle"  # st is this leg's own
         if key not in st:
             pin = self._pin
             data = self.model.createData()
