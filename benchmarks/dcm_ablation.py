@@ -1,15 +1,18 @@
-"""What each half of DCM stepping buys: timing adaptation, and aiming where the DCM will be.
+"""What each part of DCM stepping buys: timing adaptation, aiming where the DCM will be,
+and the ankle strategy.
 
     python benchmarks/dcm_ablation.py [--surface turf] [--sides front,back,left]
         [--impulses 1.6,2.13,2.7] [--phases 12] [--workers 2] [--json]
 
-dcm_step's planner (plugins/dcm_step) with two knobs, one at a time: ``adapt_timing``
-(the touchdown re-timed, or left where the walk has it) and ``predict`` (the foot aimed
+dcm_step's planner (plugins/dcm_step) with three knobs, one at a time: ``adapt_timing``
+(the touchdown re-timed, or left where the walk has it), ``predict`` (the foot aimed
 at the DCM the LIPM predicts at touchdown, ``ξ_T = p + (ξ − p) e^{ωT}``, or at the DCM
-as it is now).  Four variants on the same pushes: pybullet, force pulses of
-``--impulses`` N·s on each of ``--sides`` at ``--phases`` evenly spaced gait phases
-(seeds 1..phases).  ``dcm_step`` is (True, True); ``capture_point`` is (False, False).
-Prints survivals per side and impulse (n = ``--phases`` each) and the total.
+as it is now) and ``ankle`` (for 0.15 s after detection the stance foot's CoP moved to
+the sole's edge toward the DCM, or left under the ankle).  Five variants on the same
+pushes: pybullet, force pulses of ``--impulses`` N·s on each of ``--sides`` at
+``--phases`` evenly spaced gait phases (seeds 1..phases).  ``dcm_step`` is all three;
+``capture_point`` none.  Prints survivals per side and impulse (n = ``--phases`` each)
+and the total.
 """
 
 from __future__ import annotations
@@ -18,9 +21,14 @@ import argparse
 import json
 import os
 
-#: (adapt_timing, predict) per variant
-VARIANTS = {"dcm_step": (True, True), "timing, aim now": (True, False),
-            "walk's timing, aim ahead": (False, True), "capture_point": (False, False)}
+#: DcmStep knobs per variant (the rest its defaults: ankle 0.15 s)
+VARIANTS: dict[str, dict[str, float | bool]] = {
+    "dcm_step": {},
+    "no ankle": {"ankle": 0.0},
+    "no ankle, timing, aim now": {"ankle": 0.0, "predict": False},
+    "no ankle, walk's timing, aim ahead": {"ankle": 0.0, "adapt_timing": False},
+    "capture_point": {"ankle": 0.0, "adapt_timing": False, "predict": False},
+}
 
 
 def trial(item: tuple) -> bool:
@@ -28,8 +36,8 @@ def trial(item: tuple) -> bool:
     from polaris_cli.trial import run_trial
     from polaris_plugins.dcm_step import DcmStep
 
-    spec, (timing, predict) = item
-    strategy = DcmStep(adapt_timing=timing, predict=predict)
+    spec, knobs = item
+    strategy = DcmStep(**knobs)
     return bool(run_trial(spec, strategy=strategy).success)
 
 
@@ -68,19 +76,17 @@ def main() -> None:
     if args.json:
         print(json.dumps({"benchmark": "dcm_ablation", "backend": "pybullet",
                           "surface": args.surface, "robot": "polaris", "phases": args.phases,
-                          "impulses_ns": impulses, "variants": {n: list(v) for n, v in
-                                                                VARIANTS.items()},
+                          "impulses_ns": impulses, "variants": VARIANTS,
                           "survived": table, "version": __version__}, indent=2))
         return
     print(f"DCM stepping ablation: pybullet, {args.surface}, polaris {__version__}, force "
           f"pulses {', '.join(f'{j:g}' for j in impulses)} N·s, {args.phases} gait phases "
           f"(seeds 1-{args.phases}) per cell; survived of {args.phases}")
-    for name, (timing, predict) in VARIANTS.items():
+    for name in VARIANTS:
         row = "  ".join(f"{side} " + " / ".join(str(v) for v in table[name][side])
                         for side in sides)
         total = sum(sum(v) for v in table[name].values())
-        print(f"{name:>26} (timing {'on ' if timing else 'off'}, aim "
-              f"{'ahead' if predict else 'now  '}): {row}   total {total}")
+        print(f"{name:>34}: {row}   total {total}")
 
 
 if __name__ == "__main__":

@@ -72,6 +72,9 @@ class Estimate:
     #: s: the soonest the (left, right) foot could touch down if a plan named it now
     #: (``gait.earliest_touchdown``)
     soonest: tuple[float, float] = (0.0, 0.0)
+    #: (3,) m/s²: the IMU's linear acceleration in the level frame, gravity removed
+    #: (the torso's, taken for the CoM's; the newest sample of the tick)
+    acc: np.ndarray | None = None
 
 
 def _rot_tilt(roll: float, pitch: float) -> np.ndarray:
@@ -191,6 +194,6 @@ class StateEstimator:
         w = math.sqrt(G / height)
         dcm = com[:2] + self.vel[:2] / w
         est = Estimate(t, R, roll, pitch, stance, soles, com, self.vel.copy(), dcm, w,
-                       contact, *phase)
+                       contact, *phase, acc=acc)
         self.last = est
         return est

@@ -203,6 +203,8 @@ class SingleStepEngine:
             SagCompensation(spec, self.kin, None if sag_compensation is True
                             else float(sag_compensation))
         self.load = {"left": 0.5, "right": 0.5}
+        #: the latest plan's centre of pressure (StepPlan.cop), None under the ankles
+        self.cop: tuple[float, float] | None = None
         self._ankle_pitch_idx = [spec.index(f"{s}_ankle_pitch") for s in SIDES]
         #: the URDF's sign of each ankle pitch axis (+1: about +y, as the formulas mean)
         self._ankle_pitch_sign = [spec.joints[i].axis_sign for i in self._ankle_pitch_idx]
@@ -276,6 +278,7 @@ class SingleStepEngine:
             raise ParameterError(f"StepPlan.first_foot = '{plan.first_foot}'; use 'left' or "
                                  "'right'")
         steps = [self.spec.check_step(p) for p in plan.steps]
+        self.cop = plan.cop if self.mode == "feedback" else None
         self.queue.clear()
         self.queue.extend(steps)
         # _end_step would hand the next step to the other foot: the plan's foot wins
@@ -603,7 +606,7 @@ class SingleStepEngine:
         q = self.spec.clamp(q)  # tilt and ankle pitch can push an ankle past its limit
         self.q_ik = q.copy()  # the pose the gait wants the joints at
         if self.sag is not None:
-            q = q + self.sag.offsets(q, pitch, self.load)
+            q = q + self.sag.offsets(q, pitch, self.load, self.cop)
         return q
 
     def _swing_leg(self, q: np.ndarray, side: str, rel: np.ndarray, height: float) -> None:
@@ -670,10 +673,10 @@ class SagCompensation:
         # ankle joint's frame (the torso's own axes on Polaris, so no rotation there)
         zero = kin.to_pin(np.zeros(spec.dof))  # type: ignore[attr-defined]
         pin.forwardKinematics(self.model, self.data, zero)
-        self.up = {}
+        self.rot: dict[str, np.ndarray | None] = {}  # torso axes -> ankle joint axes
         for s, jid in self.ankle_jid.items():
             R0 = np.array(self.data.oMi[jid].rotation)
-            self.up[s] = None if np.allclose(R0, np.eye(3), atol=1e-12) else R0.T[:, 2].copy()
+            self.rot[s] = None if np.allclose(R0, np.eye(3), atol=1e-12) else R0.T.copy()
         leg = [i for s in SIDES for i in spec.leg_indices(s)]
         self.leg = np.array(leg, dtype=np.intp)
         self.v_cols = np.asarray(kin.v_index, dtype=np.intp)[self.leg]  # type: ignore[attr-defined]
@@ -686,8 +689,12 @@ class SagCompensation:
         self.qp = kin._q.copy()  # type: ignore[attr-defined]
         self.q_index = kin.q_index  # type: ignore[attr-defined]
 
-    def offsets(self, q: np.ndarray, pitch: float, load: dict[str, float]) -> np.ndarray:
-        """Target offsets (rad, robot order) for pose ``q``, torso pitch, foot loads."""
+    def offsets(self, q: np.ndarray, pitch: float, load: dict[str, float],
+                cop: tuple[float, float] | None = None) -> np.ndarray:
+        """Target offsets (rad, robot order) for pose ``q``, torso pitch, foot loads, and
+        where each loaded sole's reaction acts: ``cop`` (x, y) m from its ankle (None:
+        under it).  Off the ankle, the reaction's moment ``r × f`` is the ankle torque
+        that moves the centre of pressure there (the ankle strategy)."""
         pin = self.pin
         qp = self.qp
         qp[self.q_index] = q
@@ -695,9 +702,12 @@ class SagCompensation:
         qp[3:7] = (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2))  # x y z w
         for side in SIDES:
             f = load[side] * self.mass * G
-            up = self.up[side]
-            self.fext[self.ankle_jid[side]] = pin.Force(
-                np.array([0.0, 0.0, f]) if up is None else f * up, np.zeros(3))
+            force = np.array([0.0, 0.0, f])
+            moment = np.zeros(3) if cop is None else np.array([cop[1] * f, -cop[0] * f, 0.0])
+            rot = self.rot[side]
+            if rot is not None:
+                force, moment = rot @ force, rot @ moment
+            self.fext[self.ankle_jid[side]] = pin.Force(force, moment)
         tau = pin.computeStaticTorque(self.model, self.data, qp, self.fext)
         out = np.zeros(len(q))
         out[self.leg] = tau[self.v_cols] * self.inv_k

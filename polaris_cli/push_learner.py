@@ -61,6 +61,9 @@ CHECKPOINT_FORMAT = "polaris-drl-residual-checkpoint"
 
 #: the dcm_step attributes an action sets, in the order of each action's values
 ACTION_KNOBS = ("overstep", "swing")
+#: dcm_step attributes no action sets that decide what its labels mean: the policy
+#: file keeps the values it was trained with, and the strategy plays them
+BASE_KNOBS = ("ankle", "ankle_margin")
 #: (overstep, swing) pairs; index DEFAULT is the analytic plan
 ACTIONS: tuple[tuple[float, float], ...] = tuple(
     (k, v) for k in (0.85, 1.0) for v in (1.0, 1.33, 1.5))
@@ -107,6 +110,9 @@ class ResidualModel:
     robot: str = ""
     path: str = ""
     doc: dict[str, Any] = field(default_factory=dict)
+    #: the base strategy's own knobs its labels were made with (``BASE_KNOBS``); a file
+    #: trained before the ankle strategy (session 13) has none: ``{"ankle": 0}``
+    base_knobs: dict[str, float] = field(default_factory=lambda: {"ankle": 0.0})
 
     def predict(self, x: np.ndarray, surface: str | None) -> np.ndarray:
         """P(recovered) of every action for the push ``x`` on ``surface``."""
@@ -132,7 +138,8 @@ def write_model(path: Path, model: ResidualModel, info: dict[str, Any]) -> Path:
     doc = {"format": POLICY_FORMAT, "version": POLICY_VERSION, "strategy": "drl",
            "robot": model.robot, "base": "dcm_step", "features": list(FEATURE_NAMES),
            "surfaces": list(model.surfaces), "actions": [list(a) for a in model.actions],
-           "action_knobs": list(ACTION_KNOBS), "margin": model.margin,
+           "action_knobs": list(ACTION_KNOBS), "base_knobs": model.base_knobs,
+           "margin": model.margin,
            "net": model.weights, "training": info}
     return write_atomic(path, json.dumps(doc, indent=1) + "\n")
 
@@ -176,10 +183,13 @@ def load_model(path: str | Path) -> ResidualModel:
             raise ValueError(f"knobs {doc.get('action_knobs')} are not {list(ACTION_KNOBS)}")
         if (1.0, 1.0) not in actions or not all(k > 0 and v > 0 for k, v in actions):
             raise ValueError("actions need (1, 1) and knobs > 0")
+        base = {str(k): float(v) for k, v in doc.get("base_knobs", {"ankle": 0.0}).items()}
+        if not set(base) <= set(BASE_KNOBS):
+            raise ValueError(f"base knobs {sorted(base)} are not among {list(BASE_KNOBS)}")
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise PolicyError(path, "net", f"malformed ({exc})", fix) from None
     return ResidualModel(net, surfaces, actions, margin, str(doc.get("robot", "")), str(path),
-                         doc)
+                         doc, base)
 
 
 # --------------------------------------------------------------------------- training
@@ -261,18 +271,28 @@ def other_action(cfg: ResidualConfig, index: int) -> int:
     return others[int(rng.integers(len(others)))]
 
 
+def exploring(action: int) -> Any:
+    """The registered drl's residual strategy forced to ``action`` (its
+    ``exploring(action)``; through the registry: the core never imports a plugin)."""
+    drl = get_registry().get("strategy", "drl")
+    if not hasattr(drl, "exploring"):
+        raise ParameterError("the registered strategy 'drl' has no exploring(action): it "
+                             "cannot be trained by the residual learner; use --preset fast")
+    return drl.exploring(action)
+
+
+def base_knobs() -> dict[str, float]:
+    """The base strategy's ``BASE_KNOBS`` as the residual learner's trials play them."""
+    strat = exploring(DEFAULT)
+    return {k: float(getattr(strat, k)) for k in BASE_KNOBS if hasattr(strat, k)}
+
+
 def residual_trial(item: tuple[Any, int]) -> tuple[bool, list[float] | None]:
     """Worker: one push with the residual strategy forced to an action; (recovered, the
     features it saw at detection, or None if the detector never fired)."""
 
     spec, action = item
-    # the strategy comes through the registry (the core never imports a plugin): the
-    # registered drl's ``exploring(action)`` is its residual strategy forced to ``action``
-    drl = get_registry().get("strategy", "drl")
-    if not hasattr(drl, "exploring"):
-        raise ParameterError("the registered strategy 'drl' has no exploring(action): it "
-                             "cannot be trained by the residual learner; use --preset fast")
-    strat = drl.exploring(action)
+    strat = exploring(action)
     try:
         ok = bool(run_trial(spec, strategy=strat).success)
     except KinematicsError:  # a step the legs cannot reach mid-fall: a failed action
@@ -385,7 +405,7 @@ class ResidualTrainer:
         """The policy's model fitted on ``rows`` (all of them at the end of training; a
         prefix in benchmarks/residual_cost.py)."""
         return ResidualModel(self.fit(rows, self.cfg.seed), self.cfg.surfaces, ACTIONS,
-                             self.cfg.margin, self.cfg.robot)
+                             self.cfg.margin, self.cfg.robot, base_knobs=base_knobs())
 
     def evaluate(self) -> dict[str, Any]:
         """The net fitted on the kept pushes, judged on the held-out ones: accuracy and

@@ -276,6 +276,11 @@ class StepPlan:
     #: it (False: the table strategies', whose weight shift to the stance foot has begun
     #: and would be reversed; measured in gait.py)
     interrupt: bool = True
+    #: the ankle strategy (feedback gait, servos that sag): the centre of pressure
+    #: (x, y) m from the stance ankle in the level frame that the loaded foot pushes
+    #: through until the next plan, made by the sag feed-forward's ankle torques
+    #: (gait.SagCompensation); None: under the ankle, as the walk has it
+    cop: tuple[float, float] | None = None
 
 
 # --------------------------------------------------------------------------- world

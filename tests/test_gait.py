@@ -153,6 +153,29 @@ def test_sag_feed_forward_bends_less_under_load(polaris_spec, engine):
     assert one[arms] == 0.0
 
 
+def test_a_cop_off_the_ankle_is_a_moment_every_stance_joint_carries(polaris_spec, engine):
+    """The ankle strategy's feed-forward: the weight pushed through a point 5 cm ahead
+    of the ankle is a moment m·g·0.05 that the stance leg's pitch joints hold, so each
+    aims that moment / its stiffness further; the unloaded leg and the roll joints keep
+    their targets."""
+    sag, q = engine.sag, polaris_spec.home_q
+    load = {"left": 0.0, "right": 1.0}
+    under = sag.offsets(q, 0.0, load)
+    ahead = sag.offsets(q, 0.0, load, (0.05, 0.0))
+    moment = sag.mass * 9.81 * 0.05
+    for name in ("right_hip_pitch", "right_knee", "right_ankle_pitch"):
+        i = polaris_spec.index(name)
+        inv_k = sag.inv_k[list(sag.leg).index(i)]
+        assert ahead[i] - under[i] == pytest.approx(moment * inv_k, rel=1e-6), name
+    for name in ("right_ankle_roll", "right_hip_roll", "left_ankle_pitch", "left_knee"):
+        i = polaris_spec.index(name)
+        assert ahead[i] == pytest.approx(under[i], abs=1e-12), name
+    inward = sag.offsets(q, 0.0, load, (0.0, 0.02))  # toward the left: the roll joints
+    i = polaris_spec.index("right_ankle_roll")
+    assert inward[i] - under[i] == pytest.approx(
+        -sag.mass * 9.81 * 0.02 * sag.inv_k[list(sag.leg).index(i)], rel=1e-6)
+
+
 def test_stride_engine_table_3_3(polaris_spec):
     st = StrideEngine(polaris_spec)
     s = StrideParams(torso_tilt=math.radians(5), hip_height=0.31, step_length=0.02,

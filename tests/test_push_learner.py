@@ -119,6 +119,28 @@ def test_policy_file_is_json_data_and_defects_are_named(tmp_path: Path) -> None:
         load_model(bad)
 
 
+def test_a_policy_plays_dcm_step_as_it_was_trained(tmp_path: Path) -> None:
+    """The base strategy's own knobs travel in the file: a policy trained before the
+    ankle strategy (no ``base_knobs``) plays dcm_step without it; a new one with it."""
+    from polaris_plugins.dcm_step import DcmStep
+    from polaris_plugins.stepout_drl.residual import ResidualDcm
+
+    new = load_model(write_model(tmp_path / "new.json", replace(
+        _model(None), base_knobs={"ankle": 0.15, "ankle_margin": 0.03}), {}))
+    assert new.base_knobs == {"ankle": 0.15, "ankle_margin": 0.03}
+    assert ResidualDcm(new).ankle == 0.15
+    doc = json.loads((tmp_path / "new.json").read_text())
+    del doc["base_knobs"]
+    (tmp_path / "old.json").write_text(json.dumps(doc))
+    old = load_model(tmp_path / "old.json")
+    assert old.base_knobs == {"ankle": 0.0} and ResidualDcm(old).ankle == 0.0
+    assert ResidualDcm().ankle == DcmStep().ankle  # no model: dcm_step's own
+    doc["base_knobs"] = {"stiffness": 1.0}
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(PolicyError, match="base knobs"):
+        load_model(tmp_path / "bad.json")
+
+
 def test_drl_plays_a_residual_file_as_dcm_step_with_its_choice(tmp_path: Path) -> None:
     from polaris_cli.trial import make_strategy
     from polaris_plugins.stepout_drl.residual import ResidualDcm

@@ -70,8 +70,14 @@ class DcmStep(Strategy):
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
                  capture_tilt: float = 0.05, min_swing: float = 0.06,
                  overstep: float = 1.0, hurry: float = 1.0, swing: float = 1.0,
-                 adapt_timing: bool = True, predict: bool = True) -> None:
+                 adapt_timing: bool = True, predict: bool = True, ankle: float = 0.15,
+                 ankle_margin: float = 0.03) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
+        #: the ankle strategy: for ``ankle`` s after the push is detected (0: never) the
+        #: stance foot pushes through the point of its sole nearest the DCM, at most
+        #: ``ankle_margin`` inside the sole's edge (StepPlan.cop)
+        self.ankle, self.ankle_margin = float(ankle), float(ankle_margin)
+        self._t_react = -np.inf
         #: False: every step touches down when the walk would (its foothold adapts, its
         #: timing does not): the capture-point stepping baseline (plugins/capture_point)
         self.adapt_timing = adapt_timing
@@ -100,10 +106,18 @@ class DcmStep(Strategy):
         self.done = False
         self._last_swing: str | None = None
         self._calm = 0
+        self._t_react = -np.inf
+        self._cop: tuple[float, float] | None = None
+        foot_box = robot.foot
+        m = self.ankle_margin
+        self._cop_box = ((-foot_box.heel + m, foot_box.toe - m),
+                         (-foot_box.width / 2 + m, foot_box.width / 2 - m))
 
     # ------------------------------------------------------------------ strategy
     def react(self, event: PushEvent, obs: Observation) -> StepPlan | None:
         self.done = False
+        if self._t_react == -np.inf:
+            self._t_react = float(obs.t)
         return self._plan(obs)
 
     def replan(self, obs: Observation) -> StepPlan | None:
@@ -136,7 +150,10 @@ class DcmStep(Strategy):
         # every candidate touchdown at once (a Python loop over them cost ~0.3 ms a tick)
         T = (np.linspace(t_lo, t_lo + self.hurry * (t_nom - t_lo), self.grid)
              if self.adapt_timing else np.array([t_nom]))
-        xi_t = np.outer(np.exp(w * T) if self.predict else np.ones_like(T), xi)
+        # the CoP meanwhile: under the stance ankle, or where the ankle strategy puts it
+        c = self._cop if self._cop is not None and stance_side == est.stance else (0.0, 0.0)
+        c = np.asarray(c, dtype=float)
+        xi_t = c + np.outer(np.exp(w * T) if self.predict else np.ones_like(T), xi - c)
         u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
         if self.overstep != 1.0:
             u = u_nom + self.overstep * (u - u_nom)
@@ -163,6 +180,10 @@ class DcmStep(Strategy):
         robot, est = self.robot, obs.estimate
         if robot is None or est is None:
             return None
+        self._cop = None
+        if obs.t - self._t_react < self.ankle:  # the push lasts: CoP toward the DCM
+            (x0, x1), (y0, y1) = self._cop_box
+            self._cop = (float(np.clip(est.dcm[0], x0, x1)), float(np.clip(est.dcm[1], y0, y1)))
         if est.swing is not None and not est.double_support:
             foot = est.swing  # only the foot in the air can step this instant
             _, u, T = self._best_step(est, foot)
@@ -186,7 +207,7 @@ class DcmStep(Strategy):
         walk = robot.walk
         return StepPlan((walk, walk), foot, note=f"dcm step {foot} to ({u[0]:+.3f}, "
                                                  f"{u[1]:+.3f}) m in {T:.2f} s",
-                        foothold=(float(u[0]), float(u[1])), swing_time=float(T))
+                        foothold=(float(u[0]), float(u[1])), swing_time=float(T), cop=self._cop)
 
 
 @hookimpl

@@ -29,6 +29,9 @@ class ResidualDcm(DcmStep):
     def __init__(self, model: ResidualModel | None = None,
                  forced_action: int | None = None) -> None:
         super().__init__()
+        if model is not None and forced_action is None:
+            for knob, v in model.base_knobs.items():  # the base as the model was trained on
+                setattr(self, knob, v)
         self.model = model
         self.forced_action = forced_action
         # the action table its indices refer to: the model's, or ours for a forced action
