@@ -12,11 +12,18 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from polaris_cli.gait import DOUBLE_SUPPORT, FOOT_CLEARANCE, MIN_SWING, MIN_SWING_LEFT
 from polaris_cli.kinematics import Kinematics
-from polaris_cli.lipm import max_recoverable_impulse, max_recoverable_push, omega
+from polaris_cli.lipm import (
+    max_push_inner_foot_in_air,
+    max_recoverable_impulse,
+    max_recoverable_push,
+    omega,
+)
 from polaris_cli.polygon import ray_to_polygon
 from polaris_cli.push import robot_pendulum
 from polaris_cli.robot import RobotSpec
+from polaris_cli.stepping import nominal_offset
 from polaris_cli.types import Direction, push_unit_vector
 
 
@@ -30,7 +37,10 @@ class RobotBounds:
     omega: float  # 1/s
     dt_step: float  # s, the shortest step_pace in robot.toml
     #: side hit -> r_max, l_max, J0, J1, J2, J_inf (instantaneous), finite_r_max,
-    #: finite_l_max, F0, F1, F2, F_inf (a force held push_duration)
+    #: finite_l_max, F0, F1, F2, F_inf (a force held push_duration); side pushes also
+    #: F_inner: the best with the inner foot in the air (it must land first; standing on
+    #: the stance sole's edge, or stepping out with the stance foot after it), from a
+    #: standing start, and F_inner_walking with the DCM ``b₀`` inside the stance ankle
     by_direction: dict[str, dict[str, float]]
     push_duration: float = 0.1  # s
     #: the protocol's pushes on this robot: "30cm" -> m·v (N·s) of the robot's pendulum
@@ -49,6 +59,12 @@ class RobotBounds:
         key = f"{tag}_inf" if n_steps == math.inf else f"{tag}{int(n_steps)}"
         return [d for d, row in self.by_direction.items() if impulse > row[key]]
 
+    def beyond_inner(self, impulse: float) -> list[str]:
+        """The sides on which ``impulse`` N·s (as we deliver it) exceeds what the walking
+        robot can do when the foot in the air is the inner one (``F_inner_walking``)."""
+        return [d for d, row in self.by_direction.items()
+                if "F_inner_walking" in row and impulse > row["F_inner_walking"]]
+
 
 def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
                  push_duration: float = 0.1) -> RobotBounds:
@@ -63,7 +79,14 @@ def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
     ``[reach]``; for side pushes the robot stands on one foot (walking), so ``r_max`` is
     half the foot's width and the free foot steps out from the stance foot
     (``2 y_offset`` + the lateral reach): the favourable case, the free foot on the
-    pushed side.  Standing start, point-mass LIPM at constant height: upper bounds.
+    pushed side.  ``F_inner`` (side pushes): the unfavourable case, the stance foot on
+    the pushed side and the other one in the air: it lands as soon as the gait can land
+    it, at the narrowest stance, the feet share the weight for the gait's double
+    support, then the stance foot steps out, or the robot stays on the stance sole's
+    edge, whichever survives more (:func:`max_push_inner_foot_in_air`);
+    ``F_inner_walking`` the same with the DCM where walking in place has it as the
+    stance begins (``b₀`` inside the ankle, its most outward point).  Standing start
+    unless said, point-mass LIPM at constant height: upper bounds.
     """
     kin = Kinematics(spec)
     q = spec.home_q
@@ -96,6 +119,14 @@ def robot_bounds(spec: RobotSpec, steps: Sequence[int] = (0, 1, 2),
         for n in (*steps, math.inf):
             key = "F_inf" if n == math.inf else f"F{n}"
             row[key] = max_recoverable_push(n, mass, z0, fr, fl, dt_step, push_duration)
+        if lateral:
+            b0 = abs(float(nominal_offset(spec.walk.y_offset, w, spec.walk.step_pace,
+                                          "left")[1]))
+            for key, xi0 in (("F_inner", 0.0), ("F_inner_walking", -b0)):
+                row[key] = max(max_push_inner_foot_in_air(
+                    mass, z0, half_width, spec.foot.width + FOOT_CLEARANCE, ry,
+                    spec.swing_speed, MIN_SWING_LEFT, DOUBLE_SUPPORT * spec.walk.step_pace,
+                    MIN_SWING, push_duration, xi0))
         out[d.label] = row
 
     pend = robot_pendulum(spec)

@@ -127,6 +127,8 @@ GAIT_MODES = ("feedback", "thesis")
 MIN_SWING_LEFT = 0.04
 #: feedback mode: the least single support of a step re-timed before its lift-off (s)
 MIN_SWING = 0.08
+#: share of each step both feet are on the ground (the thesis's engine)
+DOUBLE_SUPPORT = 0.2
 #: feedback mode: the swing sole's task-space loop on top of the servos (see _swing_leg):
 #: target + KP (want − measured) + KD (want velocity − measured velocity)
 FOOT_KP = 1.0
@@ -171,7 +173,7 @@ class SingleStepEngine:
     """Single-step walking engine: one :class:`WalkParams` per step (Table 3.4)."""
 
     def __init__(self, spec: RobotSpec, default: WalkParams | None = None,
-                 double_support: float = 0.2, first_foot: str = "left",
+                 double_support: float = DOUBLE_SUPPORT, first_foot: str = "left",
                  kinematics: object | None = None,
                  sag_compensation: float | bool | None = True,
                  start_prep: float = 0.0, mode: str = "feedback") -> None:
@@ -792,7 +794,7 @@ class StrideEngine:
     """Stride engine (Table 3.3): whole cycles of two steps on the single-step engine."""
 
     def __init__(self, spec: RobotSpec, stride: StrideParams | None = None,
-                 double_support: float = 0.2) -> None:
+                 double_support: float = DOUBLE_SUPPORT) -> None:
         self.spec = spec
         self.engine = SingleStepEngine(spec, double_support=double_support)
         self.set_stride(stride or StrideParams(hip_height=self._hip_height(spec.walk)))

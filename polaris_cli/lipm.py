@@ -32,6 +32,7 @@ bounds (which need its kinematic model) bounds.py's.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -258,6 +259,75 @@ def max_recoverable_push(
     if d_n == math.inf:
         return math.inf
     return dur * mass * w * w * (d_n / math.expm1(w * dur) + r_max)
+
+
+def _dcm_after(xi: float, segments: Sequence[tuple[float, float]], w: float, force: float,
+               duration: float) -> float:
+    """1-D DCM after ``segments`` of (length s, CoP m), a force ``force``/m (m/s²) acting
+    for the first ``duration`` s: ``ξ̇ = ω (ξ − p) + a/ω``, exact per piece."""
+    t = 0.0
+    for length, p in segments:
+        while length > 1e-12:
+            tau, a = (min(length, duration - t), force) if t < duration else (length, 0.0)
+            pe = p - a / (w * w)
+            xi = pe + (xi - pe) * math.exp(w * tau)
+            t += tau
+            length -= tau
+    return xi
+
+
+def max_push_inner_foot_in_air(
+    mass: float,
+    z0: float,
+    r_max: float,
+    width: float,
+    l_max: float,
+    speed: float,
+    t_land: float,
+    t_ds: float,
+    t_swing: float,
+    duration: float,
+    xi0: float = 0.0,
+    g: float = G,
+) -> tuple[float, float]:
+    """Largest side push (N·s, a force held ``duration`` s) a walking robot survives when
+    the foot in the air is the inner one: (standing on the stance sole's edge, stepping
+    out with the stance foot).  The bound is the larger of the two.
+
+    Pushed toward its stance foot's outside, the robot cannot step out at once (no
+    cross-over).  It can stay on the stance foot, the CoP at the sole's outer edge
+    ``r_max``: it survives while the DCM after the push is not past that edge.  Or the
+    foot in the air lands ``t_land`` s after the push starts, ``width`` m to the
+    inside, the feet share the weight for ``t_ds`` s (CoP still at the edge), then the
+    stance foot lifts, so the CoP jumps to the other foot's inner edge
+    (``r_max − width``), and swings for at least ``t_swing`` s at ``speed`` m/s, at
+    most ``l_max`` from the other foot: captured when the DCM at touchdown is within
+    ``r_max`` past the landed foot.  ``xi0``: the DCM when the push starts, m from the
+    stance ankle toward the push (0: standing start; walking in place it is at least
+    ``b₀`` inside, stepping.nominal_offset).  ξ is linear in the force, so each bound is
+    the force that puts ξ exactly on its limit (the best over the swing time for the
+    step).  Point-mass LIPM: upper bounds, far below the favourable case (the free foot
+    on the pushed side, :func:`max_recoverable_push`).
+    """
+    mass = _positive("robot mass", mass, "kg")
+    dur = _positive("push duration", duration, "s")
+    r_max, l_max = _check_bounds_args(r_max, l_max)
+    width = _non_negative("stance width", width, "m")
+    speed = _positive("swing speed", speed, "m/s")
+    t_swing = _positive("shortest swing", t_swing, "s")
+    down = _non_negative("landing time", t_land, "s") + _non_negative("double support", t_ds,
+                                                                      "s")
+    w = omega(z0, g)
+
+    def force(segs: tuple[tuple[float, float], ...], limit: float) -> float:
+        a0 = _dcm_after(xi0, segs, w, 0.0, dur)
+        return (limit - a0) / (_dcm_after(xi0, segs, w, 1.0, dur) - a0)
+
+    stand = force(((dur, r_max),), r_max)
+    step = max(force(((down, r_max), (float(T), r_max - width)),
+                     min(speed * float(T), max(0.0, l_max - width)) + r_max)
+               for T in np.linspace(t_swing, t_swing + 1.0, 401))
+    return mass * dur * stand, mass * dur * step
 
 
 def min_steps_to_capture(

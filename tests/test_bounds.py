@@ -38,9 +38,24 @@ def test_polaris_bounds_follow_the_recursion_by_hand() -> None:
     assert b.by_direction["front"]["r_max_m"] < b.by_direction["back"]["r_max_m"]
 
 
+def test_a_side_push_with_the_inner_foot_in_the_air_is_bounded_far_below_one_step() -> None:
+    """Polaris: with the inner foot in the air the best (standing on the stance sole's
+    edge, here) is about half the favourable 1-step bound; from a standing start the
+    protocol's 50 cm push is beyond it, from the walk's DCM offset within it."""
+    b = robot_bounds(load_robot("polaris"))
+    for side in ("left", "right"):
+        row = b.by_direction[side]
+        assert row["F_inner"] == pytest.approx(row["F0"], rel=1e-3)
+        assert row["F_inner"] < b.pushes["50cm"] < row["F_inner_walking"] < row["F1"] / 1.5
+    assert "F_inner" not in b.by_direction["front"]
+    assert b.beyond_inner(b.pushes["50cm"]) == []
+    assert b.beyond_inner(3.5) == ["right", "left"]
+
+
 def test_bounds_cli_json() -> None:
     out = run_cli("bounds", "--json", timeout=120)
     assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)
     assert set(doc["directions"]) == {"front", "back", "left", "right"}
     assert doc["thesis_push_impulses_ns"]["50cm"] == pytest.approx(2.69, abs=0.01)
+    assert doc["protocol_pushes"]["50cm"]["beyond_inner_foot_in_the_air"] == []

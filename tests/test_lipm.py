@@ -238,3 +238,43 @@ def test_the_finite_push_bounds_by_hand():
     # a short push tends to the instantaneous impulse
     assert max_recoverable_push(1, m, z0, r, reach, dt, 1e-6) == pytest.approx(
         max_recoverable_impulse(1, m, z0, r, reach, dt), rel=1e-4)
+
+
+def test_inner_foot_in_the_air_by_hand():
+    """Pushed toward the stance foot's outside with the other foot in the air: by hand
+    (Euler), the largest force of each choice puts the DCM exactly on its limit: the
+    stance sole's edge after the push (standing), or ``r`` past where the stepping foot
+    lands (stepping out once the inner foot is down); the step's favourable limit (no
+    stance width, an instant swing, a lift-off at the push's end) is the 1-step bound."""
+    from polaris_cli.lipm import max_push_inner_foot_in_air, max_recoverable_push
+
+    m, z0, r, width, reach, dur = 6.9, 0.417, 0.055, 0.11, 0.26, 0.1
+    w = omega(z0)
+    _, fav = max_push_inner_foot_in_air(m, z0, r, 0.0, reach, 1e6, dur, 0.0, 0.125, dur)
+    assert fav == pytest.approx(max_recoverable_push(1, m, z0, r, reach, 0.125, dur), rel=1e-9)
+
+    def euler(j: float, until: float, cop, xi0: float = 0.0) -> float:  # noqa: ANN001
+        xi, t, h = xi0, 0.0, 1e-5
+        while t < until - 1e-12:
+            xi += h * (w * (xi - cop(t)) + (j / dur if t < dur else 0.0) / (m * w))
+            t += h
+        return xi
+
+    stand, step = max_push_inner_foot_in_air(m, z0, r, width, reach, 0.6, 0.04, 0.065, 0.08,
+                                             dur)
+    assert euler(stand, dur, lambda t: r) == pytest.approx(r, abs=2e-4)
+    slack = max(min(0.6 * T, reach - width) + r
+                - euler(step, 0.105 + T, lambda t: r if t < 0.105 else r - width)
+                for T in np.linspace(0.08, 1.08, 401))
+    assert slack == pytest.approx(0.0, abs=2e-4)
+    assert stand == pytest.approx(max_recoverable_push(0, m, z0, r, reach, 0.125, dur),
+                                  rel=1e-3)
+    # the DCM starting inside helps both; a wider stance or a slower swing hurts the step
+    walking = max_push_inner_foot_in_air(m, z0, r, width, reach, 0.6, 0.04, 0.065, 0.08, dur,
+                                         xi0=-0.02)
+    assert walking[0] > stand and walking[1] > step
+    assert max_push_inner_foot_in_air(m, z0, r, 0.15, reach, 0.6, 0.04, 0.065, 0.08,
+                                      dur)[1] < step
+    assert max_push_inner_foot_in_air(m, z0, r, width, reach, 0.4, 0.04, 0.065, 0.08,
+                                      dur)[1] < step
+    assert step < fav / 2

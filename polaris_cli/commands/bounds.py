@@ -34,7 +34,8 @@ def register(app: typer.Typer) -> None:
         pushes = {k: {"impulse_ns": j, "dv_m_s": j / b.mass,
                       "beyond_1_step": b.beyond(j, 1),
                       "beyond_1_step_instantaneous": b.beyond(j, 1, finite=False),
-                      "beyond_inf_steps": b.beyond(j, math.inf)}
+                      "beyond_inf_steps": b.beyond(j, math.inf),
+                      "beyond_inner_foot_in_the_air": b.beyond_inner(j)}
                   for k, j in b.pushes.items()}
         doc = {"robot": b.robot, "version": __version__, "mass_kg": b.mass, "z0_m": b.z0,
                "omega_1_s": b.omega, "dt_step_s": b.dt_step,
@@ -56,13 +57,19 @@ def register(app: typer.Typer) -> None:
         t = Table(title=f"the push we deliver: a force held {b.push_duration:g} s, CoP at "
                         "the best edge, the robot's \\[reach], one foot under it for side "
                         "pushes, N·s")
-        for c in ("side hit", "r_max m", "l_max m", "0 steps", "1 step", "2 steps", "∞ steps"):
+        for c in ("side hit", "r_max m", "l_max m", "0 steps", "1 step", "2 steps", "∞ steps",
+                  "inner foot in the air"):
             t.add_column(c)
         for d, row in b.by_direction.items():
             t.add_row(d, f"{row['finite_r_max_m']:.3f}", f"{row['finite_l_max_m']:.3f}",
                       f"{row['F0']:.2f}", f"{row['F1']:.2f}", f"{row['F2']:.2f}",
-                      f"{row['F_inf']:.2f}")
+                      f"{row['F_inf']:.2f}", f"{row['F_inner']:.2f} / "
+                      f"{row['F_inner_walking']:.2f}" if "F_inner" in row else "-")
         console.print(t)
+        console.print("  side pushes, inner foot in the air: it must land first (no cross-over);"
+                      " the better of standing on the stance sole's edge and stepping out "
+                      "with the stance foot after the double support; standing start / "
+                      "walking (the DCM where a walk in place has it as the stance begins)")
         console.print("thesis pendulum pushes (m·v): " + ", ".join(
             f"{k} {v:.2f} N·s" for k, v in thesis.items()))
         console.print(f"this robot's protocol pushes ({pend.describe()}"
@@ -78,6 +85,9 @@ def register(app: typer.Typer) -> None:
                     else "within the 1-step bound on every side")
             if row["beyond_inf_steps"]:
                 note += f"; beyond any number of steps on {sides(row['beyond_inf_steps'])}"
+            if row["beyond_inner_foot_in_the_air"]:
+                note += (", beyond what it can do with the inner foot in the air on "
+                         f"{sides(row['beyond_inner_foot_in_the_air'])}")
             console.print(f"  {k}: {row['impulse_ns']:.2f} N·s (Δv {row['dv_m_s']:.3f} m/s), "
                           + note)
         if (pend.is_thesis and abs(b.mass / THESIS_ROBOT_MASS - 1) > 0.05
