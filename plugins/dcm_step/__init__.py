@@ -36,6 +36,28 @@ right foot got 2-3 cm steps out, each too short to catch the DCM.  Measured on t
 thesis protocol (seed 2027, random phase, n = 360 per surface): 90.3 -> 93.1% concrete,
 86.4 -> 92.8% turf (README).
 
+The ankle strategy (``ankle`` s after detection, 0.15 by default; ``ankle=0`` turns
+it off): the stance foot pushes through the point of its sole nearest the DCM, at
+most ``ankle_margin`` inside the edge (``StepPlan.cop``; the gait's sag feed-forward
+turns it into the stance leg's joint torques), and the step is planned with the CoP
+there (``ξ_T = c + (ξ − c) e^{ωT}``).  Measured with sim truth on a back push of 2.7
+N·s: without it the stance sole's CoP stays within 4 cm of the ankle while the push
+lasts; with it the CoP reaches the toe 40 ms after detection (a test asserts it).
+``python benchmarks/dcm_ablation.py --surface turf
+--sides front,left,right --impulses 2.7,3.2,3.7`` (n = 108): 74 with against 62
+without (concrete 85 / 78); the thesis protocol (seed 2027, n = 360 per surface):
+concrete 93.1 -> 93.9%, turf 92.8 -> 96.1% (paired 9 / 6 and 16 / 4, p = 0.012).
+Windows of 0.1-0.3 s and margins of 0.02-0.05 m gave 73-85 of 108 on those sets.
+
+Strong side pushes with the inner foot in the air (a left hit while the left foot
+swings) are what it still loses: that foot must land first (no cross-over), and the
+stance sole's CoP is at its outer edge within 50 ms of the push (sim truth) while
+the DCM passes it; ``polaris bounds`` puts such a push's limit at 2.33 N·s from a
+standing start (3.12 from the walk's DCM offset) against 6.01 for the favourable
+side.  Holding the stance foot down in double support while the DCM is on it
+(measured, session 13) saved none of them (41 against 43 of the 60 concrete left 40
+and 50 cm pushes), nor did a smaller ankle margin or a longer window.
+
 Reach (robot.toml ``[reach]``): fore/aft ``step_x_m``, outward ``step_y_m`` beyond the
 walk's stance width, and ``swing_speed_m_s`` for the shortest swing over a distance.
 Captured: at ``CAPTURE_STEPS`` step starts in a row, the planned foothold within
