@@ -113,6 +113,7 @@ class StateEstimator:
         if imu_frame is not None:
             r_ti = np.array(self.kin.frame_pose(robot.home_q, imu_frame).rotation)
         self.R_torso_imu = r_ti  # IMU frame -> torso frame
+        self._imu_rotated = not np.array_equal(r_ti, np.eye(3))
         self.reset()
 
     def reset(self) -> None:
@@ -128,16 +129,26 @@ class StateEstimator:
         self.last: Estimate | None = None
 
     # ------------------------------------------------------------------ attitude
+    def _imu_vectors(self, smp: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(specific force, rate) of one sample in the torso frame, biases removed.  The
+        same arithmetic as ``cal.correct`` then ``R_torso_imu @``, without the sample
+        object and the product when the IMU sits in the torso's axes (bit-identical)."""
+        cal = self.cal
+        if cal is not None:
+            acc, gyro = smp.acc - cal.acc_bias, smp.gyro - cal.gyro_bias
+        else:
+            acc, gyro = np.asarray(smp.acc, dtype=float), np.asarray(smp.gyro, dtype=float)
+        if self._imu_rotated:
+            acc, gyro = self.R_torso_imu @ acc, self.R_torso_imu @ gyro
+        return acc, gyro
+
     def _attitude(self, samples: Sequence[Any]) -> tuple[float, float]:
         ahrs = self.ahrs
-        cal = self.cal
         for smp in samples:
-            if cal is not None:
-                smp = cal.correct(smp)
+            a, g = self._imu_vectors(smp)
             if self._t_imu is None:
                 dt = 0.0
                 # start level with the accelerometer, not from identity
-                a = self.R_torso_imu @ np.asarray(smp.acc, dtype=float)
                 r0 = math.atan2(a[1], a[2])
                 p0 = math.atan2(-a[0], math.hypot(a[1], a[2]))
                 cr, sr, cp, sp = (math.cos(r0 / 2), math.sin(r0 / 2), math.cos(p0 / 2),
@@ -148,12 +159,10 @@ class StateEstimator:
                 dt = max(1e-6, smp.t - self._t_imu)
             self._t_imu = smp.t
             if dt > 0.0:
-                gyro = np.degrees(self.R_torso_imu @ np.asarray(smp.gyro, dtype=float))
-                acc = (self.R_torso_imu @ np.asarray(smp.acc, dtype=float)) / G
                 if abs(dt - self._period) > 1e-3 * self._period:
                     ahrs.set_sample_period(dt)
                     self._period = dt
-                ahrs.update_no_magnetometer(gyro, acc)
+                ahrs.update_no_magnetometer(np.degrees(g), a / G)
         w, x, y, z = (float(v) for v in ahrs.get_quaternion())
         roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
@@ -177,10 +186,7 @@ class StateEstimator:
         t = float(obs.t)
         com = com_l - soles[stance]
         # IMU linear acceleration in the level frame (the newest sample; torso ≈ CoM)
-        imu = (samples[-1] if samples else obs.imu)
-        if self.cal is not None:
-            imu = self.cal.correct(imu)
-        acc = R @ (self.R_torso_imu @ np.asarray(imu.acc, dtype=float))
+        acc = R @ self._imu_vectors(samples[-1] if samples else obs.imu)[0]
         acc[2] -= G
         if self._prev_t is not None and t > self._prev_t:
             dt = t - self._prev_t
