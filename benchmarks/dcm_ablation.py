@@ -1,18 +1,19 @@
 """What each part of DCM stepping buys: timing adaptation, aiming where the DCM will be,
-and the ankle strategy.
+the ankle strategy, and stepping 15% short of the DCM target.
 
     python benchmarks/dcm_ablation.py [--surface turf] [--sides front,back,left]
         [--impulses 1.6,2.13,2.7] [--phases 12] [--workers 2] [--json]
 
-dcm_step's planner (plugins/dcm_step) with three knobs, one at a time: ``adapt_timing``
+dcm_step's planner (plugins/dcm_step) with four knobs, one at a time: ``adapt_timing``
 (the touchdown re-timed, or left where the walk has it), ``predict`` (the foot aimed
 at the DCM the LIPM predicts at touchdown, ``ξ_T = p + (ξ − p) e^{ωT}``, or at the DCM
-as it is now) and ``ankle`` (for 0.15 s after detection the stance foot's CoP moved to
-the sole's edge toward the DCM, or left under the ankle).  Five variants on the same
-pushes: pybullet, force pulses of ``--impulses`` N·s on each of ``--sides`` at
-``--phases`` evenly spaced gait phases (seeds 1..phases).  ``dcm_step`` is all three;
-``capture_point`` none.  Prints survivals per side and impulse (n = ``--phases`` each)
-and the total.
+as it is now), ``ankle`` (for 0.15 s after detection the stance foot's CoP moved to
+the sole's edge toward the DCM, or left under the ankle), and ``overstep`` (0.85 of
+the way from the nominal foothold to the DCM target, or all of it).  Six variants on
+the same pushes: pybullet, force pulses of ``--impulses`` N·s on each of ``--sides`` at
+``--phases`` evenly spaced gait phases (seeds 1..phases).  ``dcm_step`` is all four;
+``capture_point`` none of them.  Prints survivals per side and impulse (n =
+``--phases`` each) and the total.
 """
 
 from __future__ import annotations
@@ -21,13 +22,14 @@ import argparse
 import json
 import os
 
-#: DcmStep knobs per variant (the rest its defaults: ankle 0.15 s)
+#: DcmStep knobs per variant (the rest its defaults: ankle 0.15 s, overstep 0.85)
 VARIANTS: dict[str, dict[str, float | bool]] = {
     "dcm_step": {},
+    "aimed at the target": {"overstep": 1.0},
     "no ankle": {"ankle": 0.0},
     "no ankle, timing, aim now": {"ankle": 0.0, "predict": False},
     "no ankle, walk's timing, aim ahead": {"ankle": 0.0, "adapt_timing": False},
-    "capture_point": {"ankle": 0.0, "adapt_timing": False, "predict": False},
+    "capture_point": {"ankle": 0.0, "adapt_timing": False, "predict": False, "overstep": 1.0},
 }
 
 

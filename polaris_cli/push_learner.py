@@ -5,10 +5,12 @@ instead of on 12 bins at one gait phase.  The learned strategy is a *residual* o
 the analytic DCM stepping strategy (``dcm_step``): its action sets knobs of that
 strategy's plan (``ACTION_KNOBS``), fixed for one push from the moment of detection,
 
-``overstep``  the foothold's distance from the nominal one x this (1 = the DCM plan),
+``overstep``  the foothold's distance from the nominal one x this,
 ``swing``     the swing speed the plan counts on x this (robot.toml ``[reach]``),
 
-and ``ACTIONS[DEFAULT]`` = (1, 1) is ``dcm_step`` itself.  Why these two (measured by
+each a factor on the base strategy's own value (dcm_step's overstep is 0.85 since
+session 13; policy files say what their base was, ``BASE_KNOBS``), so
+``ACTIONS[DEFAULT]`` = (1, 1) is ``dcm_step`` itself.  Why these two (measured by
 re-running dcm_step's 51 failures of the 720-push protocol, seed 2027, with each knob
 value; README): the failures are of two kinds.  On 22 (front, back, right pushes) the
 outcome flips under almost any change of the plan, the analytic one included: the
@@ -63,7 +65,11 @@ CHECKPOINT_FORMAT = "polaris-drl-residual-checkpoint"
 ACTION_KNOBS = ("overstep", "swing")
 #: dcm_step attributes no action sets that decide what its labels mean: the policy
 #: file keeps the values it was trained with, and the strategy plays them
-BASE_KNOBS = ("ankle", "ankle_margin")
+BASE_KNOBS = ("ankle", "ankle_margin", "overstep")
+#: what a policy file's base was when it does not say (policies of session 12 and
+#: before had no ankle strategy; every policy before session 13's second one aimed
+#: its steps at the DCM target)
+BASE_BEFORE = {"ankle": 0.0, "overstep": 1.0}
 #: (overstep, swing) pairs; index DEFAULT is the analytic plan
 ACTIONS: tuple[tuple[float, float], ...] = tuple(
     (k, v) for k in (0.85, 1.0) for v in (1.0, 1.33, 1.5))
@@ -110,9 +116,9 @@ class ResidualModel:
     robot: str = ""
     path: str = ""
     doc: dict[str, Any] = field(default_factory=dict)
-    #: the base strategy's own knobs its labels were made with (``BASE_KNOBS``); a file
-    #: trained before the ankle strategy (session 13) has none: ``{"ankle": 0}``
-    base_knobs: dict[str, float] = field(default_factory=lambda: {"ankle": 0.0})
+    #: the base strategy's own knobs its labels were made with (``BASE_KNOBS``); what a
+    #: file does not say is ``BASE_BEFORE``
+    base_knobs: dict[str, float] = field(default_factory=lambda: dict(BASE_BEFORE))
 
     def predict(self, x: np.ndarray, surface: str | None) -> np.ndarray:
         """P(recovered) of every action for the push ``x`` on ``surface``."""
@@ -183,7 +189,7 @@ def load_model(path: str | Path) -> ResidualModel:
             raise ValueError(f"knobs {doc.get('action_knobs')} are not {list(ACTION_KNOBS)}")
         if (1.0, 1.0) not in actions or not all(k > 0 and v > 0 for k, v in actions):
             raise ValueError("actions need (1, 1) and knobs > 0")
-        base = {str(k): float(v) for k, v in doc.get("base_knobs", {"ankle": 0.0}).items()}
+        base = BASE_BEFORE | {str(k): float(v) for k, v in doc.get("base_knobs", {}).items()}
         if not set(base) <= set(BASE_KNOBS):
             raise ValueError(f"base knobs {sorted(base)} are not among {list(BASE_KNOBS)}")
     except (KeyError, TypeError, ValueError, IndexError) as exc:

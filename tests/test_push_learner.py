@@ -125,16 +125,28 @@ def test_a_policy_plays_dcm_step_as_it_was_trained(tmp_path: Path) -> None:
     from polaris_plugins.dcm_step import DcmStep
     from polaris_plugins.stepout_drl.residual import ResidualDcm
 
+    knobs = {"ankle": 0.15, "ankle_margin": 0.03, "overstep": 0.85}
     new = load_model(write_model(tmp_path / "new.json", replace(
-        _model(None), base_knobs={"ankle": 0.15, "ankle_margin": 0.03}), {}))
-    assert new.base_knobs == {"ankle": 0.15, "ankle_margin": 0.03}
+        _model(ACTIONS.index((0.85, 1.0))), base_knobs=knobs), {}))
+    assert new.base_knobs == knobs
     assert ResidualDcm(new).ankle == 0.15
     doc = json.loads((tmp_path / "new.json").read_text())
     del doc["base_knobs"]
     (tmp_path / "old.json").write_text(json.dumps(doc))
     old = load_model(tmp_path / "old.json")
-    assert old.base_knobs == {"ankle": 0.0} and ResidualDcm(old).ankle == 0.0
-    assert ResidualDcm().ankle == DcmStep().ankle  # no model: dcm_step's own
+    assert old.base_knobs == {"ankle": 0.0, "overstep": 1.0}
+    assert ResidualDcm(old).ankle == 0.0 and ResidualDcm(old).overstep == 1.0
+    base = ResidualDcm()  # no model: dcm_step's own knobs
+    assert (base.ankle, base.overstep) == (DcmStep().ankle, DcmStep().overstep)
+    # an action scales the base's knob: 0.85 of a base that already steps 0.85 short
+    from polaris_cli.robot import load_robot
+
+    s = ResidualDcm(new)
+    s.reset(load_robot("polaris"))
+    s._set(ACTIONS[ACTIONS.index((0.85, 1.0))])
+    assert s.overstep == pytest.approx(0.85 * 0.85)
+    s._set(ACTIONS[DEFAULT])
+    assert s.overstep == 0.85
     doc["base_knobs"] = {"stiffness": 1.0}
     (tmp_path / "bad.json").write_text(json.dumps(doc))
     with pytest.raises(PolicyError, match="base knobs"):

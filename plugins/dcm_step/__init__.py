@@ -79,6 +79,11 @@ from polaris_cli.types import Observation, PushEvent, StepPlan
 
 #: calm step starts in a row before the robot counts as captured
 CAPTURE_STEPS = 3
+#: the foothold 15% short of the DCM target: the one correction the residual learner
+#: found, twice (sessions 9 and 13, seed-0 training pushes), checked on the held-out
+#: thesis protocol (seed 2027, random phase, 720 pushes): 694 recovered against 684
+#: aiming at the target (12 / 2 paired, p = 0.013).  Why it pays is not traced.
+OVERSTEP = 0.85
 
 
 class DcmStep(Strategy):
@@ -91,7 +96,7 @@ class DcmStep(Strategy):
     def __init__(self, w_u: float = 1.0, w_b: float = 50.0, w_t: float = 2.0,
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
                  capture_tilt: float = 0.05, min_swing: float = 0.06,
-                 overstep: float = 1.0, hurry: float = 1.0, swing: float = 1.0,
+                 overstep: float = OVERSTEP, hurry: float = 1.0, swing: float = 1.0,
                  adapt_timing: bool = True, predict: bool = True, ankle: float = 0.15,
                  ankle_margin: float = 0.03) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
@@ -106,10 +111,11 @@ class DcmStep(Strategy):
         #: False: aim at the DCM as it is now (the instantaneous capture point), not as
         #: the LIPM predicts it at touchdown; re-planned every tick, the two meet there
         self.predict = predict
-        # residual knobs a learner may set per push (1.0 = the analytic plan): the
-        # foothold's distance from the nominal one x overstep, the touchdown grid cut to
-        # the first hurry of its window (soonest .. nominal), and the swing speed the
-        # plan counts on x swing (the gait still gives a swing the time its leg needs)
+        # residual knobs a learner may scale per push: the foothold's distance from the
+        # nominal one x overstep (1.0: onto the DCM target; OVERSTEP by default), the
+        # touchdown grid cut to the first hurry of its window (soonest .. nominal), and
+        # the swing speed the plan counts on x swing (the gait still gives a swing the
+        # time its leg needs)
         self.overstep, self.hurry, self.swing = overstep, hurry, swing
         self.grid, self.lateral_margin = int(grid), lateral_margin
         self.capture_tol, self.capture_tilt = capture_tol, capture_tilt

@@ -32,6 +32,8 @@ class ResidualDcm(DcmStep):
         if model is not None and forced_action is None:
             for knob, v in model.base_knobs.items():  # the base as the model was trained on
                 setattr(self, knob, v)
+        #: the base's own knob values: an action scales them
+        self.base = {k: float(getattr(self, k)) for k in ACTION_KNOBS}
         self.model = model
         self.forced_action = forced_action
         # the action table its indices refer to: the model's, or ours for a forced action
@@ -65,8 +67,7 @@ class ResidualDcm(DcmStep):
                 self.action = self.model.choose(self.seen, self.surface)
             self._set(self.actions[self.action])
             if self.action != DEFAULT:
-                knobs = ", ".join(f"{k} {v:g}" for k, v in zip(
-                    ACTION_KNOBS, self.actions[self.action], strict=True))
+                knobs = ", ".join(f"{k} {getattr(self, k):g}" for k in ACTION_KNOBS)
                 self._tag = f" [drl: {knobs}]"
         return super().react(event, obs)
 
@@ -79,7 +80,7 @@ class ResidualDcm(DcmStep):
 
     def _set(self, values: tuple[float, ...]) -> None:
         for knob, v in zip(ACTION_KNOBS, values, strict=True):
-            setattr(self, knob, v)
+            setattr(self, knob, self.base[knob] * v)
 
     def info(self) -> dict[str, Any]:
         return {"policy": None if self.model is None else self.model.path,
