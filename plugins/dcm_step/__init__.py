@@ -49,6 +49,12 @@ without (concrete 85 / 78); the thesis protocol (seed 2027, n = 360 per surface)
 concrete 93.1 -> 93.9%, turf 92.8 -> 96.1% (paired 9 / 6 and 16 / 4, p = 0.012).
 Windows of 0.1-0.3 s and margins of 0.02-0.05 m gave 73-85 of 108 on those sets.
 
+The foothold goes 85% of the way from the nominal one to the DCM target
+(``overstep``, :data:`OVERSTEP`): what the residual learner (plugins/stepout_drl)
+learned to play on every push, twice; on the held-out thesis protocol it recovers 694
+of 720 against 684 aiming at the target (12 / 2 paired, p = 0.013).  Why the target
+overshoots is not traced (the LIPM's point foot and constant height are suspects).
+
 Strong side pushes with the inner foot in the air (a left hit while the left foot
 swings) are what it still loses: that foot must land first (no cross-over), and the
 stance sole's CoP is at its outer edge within 50 ms of the push (sim truth) while
