@@ -9,7 +9,9 @@ leg FK, never sim truth), the same choice of foot, reach and no cross-over, re-p
 every tick until captured, but every step touches down when the walk would have put it
 down (the foot in the air at its own touchdown, a foot on the ground after a nominal
 step pace).  It is the baseline that shows what step-timing adaptation (Khadiv et al.
-2016) adds over step-location adaptation alone.
+2016) adds over step-location adaptation alone, so it keeps none of what dcm_step
+gained since (session 13): the CoP stays under the ankle and the foot goes all the
+way to the target.
 
 Until session 12 capture_point was a one-shot plan: on the push event, its own leaky
 integral of the accelerometer for ẋ, one step of Table 3.4 parameters toward ξ predicted
