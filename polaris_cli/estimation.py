@@ -72,9 +72,6 @@ class Estimate:
     #: s: the soonest the (left, right) foot could touch down if a plan named it now
     #: (``gait.earliest_touchdown``)
     soonest: tuple[float, float] = (0.0, 0.0)
-    #: (3,) m/s²: the IMU's linear acceleration in the level frame, gravity removed
-    #: (the torso's, taken for the CoM's; the newest sample of the tick)
-    acc: np.ndarray | None = None
 
 
 def _rot_tilt(roll: float, pitch: float) -> np.ndarray:
@@ -200,6 +197,6 @@ class StateEstimator:
         w = math.sqrt(G / height)
         dcm = com[:2] + self.vel[:2] / w
         est = Estimate(t, R, roll, pitch, stance, soles, com, self.vel.copy(), dcm, w,
-                       contact, *phase, acc=acc)
+                       contact, *phase)
         self.last = est
         return est

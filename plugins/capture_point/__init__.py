@@ -20,7 +20,7 @@ other foot alongside.  It did worse than walking on for back hits (97 against op
 loop's 136 of 180, seed 2027, random phase): one step to a predicted point, not
 re-planned, left the DCM ahead of the feet, and the second step only closed the feet.
 Now, on the same 720 pushes: 90.0 / 80.8% (concrete / turf) against open loop's 69.7 /
-57.8%, ahead on every side; dcm_step 93.1 / 92.8%.  Aimed at the DCM predicted at the
+57.8%, ahead on every side; dcm_step then 93.1 / 92.8%.  Aimed at the DCM predicted at the
 walk's touchdown instead of the DCM as it is, it did worse on turf (59 against 88 of
 108: ``python benchmarks/dcm_ablation.py``): the LIPM's prediction over a whole step
 overshoots where the robot actually is when the foot lands.

@@ -185,9 +185,12 @@ class DcmStep(Strategy):
         T = (np.linspace(t_lo, t_lo + self.hurry * (t_nom - t_lo), self.grid)
              if self.adapt_timing else np.array([t_nom]))
         # the CoP meanwhile: under the stance ankle, or where the ankle strategy puts it
-        c = self._cop if self._cop is not None and stance_side == est.stance else (0.0, 0.0)
-        c = np.asarray(c, dtype=float)
-        xi_t = c + np.outer(np.exp(w * T) if self.predict else np.ones_like(T), xi - c)
+        grow = np.exp(w * T) if self.predict else np.ones_like(T)
+        if self._cop is not None and stance_side == est.stance:
+            c = np.asarray(self._cop, dtype=float)
+            xi_t = c + np.outer(grow, xi - c)
+        else:
+            xi_t = np.outer(grow, xi)
         u = (self.w_u * u_nom + self.w_b * (xi_t - b_nom)) / (self.w_u + self.w_b)
         if self.overstep != 1.0:
             u = u_nom + self.overstep * (u - u_nom)

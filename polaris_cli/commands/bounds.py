@@ -24,7 +24,9 @@ def register(app: typer.Typer) -> None:
         """Largest recoverable impulse with 0, 1, 2 and infinitely many steps, per side hit.
 
         N-step capturability of the LIPM (Koolen et al. 2012, eq. 26) from the robot's
-        mass, CoM height, feet and step ranges.  An upper bound: a real robot does worse.
+        mass, CoM height, feet and step ranges; for the push we deliver (a force held
+        0.1 s) too, and for side pushes met with the inner foot in the air (it must land
+        before the stance foot can step out).  An upper bound: a real robot does worse.
         """
 
         spec = load_robot(robot)
