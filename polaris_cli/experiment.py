@@ -13,6 +13,7 @@ strategy or the executor, so results do not depend on ``--workers``.
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import math
@@ -603,14 +604,19 @@ def write_results(out_dir: Path, name: str, results: Sequence[TrialResult],
 
 
 def load_records(path: Path | str) -> dict[int, TrialResult]:
-    """The records of an eval's ``.jsonl`` by protocol index (exit 2 on a bad file)."""
+    """The records of an eval's ``.jsonl`` (or the ``.jsonl.gz`` results/ ships) by
+    protocol index (exit 2 on a bad file)."""
 
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
+        text = (gzip.decompress(raw) if raw[:2] == b"\x1f\x8b" else raw).decode()
     except OSError as exc:
-        raise ConfigError(path, None, f"cannot read it ({exc.strerror})",
+        raise ConfigError(path, None, f"cannot read it ({exc.strerror or exc})",
                           "give the .jsonl an eval wrote") from None
+    except (UnicodeDecodeError, EOFError) as exc:
+        raise ConfigError(path, None, f"not text records ({exc.__class__.__name__})",
+                          "give the .jsonl (or .jsonl.gz) an eval wrote") from None
     out: dict[int, TrialResult] = {}
     for n, line in enumerate(text.splitlines(), 1):
         if not line.strip():

@@ -1,5 +1,6 @@
 """`polaris push` and `polaris eval` as a user runs them (fake backend: fast)."""
 
+import gzip
 import json
 import subprocess
 from pathlib import Path
@@ -141,6 +142,10 @@ def test_records_carry_every_push_and_recompute_the_tables(tmp_path: Path) -> No
     assert one["dv_m_s"] == pytest.approx(one["impulse_ns"] / doc["provenance"]["robot_mass_kg"])
     loaded = load_records(tmp_path / "eval.jsonl")
     assert [t.to_dict() for t in tabulate(loaded.values())] == doc["tables"]
+    # results/ ships records gzipped; they load (and replay) as they are
+    gz = tmp_path / "eval.jsonl.gz"
+    gz.write_bytes(gzip.compress((tmp_path / "eval.jsonl").read_bytes()))
+    assert load_records(gz) == loaded
     # the same pushes for both strategies: paired
     (pair,) = doc["paired"]
     assert pair["n_pairs"] == 24
@@ -184,6 +189,9 @@ def test_bad_replay_exits_2(tmp_path: Path, ref: str, needle: str) -> None:
     (tmp_path / "eval.jsonl").write_text("{not json\n")
     broken = run_cli("push", "--replay", "eval.jsonl:0", cwd=tmp_path)
     assert broken.returncode == 2 and "[line 1]: not a trial record" in broken.stderr
+    (tmp_path / "eval.jsonl").write_bytes(b"\xff\xfe\x00")
+    binary = run_cli("push", "--replay", "eval.jsonl:0", cwd=tmp_path)
+    assert binary.returncode == 2 and "not text records" in binary.stderr, binary.stderr
 
 
 def test_ctrl_c_keeps_a_valid_partial_result_and_resume_completes_it(
