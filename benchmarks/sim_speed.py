@@ -10,8 +10,10 @@ is left out with a note where it is not installed) and physics rate, the fastest
 our control code (gait, IK, sag feed-forward, clamp; the rest is the backend: physics,
 servo model, IMU, sim truth), and the same without sim truth; also per CPU second of
 this process, which other load on the machine does not inflate the way it does wall
-time; and the backend alone (simulated s per second spent in the backend's read and
-step).  Threads are pinned to one (OMP/OPENBLAS/MKL = 1) and the process to one CPU
+time; the backend alone (simulated s per second spent in the backend's read and
+step); and the physics alone (per second inside the engine's own step calls:
+``stepSimulation``, ``mj_step1`` + ``mj_step2``; a separate run, the ceiling no Python
+of ours can lift).  Threads are pinned to one (OMP/OPENBLAS/MKL = 1) and the process to one CPU
 where the OS allows.
 """
 
@@ -36,8 +38,39 @@ def backend_class(name: str):  # noqa: ANN201 - a Backend class
     return get_registry().get("backend", name)
 
 
+#: the engine's own step functions, timed for the "physics alone" column
+ENGINE_STEPS = {"pybullet": ("p", ("stepSimulation",)),
+                "mujoco": ("mj", ("mj_step1", "mj_step2"))}
+
+
+class _TimedEngine:
+    """The engine module as the backend sees it, with its step functions timed: the
+    wall time the engine's own stepping takes, apart from our Python around it."""
+
+    def __init__(self, module: object, names: tuple[str, ...]) -> None:
+        self._module, self.seconds = module, 0.0
+        for name in names:
+            setattr(self, name, self._timed(getattr(module, name)))
+
+    def _timed(self, fn):  # noqa: ANN001, ANN202 - any engine callable
+        clock = time.perf_counter
+
+        def call(*a, **k):  # noqa: ANN002, ANN003, ANN202
+            t0 = clock()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.seconds += clock() - t0
+        return call
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self._module, name)
+
+
 def measure(backend: str, physics_hz: float, seconds: float, surface: str,
-            truth: bool) -> dict:
+            truth: bool, physics_only: bool = False) -> dict:
+    """One walk; with ``physics_only`` the engine's step functions are timed (which
+    slows the walk a little: only that column is read from such a run)."""
     from polaris_cli.control import ControlLoop, WalkJudge
     from polaris_cli.gait import SingleStepEngine
     from polaris_cli.robot import load_robot
@@ -49,9 +82,18 @@ def measure(backend: str, physics_hz: float, seconds: float, surface: str,
     gait = SingleStepEngine(spec, default=replace(spec.walk, step_x=0.03))
     judges = [WalkJudge(spec.fall_tilt)] if truth else []
     loop = ControlLoop(be, spec, gait, judges=judges)
+    timed = None
+    if physics_only and backend in ENGINE_STEPS:
+        attr, names = ENGINE_STEPS[backend]
+        timed = _TimedEngine(getattr(be, attr), names)
+        setattr(be, attr, timed)
     t0, c0 = time.perf_counter(), time.process_time()
     n = loop.run(seconds)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    if timed is not None:
+        be.close()
+        return {"physics_speed": n * be.dt / timed.seconds,
+                "physics_ms_per_tick": 1e3 * timed.seconds / n}
     out = {
         "backend": backend, "physics_hz": physics_hz, "truth": truth, "sim_s": n * be.dt,
         "wall_s": wall,
@@ -93,7 +135,13 @@ def main() -> None:
             for truth in (True, False):
                 runs = [measure(name, hz, args.seconds, args.surface, truth)
                         for _ in range(max(1, args.repeat))]
-                rows.append(max(runs, key=lambda r: r["speed"]))
+                row = max(runs, key=lambda r: r["speed"])
+                if name in ENGINE_STEPS:
+                    row.update(max((measure(name, hz, args.seconds, args.surface, truth,
+                                            physics_only=True)
+                                    for _ in range(max(1, args.repeat))),
+                                   key=lambda r: r["physics_speed"]))
+                rows.append(row)
     if args.json:
         print(json.dumps({"cpu": platform.processor() or platform.machine(), "rows": rows,
                           "notes": notes}, indent=2))
@@ -103,16 +151,19 @@ def main() -> None:
           f"({platform.machine()}, load average {load:.2f}), best of {args.repeat}")
     print(f"{'engine':>8} {'physics':>8} {'truth':>6} {'sim s / wall s':>15} "
           f"{'sim s / CPU s':>14} {'backend alone':>14} {'control share':>14} "
-          f"{'control ms/tick':>16} {'backend ms/tick':>16}")
+          f"{'control ms/tick':>16} {'backend ms/tick':>16} {'physics alone':>14}")
     for r in rows:
         print(f"{r['backend']:>8} {r['physics_hz']:>6.0f}Hz {('yes' if r['truth'] else 'no'):>6} "
               f"{r['speed']:>14.1f}x {r['cpu_speed']:>13.1f}x {r['backend_speed']:>13.1f}x "
               f"{100 * r['control_share']:>13.1f}% "
-              f"{r['control_ms_per_tick']:>16.3f} {r['backend_ms_per_tick']:>16.3f}")
+              f"{r['control_ms_per_tick']:>16.3f} {r['backend_ms_per_tick']:>16.3f} "
+              + (f"{r['physics_speed']:>13.1f}x" if "physics_speed" in r else f"{'-':>14}"))
     for note in notes:
         print(note)
     print("(CPU-time speed: what one core gives this process; wall-time speed drops when "
           "other work shares the core)")
+    print("(physics alone: the engine's own step calls while walking, none of our Python: "
+          "the ceiling for that engine, model and rate)")
     print("goals: >= 20x real time walking (pybullet); >= 100x (mujoco, issue 19)")
 
 
