@@ -1,11 +1,14 @@
 """Do steps land where they are told?  Commanded vs achieved footholds after a push.
 
     python benchmarks/step_tracking.py [--impulse 2.5] [--lengths 5,10,15] [--phases 8]
-        [--pace 0.3] [--gait feedback] [--surface concrete] [--seed 1] [--json]
+        [--pace 0.3] [--gait feedback] [--surface concrete] [--seed 1]
+        [--trigger onset|classified] [--json]
 
 Polaris walks in place (pybullet) and is pushed with ``--impulse`` N·s (0.1 s force) on
 each side at ``--phases`` evenly spaced gait phases.  The push detector (the gait's IMU
-calibration, as in ``polaris push``) sees it; on its first event the robot is told to
+calibration, as in ``polaris push``) sees it; on its first event (``--trigger``: the onset
+crossing by default, as dcm_step gets it; ``classified`` waits for the window that names
+the push) the robot is told to
 step ``L`` cm along the push's travel (back push: forward, right side hit: to the left),
 then to bring the other foot alongside.  The first foot: for front/back pushes the foot
 that is free now (the swing foot, from the gait's own plan), for side pushes the foot on
@@ -56,7 +59,7 @@ def run_one(side: str, phase: float, length: float, args: argparse.Namespace,
                      seed=seed, push_phase=phase, options=(("gait", args.gait),))
     cal = load_default_calibration(robot, None, warn=False, backend="pybullet",
                                    surface=args.surface)
-    det = make_detector("accel", cal)
+    det = make_detector("accel", cal, trigger=args.trigger)
     (dx, dy), lateral_foot = TRAVEL[side]
     walk = robot.walk
     state: dict = {"event": None}
@@ -137,6 +140,9 @@ def main() -> None:
     ap.add_argument("--surface", default="concrete")
     ap.add_argument("--sides", default="front,back,left,right")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--trigger", default="onset",
+                    help="the detector event the step starts on: onset (default: the plan "
+                         "reads no class) | classified (after the detector's window)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     lengths = [float(x) / 100 for x in args.lengths.split(",")]
@@ -144,6 +150,7 @@ def main() -> None:
     rows = [run_one(side, k / args.phases, L, args, args.seed + k)
             for L in lengths for side in sides for k in range(args.phases)]
     doc = {"benchmark": "step_tracking", "impulse_ns": args.impulse, "pace_s": args.pace,
+           "trigger": args.trigger,
            "phases": args.phases, "surface": args.surface, "gait": args.gait,
            "seed": args.seed, "backend": "pybullet", "robot": "polaris",
            "version": __version__, "pushes": rows}
@@ -152,7 +159,8 @@ def main() -> None:
         return
     print(f"step tracking: pybullet, {args.surface}, polaris, gait {args.gait}, "
           f"{args.impulse} N·s pushes, {args.phases} phases per side, recovery step "
-          f"{args.pace} s, seed {args.seed}, polaris {__version__}")
+          f"{args.pace} s on the detector's {args.trigger} event, seed {args.seed}, "
+          f"polaris {__version__}")
     print(f"{'length':>6} {'pushes':>10} {'n':>3} {'err med':>7} {'err p95':>7} "
           f"{'start med':>9} {'start p95':>9} {'det med':>7} {'falls':>5} {'false det':>9}"
           f"   {'up med':>7} {'up p95':>7}")

@@ -54,7 +54,8 @@ def main() -> None:
         strategy = make_strategy(args.strategy)
         strategy.set_surface("concrete")
         strategy.reset(robot, spec.seed)
-        reactor = _Reactor(make_detector("accel", cal), strategy, push_time(robot, spec))
+        reactor = _Reactor(make_detector("accel", cal, trigger=strategy.trigger), strategy,
+                           push_time(robot, spec))
         rig = build_rig(spec, robot, [reactor], calibration=cal)
         try:
             for _ in range(round((rig.t_push + 1.5) / rig.backend.dt)):

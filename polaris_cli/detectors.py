@@ -463,14 +463,28 @@ DETECTORS: dict[str, type[PushDetector]] = {
 }
 
 
-def make_detector(name: str, calibration: ImuCalibration | None = None, **kw: Any) -> PushDetector:
-    """A detector by name ("accel", "velocity")."""
+#: when a detector reports a push (``Strategy.trigger``): "classified" after its window
+#: (side and strength from the window's mean and peak), "onset" at the sample that
+#: crosses the onset threshold (no window: the same crossings, so the same false
+#: positives, the class read from that one sample)
+TRIGGERS = ("classified", "onset")
+
+
+def make_detector(name: str, calibration: ImuCalibration | None = None,
+                  trigger: str = "classified", **kw: Any) -> PushDetector:
+    """A detector by name ("accel", "velocity") that reports at ``trigger``."""
     try:
         cls = DETECTORS[name]
     except KeyError:
         from polaris_cli.errors import UnknownNameError
 
         raise UnknownNameError("push detector", name, DETECTORS) from None
+    if trigger not in TRIGGERS:
+        from polaris_cli.errors import UnknownNameError
+
+        raise UnknownNameError("detector trigger", trigger, TRIGGERS)
+    if trigger == "onset":
+        kw["window"] = 0.0
     return cls(calibration, **kw)
 
 

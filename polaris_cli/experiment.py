@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from polaris_cli import __version__
+from polaris_cli.detectors import TRIGGERS
 from polaris_cli.errors import ConfigError, ParameterError, UnknownNameError
 from polaris_cli.executor import Executor
 from polaris_cli.output import to_jsonable, write_atomic
@@ -52,6 +53,8 @@ class TrialOptions:
     latency_ms: float = 0.0  # IMU samples reach the controller this late
     world: str = "nominal"  # "random": a randomised world drawn from the trial seed
     detector: str = "accel"
+    #: the detector event the strategy acts on (None: its own Strategy.trigger)
+    trigger: str | None = None
     calibration: str | None = None  # an IMU calibration file; None: the usual lookup
     first_foot: str = "left"  # which foot the walk starts on
     push_after_cycles: float = 1.0  # two-step cycles walked before the push's cycle
@@ -73,10 +76,11 @@ class TrialOptions:
 
     def __post_init__(self) -> None:
         for key, allowed in (("push_model", ("force", "pendulum")),
-                             ("world", ("nominal", "random"))):
+                             ("world", ("nominal", "random")),
+                             ("trigger", (None, *TRIGGERS))):
             if getattr(self, key) not in allowed:
                 raise ParameterError(f"trial option {key} = {getattr(self, key)!r}: give "
-                                     f"one of {', '.join(allowed)}")
+                                     f"one of {', '.join(a for a in allowed if a)}")
 
     @classmethod
     def of(cls, pairs: Iterable[tuple[str, Any]]) -> TrialOptions:

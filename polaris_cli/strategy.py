@@ -19,6 +19,12 @@ class Strategy(ABC):
     description: ClassVar[str] = ""
     #: False for base case 1: the control loop then never runs the detector for it
     uses_imu: ClassVar[bool] = True
+    #: which detector event :meth:`react` gets: "classified", after the detector's
+    #: window has named the push's side and strength (the thesis's strategies play a
+    #: plan per class); "onset", the sample the push's feature crosses its onset
+    #: (strategies that read the state estimate, not the class: 40 ms sooner with the
+    #: shipped calibration, its class a guess).  ``--trigger`` overrides it per run.
+    trigger: ClassVar[str] = "classified"
 
     def reset(self, robot: RobotSpec, seed: int = 0) -> None:  # noqa: B027 - optional hook
         """Called before each trial with the robot and a seed for any randomness."""

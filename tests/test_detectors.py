@@ -219,3 +219,23 @@ def test_detectors_by_name_share_the_interface() -> None:
         AccelDetector(window=-1.0)
 
 
+
+
+def test_onset_trigger_reports_the_crossing_a_window_sooner() -> None:
+    """The same push, the same crossing: "onset" reports at it, "classified" one window
+    later with the class; a minute of walking stays silent either way."""
+    rng = np.random.default_rng(11)
+    samples = push_trial(Direction.BACK.value, Strength.MEDIUM, rng)
+    classified = make_detector("accel")
+    onset = make_detector("accel", trigger="onset")
+    (late,) = classified.run(samples)
+    (early,) = onset.run(samples)
+    assert early.t == pytest.approx(classified.last_onset_t)
+    assert late.t - early.t == pytest.approx(classified.window, abs=2e-3)
+    assert 0.3 <= early.t < 0.3 + 0.02  # within 20 ms of the push's start
+    assert early.state.direction == Direction.BACK
+    rng = np.random.default_rng(42)
+    _, acc, gyro = walking(60.0, rng)
+    assert make_detector("accel", trigger="onset").run(stream(acc, gyro, rng)) == []
+    with pytest.raises(UnknownNameError, match="classified"):
+        make_detector("accel", trigger="soon")

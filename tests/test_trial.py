@@ -3,7 +3,7 @@
 import pytest
 
 from polaris_cli.errors import ParameterError
-from polaris_cli.experiment import TrialSpec
+from polaris_cli.experiment import TrialOptions, TrialSpec
 from polaris_cli.trial import make_push, run_trial
 
 
@@ -88,6 +88,22 @@ def test_sensor_latency_delays_detection_by_that_much() -> None:
     late = run_trial(_spec(backend="pybullet", options=(("gait", "thesis"), ("latency_ms", 50.0))))
     assert now.detect_latency is not None and late.detect_latency is not None
     assert late.detect_latency - now.detect_latency == pytest.approx(0.05, abs=0.011)
+
+
+def test_dcm_step_acts_at_the_detector_onset() -> None:
+    """dcm_step reads the DCM, not the event's class, so it gets the detector's onset:
+    within 20 ms of the push (the tick after it) where the classified event of the same
+    detector comes one window later; --trigger picks either for any strategy."""
+    pb = {"backend": "pybullet", "strategy": "dcm_step"}
+    onset = run_trial(_spec(**pb))
+    classified = run_trial(_spec(**pb, options=(("trigger", "classified"),)))
+    cmp_onset = run_trial(_spec(backend="pybullet", options=(("trigger", "onset"),)))
+    assert onset.detect_latency is not None and classified.detect_latency is not None
+    assert 0 < onset.detect_latency <= 0.02
+    assert classified.detect_latency - onset.detect_latency >= 0.03
+    assert cmp_onset.detect_latency == onset.detect_latency  # same walk, same crossing
+    with pytest.raises(ParameterError, match="classified, onset"):
+        TrialOptions.of([("trigger", "soon")])
 
 
 def test_the_walk_mirrors_with_its_first_foot() -> None:

@@ -98,6 +98,8 @@ class DcmStep(Strategy):
     name: ClassVar[str] = "dcm_step"
     description: ClassVar[str] = ("re-plans foothold and touchdown time every tick from the "
                                   "estimated DCM (needs --gait feedback)")
+    #: it reads the DCM, not the event's class: it acts on the detector's onset
+    trigger: ClassVar[str] = "onset"
 
     def __init__(self, w_u: float = 1.0, w_b: float = 50.0, w_t: float = 2.0,
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,

@@ -25,6 +25,9 @@ class ResidualDcm(DcmStep):
 
     name: ClassVar[str] = "drl"
     description: ClassVar[str] = "dcm_step with learned per-push corrections"
+    #: its features read the event's side and size (polaris_cli/push_learner.py), as the
+    #: policies were trained: the classified event, not dcm_step's onset
+    trigger: ClassVar[str] = "classified"
 
     def __init__(self, model: ResidualModel | None = None,
                  forced_action: int | None = None) -> None:

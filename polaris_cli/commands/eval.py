@@ -19,6 +19,7 @@ from polaris_cli.commands.options import (
     check_gait,
     check_impulses,
     serial_flags,
+    trigger_option,
 )
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.errors import ParameterError, RunInterrupted
@@ -360,6 +361,7 @@ def register(app: typer.Typer) -> None:
             help="Per push: friction 0.5-1.25, soft contact, +-10% link masses, +-20% servo "
                  "torque (where the backend models them); values drawn are recorded."),
         detector: str = typer.Option("accel", "--detector", help="accel | velocity"),
+        trigger: str = typer.Option("auto", "--trigger", help=options.TRIGGER_HELP),
         push_model: str = typer.Option("force", "--push-model",
                                        help="force (eqs. 3.27-3.32) | pendulum (a real body "
                                             "on the rope: the robot's pendulum, the thesis's "
@@ -398,7 +400,7 @@ def register(app: typer.Typer) -> None:
         if push_model not in ("force", "pendulum"):
             raise ParameterError(f"--push-model {push_model}: use force or pendulum")
         check_gait(gait)
-        options: dict[str, Any] = {"detector": detector}
+        options: dict[str, Any] = {"detector": detector, **trigger_option(trigger)}
         if gait != "feedback":
             options["gait"] = gait
         if push_model != "force":

@@ -21,6 +21,24 @@ GAIT_HELP = ("Walking engine: feedback (swing foot placed from the state estimat
              "next step boundary).")
 
 
+TRIGGER_HELP = ("The detector event the strategy acts on: auto (the strategy's own: onset "
+                "for dcm_step and capture_point, which read the state estimate; classified "
+                "for the rest) | onset (the sample the push crosses the detector's onset, "
+                "~40 ms sooner) | classified (after the detector's window names side and "
+                "strength, as in the thesis).")
+
+
+def trigger_option(trigger: str) -> dict[str, str]:
+    """``--trigger`` as trial options: none for auto (exit 2 on an unknown value)."""
+    from polaris_cli.detectors import TRIGGERS
+
+    if trigger == "auto":
+        return {}
+    if trigger not in TRIGGERS:
+        raise UnknownNameError("--trigger", trigger, ("auto", *TRIGGERS))
+    return {"trigger": trigger}
+
+
 SERIAL_HELP = {
     "port": "Serial: the servo bus port or a glob (default robot.toml [serial], "
             "$POLARIS_PORT or /dev/ttyUSB*).",

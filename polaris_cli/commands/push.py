@@ -13,9 +13,11 @@ from polaris_cli import __version__
 from polaris_cli.commands import options
 from polaris_cli.commands.options import (
     GAIT_HELP,
+    TRIGGER_HELP,
     check_gait,
     check_impulses,
     serial_flags,
+    trigger_option,
 )
 from polaris_cli.commands.robot import ROBOT_HELP
 from polaris_cli.errors import ParameterError
@@ -31,7 +33,7 @@ DIR_HELP = ("Side of the torso that is hit: front, back, left, right, or degrees
 def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
                      dv: float | None, strategy: str, policy: str | None, backend: str,
                      surface: str, robot: str, phase: str, push_model: str, gait: str,
-                     seed: int) -> Any:
+                     seed: int, trigger: str = "auto") -> Any:
     """The TrialSpec the push flags describe (exit 2 on a bad value)."""
     import math
 
@@ -68,7 +70,8 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
     spec = TrialSpec(strategy=strategy, surface=surface, robot=robot, backend=backend,
                      direction=direction, distance_m=dist_m, impulse_ns=impulse, seed=seed,
                      policy=policy or default_policy(strategy, robot),
-                     options=(("gait", gait), ("push_model", push_model)))
+                     options=(("gait", gait), ("push_model", push_model),
+                              *trigger_option(trigger).items()))
     if phase in PHASES:  # fixed, or released as eval releases it
         return released(spec, phase)
     try:
@@ -167,6 +170,7 @@ def register(app: typer.Typer) -> None:
             "pendulum: 2 kg on 1.4 m unless robot.toml [push] says) hits the torso "
             "(pybullet, mujoco), and the impulse it delivers is reported."),
         gait: str = typer.Option("feedback", "--gait", help=GAIT_HELP),
+        trigger: str = typer.Option("auto", "--trigger", help=TRIGGER_HELP),
         seed: int = typer.Option(0, "--seed", min=0, help="Seed of the trial (sensor noise)."),
         gui: bool = typer.Option(False, "--gui", help="Open the pybullet window."),
         video: Path | None = typer.Option(None, "--video", help="Write a .gif of the trial."),
@@ -201,7 +205,7 @@ def register(app: typer.Typer) -> None:
             spec, recorded = replay_spec(replay)
         else:
             spec = _spec_from_flags(direction, dist, impulse, dv, strategy, policy, backend,
-                                    surface, robot, phase, push_model, gait, seed)
+                                    surface, robot, phase, push_model, gait, seed, trigger)
         if serial is not None:
             if gui or video is not None:
                 from polaris_cli.errors import ParameterError
