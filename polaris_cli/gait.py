@@ -393,6 +393,12 @@ class SingleStepEngine:
         if st.held and st.t0 + st.dur - self.t < MIN_SWING_LEFT:
             end = st.t0 + st.dur  # about to land: a re-plan every tick must not defer it
         st.params, st.land, st.dur, st.held = p, B, end - st.t0, True
+        if not in_ds and end - self.t < MIN_SWING_LEFT - 1e-9:
+            # landing within MIN_SWING_LEFT: the CoM segment stays as planned.  Re-planned
+            # over what is left (0 s on the tick a step ends) the LIPM's boundary velocity
+            # divides by sinh(ω·0): measured, 142 m/s handed to the next step's double
+            # support, whose reference then swung 1 m and bounced the robot off the ground
+            return
         if not in_ds:
             st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t
         M1 = 0.5 * (st.stance + B)

@@ -364,6 +364,31 @@ def test_a_plan_mid_swing_takes_over_the_foot_in_the_air(polaris_spec, polaris_k
     assert eng.step.swing != st.swing
 
 
+def test_a_replan_on_a_swings_last_tick_keeps_the_com_reference_smooth(polaris_spec,
+                                                                         polaris_kin):
+    """dcm_step re-plans every tick, to the tick the foot lands.  Re-planning the CoM's
+    single-support segment over the 0 s left divided by sinh(0): the next step began
+    with a 142 m/s reference velocity and its reference swung 1 m (measured, sweep
+    seed 31).  Re-plan every tick, short swings, moving footholds: the reference moves
+    no faster than a walk's few tenths of a m/s."""
+    eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin)
+    _run_steps(eng, 2)
+    speeds = []
+    for k in range(120):
+        st = eng.step
+        if st is not None:
+            sign = 1.0 if st.swing == "left" else -1.0
+            eng.set_plan(StepPlan((polaris_spec.walk, polaris_spec.walk), first_foot=st.swing,
+                                  foothold=(0.02 * math.sin(k / 5), sign * (0.11 + 0.01 * (k % 3))),
+                                  swing_time=0.04))
+        before = eng.com_ref.copy()
+        eng.tick(DT)
+        speeds.append(float(np.linalg.norm(eng.com_ref - before)) / DT)
+        assert np.all(np.abs(eng.com_vel) < 2.0), eng.com_vel
+    assert eng.steps_taken >= 8  # the short swings did land, many times
+    assert max(speeds) < 2.0
+
+
 def test_the_thesis_mode_waits_for_the_step_boundary(polaris_spec, polaris_kin):
     eng = SingleStepEngine(polaris_spec, kinematics=polaris_kin, mode="thesis")
     _run_steps(eng, 2)
