@@ -5,6 +5,11 @@ DCM ξ = x + ẋ/ω relative to the stance sole in the level frame, from IMU + l
 sim truth) and needs the feedback gait, which re-targets the foot in the air with every
 plan (``--gait feedback``, the default).  After the push detector's first event it
 re-plans every control tick until the robot is captured, then lets the walk go on.
+That event is the detector's onset (``trigger = "onset"``: the class is not read, so
+the 40 ms window that names it is not waited for): on the thesis protocol (seed 2027,
+n = 360 per surface) the push is seen 15 / 20 ms after it starts instead of 55 / 60
+(median / p95), 95.0 / 97.8 -> 95.3 / 98.6%; with the pendulum body 92.5 / 89.2 ->
+93.9 / 96.4% (turf paired 31 / 5).
 
 One step (Khadiv et al. 2016, 2020: step location and timing adaptation).  With the CoP
 at the stance sole p, the DCM at touchdown, ``T`` s from now, is
