@@ -82,6 +82,11 @@ class TrialOptions:
                 raise ParameterError(f"trial option {key} = {getattr(self, key)!r}: give "
                                      f"one of {', '.join(a for a in allowed if a)}")
 
+    def trigger_for(self, strategy: Any) -> str:
+        """The detector event ``strategy`` acts on: this trial's ``trigger`` if set, else
+        the strategy's own (``Strategy.trigger``)."""
+        return self.trigger or strategy.trigger
+
     @classmethod
     def of(cls, pairs: Iterable[tuple[str, Any]]) -> TrialOptions:
         """From ``TrialSpec.options``; unknown keys are a ParameterError naming the valid."""

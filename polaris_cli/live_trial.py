@@ -127,7 +127,7 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
     strategy.reset(robot, spec.seed)
     cal, cal_path = resolve_calibration(robot, opts.calibration, backend="serial",
                                         surface=surface)
-    detector = make_detector(opts.detector, cal, trigger=opts.trigger or strategy.trigger)
+    detector = make_detector(opts.detector, cal, trigger=opts.trigger_for(strategy))
     reactor = _Reactor(detector, strategy, math.nan)
     armed = _Armed(reactor, make_detector(opts.detector, cal))
     watch = _TiltWatch(robot.fall_tilt)

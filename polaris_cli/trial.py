@@ -307,7 +307,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     # robot's shipped one(s)
     cal, cal_path = resolve_calibration(robot, opts.calibration, backend=spec.backend,
                                         surface=load_surface(spec.surface).name)
-    detector = make_detector(opts.detector, cal, trigger=opts.trigger or strategy.trigger)
+    detector = make_detector(opts.detector, cal, trigger=opts.trigger_for(strategy))
     t_push = push_time(robot, spec)
     reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
                        forced_at=t_push + forced_delay)
