@@ -104,6 +104,8 @@ def test_thresholds_from_another_file(app, tmp_path):
     (["--samples", "3"], ParameterError),
     (["--onset-margin", "0.5"], ParameterError),
     (["--thresholds", "/nonexistent/cal.json"], ConfigError),
+    (["--push-model", "ball"], ParameterError),
+    (["--push-model", "pendulum"], ParameterError),  # the fake backend has no pendulum body
 ])
 def test_user_errors(app, args, err, tmp_path):
     with pytest.raises(err):

@@ -260,6 +260,10 @@ def register(app: typer.Typer) -> None:
         physics_hz: float | None = typer.Option(None, "--physics-hz",
                                                 help="pybullet physics rate (Hz)."),
         imu_rate: float | None = typer.Option(None, "--imu-rate", help="IMU samples/s."),
+        push_model: str = typer.Option(
+            "force", "--push-model",
+            help="The simulated pushes: force (eqs. 3.27-3.32, the default) | pendulum (the "
+                 "robot's pendulum body hits the torso; pybullet, mujoco)."),
         json_out: bool = typer.Option(False, "--json", help="Print one JSON document."),
         port: str | None = options.PORT,
         baud: int | None = options.BAUD,
@@ -288,7 +292,12 @@ def register(app: typer.Typer) -> None:
         if serial is not None and workers != 1:
             raise ParameterError(f"--workers {workers}: one real robot walks one run at a "
                                  "time; use --workers 1 with --backend serial")
+        if push_model not in ("force", "pendulum"):
+            raise ParameterError(f"--push-model {push_model}: use force or pendulum")
         if serial is not None:
+            if push_model != "force":
+                raise ParameterError("--push-model sets the simulated push; with --backend "
+                                     "serial the person's push is the push")
             if physics_hz or imu_rate:
                 raise ParameterError("--physics-hz and --imu-rate set the simulator, not "
                                      "--backend serial")
@@ -324,7 +333,9 @@ def register(app: typer.Typer) -> None:
         th_from = ImuCalibration.load(thresholds) if thresholds else None
         tm_from = ImuCalibration.load(template_from) if template_from else None
         options = tuple((k, v) for k, v in (("imu_model", imu), ("physics_hz", physics_hz),
-                                             ("imu_rate", imu_rate), ("serial", serial))
+                                             ("imu_rate", imu_rate), ("serial", serial),
+                                             ("push_model", None if push_model == "force"
+                                              else push_model))
                         if v is not None)
         command = "polaris " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
             if sys.argv and sys.argv[0].endswith("polaris") else \
