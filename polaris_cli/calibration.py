@@ -190,13 +190,17 @@ def run_walk(job: RunJob, operator: Any = None) -> RunRecord:
                 last = gait.steps_taken
                 steps.append(obs.t)
         label = model_label(rig.backend, job.backend)
+        # the pendulum body's push begins when it touches the robot, which sways toward
+        # or away from it: its latency and early events count from then
+        contact = getattr(rig.backend, "pendulum_contact_t", None)
     finally:
         rig.close()
     arr = None
     if job.keep_samples:
         arr = np.array([[s.t, *s.acc, *s.gyro] for s in kept])
     # the calibration text stays behind: 1800 copies of it would only fill memory
-    done = replace(job, calibration=None, t_push=told[0] if told else job.t_push)
+    t_push = told[0] if told else (contact if contact is not None else job.t_push)
+    done = replace(job, calibration=None, t_push=t_push)
     return RunRecord(done, events, peak[0], peak[1], steps, arr, label)
 
 

@@ -253,6 +253,7 @@ class MujocoBackend(SimulatedBackend, Backend):
         self._pushes: list[Push] = []
         self._pendulum: dict | None = None  # a swinging 2 kg body (push model "pendulum")
         self.pendulum_impulse: float | None = None  # N*s it delivered to the robot
+        self.pendulum_contact_t: float | None = None  # s: when the ball first touched it
         self._imu_batch: tuple[ImuSample, ...] = ()
         self._since_read: list[ImuSample] = []
         self._burst: tuple[ImuSample, ...] = ()
@@ -278,6 +279,7 @@ class MujocoBackend(SimulatedBackend, Backend):
         if self._pendulum is not None or self.pendulum_impulse is not None:
             self._key = None  # a pendulum body was added to this world: build it anew
         self._pendulum, self.pendulum_impulse = None, None
+        self.pendulum_contact_t = None
         if self.m is not None and self._key == key:
             self.mj.mj_copyData(self.d, self.m, self._saved)
         else:
@@ -633,6 +635,8 @@ class MujocoBackend(SimulatedBackend, Backend):
                 mj.mj_contactForce(m, d, i, f6)
                 force += f6[0]
         if force > 0:
+            if not pd["touched"]:
+                self.pendulum_contact_t = self.nstep * self.h  # the state it was seen in
             pd["impulse"] += force * self.h
             pd["touched"] = True
             pd["apart"] = 0

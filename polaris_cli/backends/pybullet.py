@@ -207,6 +207,7 @@ class PybulletBackend(SimulatedBackend, Backend):
         self._pushes: list[Push] = []
         self._pendulum: dict | None = None  # a swinging 2 kg body (push model "pendulum")
         self.pendulum_impulse: float | None = None  # N*s it delivered to the robot
+        self.pendulum_contact_t: float | None = None  # s: when the ball first touched it
         self._imu_batch: tuple[ImuSample, ...] = ()
         self._since_read: list[ImuSample] = []
         self._burst: tuple[ImuSample, ...] = ()
@@ -241,6 +242,7 @@ class PybulletBackend(SimulatedBackend, Backend):
         if self._pendulum is not None or self.pendulum_impulse is not None:
             self._saved = None  # a pendulum body was added to this world: build it anew
         self._pendulum, self.pendulum_impulse = None, None
+        self.pendulum_contact_t = None
         if self.cid is not None and self._saved is not None and self._saved[0] == key:
             self.p.restoreState(self._saved[1], physicsClientId=self.cid)
         else:
@@ -611,6 +613,8 @@ class PybulletBackend(SimulatedBackend, Backend):
         ball = pd["ball"]
         force = sum(c[9] for c in p.getContactPoints(ball, self.body, physicsClientId=cid))
         if force > 0:
+            if not pd["touched"]:
+                self.pendulum_contact_t = self.nstep * self.h  # the state it was seen in
             pd["impulse"] += force * self.h
             pd["touching"] = pd["touched"] = True
             pd["apart"] = 0

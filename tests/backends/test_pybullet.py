@@ -356,3 +356,25 @@ def test_pendulum_body_delivers_about_its_momentum(side: str, dist: float) -> No
     assert r.delivered_impulse_ns is not None
     assert 0.3 * pendulum_impulse(dist) < r.delivered_impulse_ns < 1.5 * pendulum_impulse(dist)
     assert any("pendulum body delivered" in e for _, e in r.timeline)
+
+
+def test_the_pendulum_body_records_when_it_first_touches() -> None:
+    """The ball is released to hit at the push time, but the walking torso sways toward
+    or away from it: the backend keeps the moment of first contact, which the detector's
+    calibration times the push from (measured 28 ms before the nominal moment here)."""
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.robot import load_robot
+    from polaris_cli.trial import build_rig
+
+    spec = TrialSpec("open_loop", direction="back", distance_m=0.4, seed=1,
+                     options=(("push_model", "pendulum"),))
+    rig = build_rig(spec, load_robot("polaris"), [])
+    try:
+        assert rig.backend.pendulum_contact_t is None
+        while rig.loop.obs is None or rig.loop.obs.t < rig.t_push + 0.2:
+            rig.loop.tick()
+        t = rig.backend.pendulum_contact_t
+        assert t is not None and abs(t - rig.t_push) < 0.06 and t != rig.t_push
+        assert rig.backend.pendulum_impulse > 0.5
+    finally:
+        rig.close()
