@@ -140,7 +140,7 @@ def main() -> None:
     ap.add_argument("--surface", default="concrete")
     ap.add_argument("--sides", default="front,back,left,right")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--trigger", default="onset",
+    ap.add_argument("--trigger", default="onset", choices=("onset", "classified"),
                     help="the detector event the step starts on: onset (default: the plan "
                          "reads no class) | classified (after the detector's window)")
     ap.add_argument("--json", action="store_true")

@@ -38,6 +38,10 @@ from polaris_cli.types import Direction
 THESIS_DIRECTIONS = ("front", "back", "left", "right")
 
 
+#: how a push is delivered: "force" (eqs. 3.27-3.32) | "pendulum" (the robot's pendulum body)
+PUSH_MODELS = ("force", "pendulum")
+
+
 @dataclass(frozen=True)
 class TrialOptions:
     """A trial's options, typed: what ``TrialSpec.options`` (pairs, as recorded) means.
@@ -75,7 +79,7 @@ class TrialOptions:
     BACKEND = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
 
     def __post_init__(self) -> None:
-        for key, allowed in (("push_model", ("force", "pendulum")),
+        for key, allowed in (("push_model", PUSH_MODELS),
                              ("world", ("nominal", "random")),
                              ("trigger", (None, *TRIGGERS))):
             if getattr(self, key) not in allowed:

@@ -35,6 +35,10 @@ def _polaris(*args: str) -> subprocess.CompletedProcess[str]:
     (["eval", "--sweep", "--impulses", "1:5:0"], "N = 0 levels; give N >= 1"),
     (["eval", "--sweep", "--dvs", "0.1,9"], "--dvs 9 m/s"),
     (["push", "--no-such-flag"], "No such option: --no-such-flag"),
+    (["push", "--trigger", "soon"], "unknown --trigger 'soon' (choose one of: auto, classified"),
+    (["eval", "--trigger", "soon"], "unknown --trigger 'soon'"),
+    (["push", "--push-model", "ball"], "--push-model ball: use force or pendulum"),
+    (["eval", "--push-model", "ball"], "--push-model ball: use force or pendulum"),
 ])
 def test_bad_values_exit_2_with_one_line(args: list[str], needle: str) -> None:
     out = _polaris(*args)

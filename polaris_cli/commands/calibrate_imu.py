@@ -22,7 +22,7 @@ from polaris_cli.calibration_files import (
     surface_calibration_name,
 )
 from polaris_cli.commands import options
-from polaris_cli.commands.options import serial_flags
+from polaris_cli.commands.options import check_push_model, serial_flags
 from polaris_cli.errors import ParameterError, PolarisError
 from polaris_cli.experiment import check_phase
 from polaris_cli.imu import ImuCalibration
@@ -292,8 +292,7 @@ def register(app: typer.Typer) -> None:
         if serial is not None and workers != 1:
             raise ParameterError(f"--workers {workers}: one real robot walks one run at a "
                                  "time; use --workers 1 with --backend serial")
-        if push_model not in ("force", "pendulum"):
-            raise ParameterError(f"--push-model {push_model}: use force or pendulum")
+        check_push_model(push_model)
         if serial is not None:
             if push_model != "force":
                 raise ParameterError("--push-model sets the simulated push; with --backend "

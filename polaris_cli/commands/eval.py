@@ -18,6 +18,7 @@ from polaris_cli.commands.options import (
     GAIT_HELP,
     check_gait,
     check_impulses,
+    check_push_model,
     serial_flags,
     trigger_option,
 )
@@ -397,8 +398,7 @@ def register(app: typer.Typer) -> None:
 
         if latency_ms < 0 or not math.isfinite(latency_ms):
             raise ParameterError(f"--latency-ms {latency_ms}: must be >= 0")
-        if push_model not in ("force", "pendulum"):
-            raise ParameterError(f"--push-model {push_model}: use force or pendulum")
+        check_push_model(push_model)
         check_gait(gait)
         options: dict[str, Any] = {"detector": detector, **trigger_option(trigger)}
         if gait != "feedback":

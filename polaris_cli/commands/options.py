@@ -86,6 +86,14 @@ def serial_flags(backend: str, **flags: Any) -> dict[str, Any] | None:
     return flags
 
 
+def check_push_model(push_model: str) -> None:
+    """``--push-model`` is force or pendulum (exit 2 otherwise)."""
+    from polaris_cli.experiment import PUSH_MODELS
+
+    if push_model not in PUSH_MODELS:
+        raise ParameterError(f"--push-model {push_model}: use {' or '.join(PUSH_MODELS)}")
+
+
 def check_gait(gait: str) -> None:
     """``--gait`` names one of the walking engine's modes (exit 2 otherwise)."""
 

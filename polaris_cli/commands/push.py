@@ -16,6 +16,7 @@ from polaris_cli.commands.options import (
     TRIGGER_HELP,
     check_gait,
     check_impulses,
+    check_push_model,
     serial_flags,
     trigger_option,
 )
@@ -64,8 +65,7 @@ def _spec_from_flags(direction: str, dist: float | None, impulse: float | None,
                                  f"'{robot}' is {rope_cm:g} cm long)")
         else:
             dist_m = dist / 100.0
-    if push_model not in ("force", "pendulum"):
-        raise ParameterError(f"--push-model {push_model}: use force or pendulum")
+    check_push_model(push_model)
     check_gait(gait)
     spec = TrialSpec(strategy=strategy, surface=surface, robot=robot, backend=backend,
                      direction=direction, distance_m=dist_m, impulse_ns=impulse, seed=seed,
