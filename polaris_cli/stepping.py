@@ -20,5 +20,10 @@ import numpy as np
 def nominal_offset(y_offset: float, omega: float, step_time: float, side: str) -> np.ndarray:
     """The steady DCM offset ``ξ_T − u`` at touchdown of walking in place: ``b₀`` toward
     the stance foot laterally, none fore/aft."""
+    return np.array([0.0, nominal_offset_y(y_offset, omega, step_time, side)])
+
+
+def nominal_offset_y(y_offset: float, omega: float, step_time: float, side: str) -> float:
+    """The lateral part of :func:`nominal_offset` as a float (for per-tick planners)."""
     b0 = 2.0 * y_offset / (1.0 + math.exp(omega * step_time))
-    return np.array([0.0, (-1.0 if side == "left" else 1.0) * b0])
+    return (-1.0 if side == "left" else 1.0) * b0
