@@ -7,8 +7,11 @@ Reads the sim-to-sim records (``benchmarks/sim_to_sim.py``'s, shipped as
 open_loop front/left pushes that only pybullet's robot survives, and re-runs each in
 both engines with the simulator's truth logged: the CoM's velocity change over the
 push (is it the same push?), the peak torso rotation rate and the max tilt in the
-0.5 s after it, and the CoM's distance from the feet's midpoint 0.3 s after it.  Then
-4 unpushed walks per engine (2-8 s): mean torso pitch, CoM ahead of the feet, sway.
+0.5 s after it, the CoM's distance from the feet's midpoint 0.3 s after it, and how
+many of the pushes the robot survives.  A third row runs MuJoCo with pybullet's
+armature approximation (backend option ``armature="link"``: the rotor inertia on the
+child links, see backends/mujoco.py), one knob changed.  Then 4 unpushed walks per
+engine (2-8 s): mean torso pitch, CoM ahead of the feet, sway.
 """
 
 from __future__ import annotations
@@ -24,6 +27,9 @@ from pathlib import Path
 import numpy as np
 
 ENGINES = ("pybullet", "mujoco")
+#: (label, backend, extra trial options): the engines, and MuJoCo with pybullet's armature
+VARIANTS = (("pybullet", "pybullet", ()), ("mujoco", "mujoco", ()),
+            ("mujoco, link armature", "mujoco", (("armature", "link"),)))
 
 
 def _pitch_roll(q: np.ndarray) -> tuple[float, float]:
@@ -109,11 +115,17 @@ def main() -> None:
     print(f"polaris {__version__}, concrete and turf, open_loop; {len(picked)} front/left pushes "
           f"only pybullet survives (mean {mean_j:.2f} N·s, J/m "
           f"{mean_j / robot_mass(robot):.3f} m/s)")
-    for e in ENGINES:
-        r = np.array([push_response(replace(pb[i].spec, backend=e), robot) for i in picked])
-        print(f"  {e:9s} CoM dv over the push {r[:, 0].mean():.3f} m/s; peak torso rate "
+    from polaris_cli.trial import run_trial
+
+    for label, engine, extra in VARIANTS:
+        specs = [replace(pb[i].spec, backend=engine, options=(*pb[i].spec.options, *extra))
+                 for i in picked]
+        r = np.array([push_response(s, robot) for s in specs])
+        won = sum(run_trial(s).success for s in specs)
+        print(f"  {label:22s} CoM dv over the push {r[:, 0].mean():.3f} m/s; peak torso rate "
               f"{r[:, 1].mean():.2f} rad/s; max tilt in 0.5 s {r[:, 2].mean():.1f} deg; CoM "
-              f"{r[:, 3].mean():.1f} cm from the feet's midpoint at +0.3 s")
+              f"{r[:, 3].mean():.1f} cm from the feet's midpoint at +0.3 s; survived "
+              f"{won}/{len(specs)}")
     print("unpushed walk, concrete, seeds 0-3, 2-8 s:")
     for e in ENGINES:
         r = np.array([walk_posture(e, s, robot) for s in range(4)])

@@ -69,6 +69,9 @@ class TrialOptions:
     torque_scale: Any = None  # per-servo factors on the torque envelope (diagnostics)
     p_gain: float | None = None
     d_gain: float | None = None
+    #: where the servos' rotor inertia goes (MuJoCo: "joint", exact, or "link",
+    #: pybullet's approximation; pybullet has "link" only): an engine comparison's knob
+    armature: str | None = None
     #: the P gain the gait's sag feed-forward assumes (None: the backend's); a diagnostic
     #: that holds the feed-forward while ``p_gain`` and ``torque_scale`` trade off
     sag_p_gain: float | None = None
@@ -76,7 +79,8 @@ class TrialOptions:
     #: ``[serial]`` and the defaults): the real robot's walks (calibration, ``polaris walk``)
     serial: Any = None
 
-    BACKEND = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain")
+    BACKEND = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain",
+               "armature")
 
     def __post_init__(self) -> None:
         for key, allowed in (("push_model", PUSH_MODELS),

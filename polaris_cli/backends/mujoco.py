@@ -91,7 +91,14 @@ which both evaluate explicitly in the servo model).
 Armature.  MuJoCo has the reflected rotor inertia itself (``dof_armature``: added to
 the joint's own diagonal of the mass matrix, the exact rotor model); pybullet adds it
 to the child link's inertia about the axis, which over-counts the coupling when the
-parent turns about the same axis.
+parent turns about the same axis.  That difference is why the engines' robots respond
+differently to the same push (measured in session 15, ``benchmarks/engine_response.py``):
+the armature on the links is inertia the whole body carries when it tips with its
+joints held (Σ ≈ 0.13 kg·m² about the pitch axes against the body's ≈ 1.3 about its
+sole edge), so pybullet's robot turns slower.  ``armature="link"`` builds pybullet's
+approximation here (the axial value on the child body; on light links that MuJoCo
+would refuse as unphysical, the least about the other two axes that it accepts): the
+push response and the outcomes then match pybullet's.  The default is the exact model.
 
 Pendulum body (``--push-model pendulum``): the same ball, rope and timing as
 pybullet's; the ball is added to the compiled model at its release (``MjSpec.
@@ -154,6 +161,37 @@ if TYPE_CHECKING:
 INSTALL_HINT = "install mujoco: pip install 'polaris-cli[mujoco]'"
 #: MuJoCo's friction regulariser ratio (elliptic cones): friction R = contact R / 100
 IMPRATIO = 100.0
+
+#: where the servos' reflected rotor inertia goes: "joint" (``dof_armature``, exact) or
+#: "link" (pybullet's approximation: on the child body's rigid inertia)
+ARMATURE_MODELS = ("joint", "link")
+
+
+def _rotor_on_link(body: Any, axis: np.ndarray, ia: float) -> None:
+    """Add ``ia`` to ``body``'s inertia about the joint ``axis`` (body frame) as pybullet's
+    backend does.  MuJoCo refuses an inertia that breaks A + B >= C, which the axial value
+    alone does on light links (pybullet takes it): there the two smaller principal
+    moments get the least that makes it valid, at most ``ia / 2`` each (a disc's)."""
+    a = np.abs(axis) / max(float(np.abs(axis).sum()), 1e-12)
+    full = np.asarray(body.fullinertia, dtype=float)
+    has_full = bool(np.all(np.isfinite(full)) and np.any(full != 0.0))
+    if has_full:
+        xx, yy, zz, xy, xz, yz = full
+        m = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]])
+    else:  # principal moments in the inertial frame (pybullet adds in its own, too)
+        m = np.diag(np.asarray(body.inertia, dtype=float))
+    m = m + np.diag(ia * a)
+    ev, vec = np.linalg.eigh(m)
+    gap = ev[2] - ev[0] - ev[1]
+    if gap > 0.0:
+        fill = 0.5 * gap * (1.0 + 1e-9) + 1e-12
+        m = m + fill * (np.outer(vec[:, 0], vec[:, 0]) + np.outer(vec[:, 1], vec[:, 1]))
+    if has_full:
+        body.fullinertia = [m[0, 0], m[1, 1], m[2, 2], m[0, 1], m[0, 2], m[1, 2]]
+    else:
+        body.inertia = np.diag(m).tolist()
+
+
 #: rigid ground: contact time constant in physics steps (MuJoCo: stable down to 2)
 RIGID_TIMECONST_STEPS = 2.0
 
@@ -208,7 +246,9 @@ class MujocoBackend(SimulatedBackend, Backend):
     Options (all keyword, as the pybullet backend's): ``physics_hz`` (default 500);
     ``imu_rate``, ``imu_model``; ``p_gain`` / ``d_gain``; ``quantise``; ``truth``;
     ``settle``; ``mass_scale`` / ``torque_scale``; and ``impratio`` (friction
-    regulariser, default 100), ``solver_iterations`` (default 100, MuJoCo's).
+    regulariser, default 100), ``solver_iterations`` (default 100, MuJoCo's), ``armature``
+    (:data:`ARMATURE_MODELS`: "joint", MuJoCo's exact rotor model, the default; "link",
+    pybullet's approximation, to compare the engines; module docstring).
     """
 
     name: ClassVar[str] = "mujoco"
@@ -223,7 +263,7 @@ class MujocoBackend(SimulatedBackend, Backend):
                  settle: float = 0.5, mass_scale: Sequence[float] | None = None,
                  torque_scale: Sequence[float] | None = None,
                  impratio: float = IMPRATIO, solver_iterations: int = 100,
-                 gui: bool = False) -> None:
+                 armature: str = "joint", gui: bool = False) -> None:
         if gui:
             raise ParameterError("--gui needs the pybullet backend (the mujoco backend "
                                  "has no window)")
@@ -235,6 +275,10 @@ class MujocoBackend(SimulatedBackend, Backend):
             raise ParameterError(f"settle = {settle} s; it must be >= 0")
         if not (impratio >= 1 and math.isfinite(impratio)):
             raise ParameterError(f"impratio = {impratio}; it must be >= 1")
+        if armature not in ARMATURE_MODELS:
+            raise ParameterError(f"armature = {armature!r}; give one of "
+                                 f"{', '.join(ARMATURE_MODELS)}")
+        self.armature = armature
         self.mj = _import_mujoco()
         self.physics_hz = float(physics_hz)
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
@@ -274,8 +318,7 @@ class MujocoBackend(SimulatedBackend, Backend):
         resets with the same ones copy that settled state back (bit-identical)."""
         key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz, self.settle,
                gains_key(robot, self.p_gain, self.d_gain), self.mass_scale, self.torque_scale,
-               self.impratio,
-               self.solver_iterations)
+               self.impratio, self.solver_iterations, self.armature)
         if self._pendulum is not None or self.pendulum_impulse is not None:
             self._key = None  # a pendulum body was added to this world: build it anew
         self._pendulum, self.pendulum_impulse = None, None
@@ -314,7 +357,11 @@ class MujocoBackend(SimulatedBackend, Backend):
             if js is None:
                 raise DeviceError(f"joint '{j.name}' of robot.toml is not in the URDF that "
                                   "MuJoCo loaded")
-            js.armature = ARMATURE.get(j.servo_model, 0.0)
+            ia = ARMATURE.get(j.servo_model, 0.0)
+            if self.armature == "joint":
+                js.armature = ia
+            elif ia > 0.0:
+                _rotor_on_link(js.parent, np.asarray(js.axis, dtype=float), ia)
             js.actfrclimited = mj.mjtLimited.mjLIMITED_FALSE  # torques: the servo model's
         # no self-collision: robot geoms collide with the ground only
         for g in spec.geoms:

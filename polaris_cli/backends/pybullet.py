@@ -25,7 +25,10 @@ physics rate (every sub-step), not at the 100 Hz control rate:
   friction.  ``p_gain`` / ``d_gain`` set other register values.
 * Reflected rotor inertia (armature, :data:`ARMATURE`) is added to each child link
   about its joint axis (pybullet has no armature).  Exact for the joint's own
-  rotation; it over-counts the coupling when the parent turns about the same axis.
+  rotation; it over-counts the coupling when the parent turns about the same axis:
+  inertia the whole body carries when it tips with its joints held, so the robot
+  turns slower after a push than with MuJoCo's exact ``dof_armature`` (the engines'
+  main difference, measured by ``benchmarks/engine_response.py``).
   Without it the explicit servo law at 1 kHz chattered on the light ankle and foot
   links (back-EMF damping × dt / link inertia > 2; standing, the IMU read up to
   20 m/s² off gravity); with it the loop is stable at 500 Hz and 1 kHz.
@@ -182,7 +185,11 @@ class PybulletBackend(SimulatedBackend, Backend):
                  d_gain: float | None = None,
                  quantise: bool = True, truth: bool = True, settle: float = 0.5,
                  mass_scale: Sequence[float] | None = None,
-                 torque_scale: Sequence[float] | None = None) -> None:
+                 torque_scale: Sequence[float] | None = None, armature: str = "link") -> None:
+        if armature != "link":
+            raise ParameterError(f"armature = {armature!r}: pybullet has no joint armature; "
+                                 "its rotor inertia goes on the child link (give \"link\", "
+                                 "or --backend mujoco for \"joint\")")
         if physics_hz <= 0 or not math.isfinite(physics_hz):
             raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
         if (p_gain is not None and not p_gain > 0) or (d_gain is not None and not d_gain >= 0):

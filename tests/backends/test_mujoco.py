@@ -204,6 +204,33 @@ def test_misuse_and_a_missing_package_are_clear_errors(polaris_spec, monkeypatch
     assert exc.value.exit_code == 2 and "\n" not in str(exc.value)
 
 
+def test_link_armature_moves_the_rotor_inertia_from_the_joints_onto_the_bodies(polaris_spec):
+    """armature="link" (pybullet's approximation, for engine comparisons): no joint
+    armature, and each servo's reflected inertia on its child body instead."""
+    from polaris_cli.servos import ARMATURE
+
+    concrete = load_surface("concrete")
+    exact, link = MujocoBackend(settle=0.0), MujocoBackend(settle=0.0, armature="link")
+    exact.reset(polaris_spec, concrete, 0)
+    link.reset(polaris_spec, concrete, 0)
+    try:
+        j = polaris_spec.joints[0]
+        jid = exact.m.joint(j.name).id
+        dof, body = exact.m.jnt_dofadr[jid], exact.m.jnt_bodyid[jid]
+        ia = ARMATURE[j.servo_model]
+        assert exact.m.dof_armature[dof] == pytest.approx(ia)
+        assert link.m.dof_armature[dof] == 0.0
+        # the axial value, plus at most half of it about each other axis (a light link
+        # with the axial value alone would break A + B >= C, which MuJoCo refuses)
+        gained = link.m.body_inertia[body].sum() - exact.m.body_inertia[body].sum()
+        assert ia < gained <= 2.0 * ia * (1.0 + 1e-6)
+    finally:
+        exact.close()
+        link.close()
+    with pytest.raises(ParameterError, match="joint, link"):
+        MujocoBackend(armature="rotor")
+
+
 def test_registered_as_a_backend_plugin():
     from polaris_cli.plugins import get_registry
 

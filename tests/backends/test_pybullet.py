@@ -194,6 +194,8 @@ def test_misuse_is_a_clear_error(polaris_spec):
         be.apply_push(Push(0.0, 10.0, duration=0.0))
     with pytest.raises(ParameterError):
         PybulletBackend(physics_hz=0)
+    with pytest.raises(ParameterError, match="no joint armature"):
+        PybulletBackend(armature="joint")
     be.close()
 
 
