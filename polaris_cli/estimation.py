@@ -126,21 +126,25 @@ class StateEstimator:
         self.last: Estimate | None = None
 
     # ------------------------------------------------------------------ attitude
-    def _imu_vectors(self, smp: Any) -> tuple[np.ndarray, np.ndarray]:
-        """(specific force, rate) of one sample in the torso frame, biases removed.  The
-        same arithmetic as ``cal.correct`` then ``R_torso_imu @``, without the sample
-        object and the product when the IMU sits in the torso's axes (bit-identical)."""
+    def _imu_vectors(self, smp: Any) -> tuple[list[float], list[float]]:
+        """(specific force, rate) of one sample in the torso frame, biases removed, as
+        floats.  The same arithmetic as ``cal.correct`` then ``R_torso_imu @``, without
+        the sample object, numpy or the product when the IMU sits in the torso's axes
+        (bit-identical)."""
+        acc, gyro = _floats(smp.acc), _floats(smp.gyro)
         cal = self.cal
         if cal is not None:
-            acc, gyro = smp.acc - cal.acc_bias, smp.gyro - cal.gyro_bias
-        else:
-            acc, gyro = np.asarray(smp.acc, dtype=float), np.asarray(smp.gyro, dtype=float)
-        if self._imu_rotated:
-            acc, gyro = self.R_torso_imu @ acc, self.R_torso_imu @ gyro
+            (ab0, ab1, ab2), (gb0, gb1, gb2) = cal.acc_bias.tolist(), cal.gyro_bias.tolist()
+            acc = [acc[0] - ab0, acc[1] - ab1, acc[2] - ab2]
+            gyro = [gyro[0] - gb0, gyro[1] - gb1, gyro[2] - gb2]
+        if self._imu_rotated:  # numpy's product (its summation order), then floats again
+            acc = (self.R_torso_imu @ np.array(acc)).tolist()
+            gyro = (self.R_torso_imu @ np.array(gyro)).tolist()
         return acc, gyro
 
     def _attitude(self, samples: Sequence[Any]) -> tuple[float, float]:
         ahrs = self.ahrs
+        deg = math.degrees  # = np.degrees on floats, bit for bit
         for smp in samples:
             a, g = self._imu_vectors(smp)
             if self._t_imu is None:
@@ -159,8 +163,10 @@ class StateEstimator:
                 if abs(dt - self._period) > 1e-3 * self._period:
                     ahrs.set_sample_period(dt)
                     self._period = dt
-                ahrs.update_no_magnetometer(np.degrees(g), a / G)
-        w, x, y, z = (float(v) for v in ahrs.get_quaternion())
+                # tuples: Fusion takes any sequence, and two numpy arrays cost more than it
+                ahrs.update_no_magnetometer((deg(g[0]), deg(g[1]), deg(g[2])),
+                                            (a[0] / G, a[1] / G, a[2] / G))
+        w, x, y, z = ahrs.get_quaternion().tolist()
         roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
         return roll, pitch
@@ -174,29 +180,39 @@ class StateEstimator:
         R = _rot_tilt(roll, pitch)
         c_t = np.asarray(self.kin.fk_com_fast(np.asarray(obs.q, dtype=float)), dtype=float)
         left, right = self.kin.sole_positions_fast()
+        # the products stay numpy's (its BLAS sums in its own order); the rest is floats
         soles = {"left": R @ np.asarray(left, dtype=float),
                  "right": R @ np.asarray(right, dtype=float)}
         com_l = R @ c_t
-        low = min(soles["left"][2], soles["right"][2])
-        contact = (bool(soles["left"][2] - low < self.contact_height),
-                   bool(soles["right"][2] - low < self.contact_height))
+        z_left, z_right = float(soles["left"][2]), float(soles["right"][2])
+        low = min(z_left, z_right)
+        contact = (z_left - low < self.contact_height, z_right - low < self.contact_height)
         t = float(obs.t)
         com = com_l - soles[stance]
+        cx, cy, cz = com.tolist()
         # IMU linear acceleration in the level frame (the newest sample; torso ≈ CoM)
-        acc = R @ self._imu_vectors(samples[-1] if samples else obs.imu)[0]
-        acc[2] -= G
+        ax, ay, az = (R @ self._imu_vectors(samples[-1] if samples else obs.imu)[0]).tolist()
+        az -= G
         if self._prev_t is not None and t > self._prev_t:
             dt = t - self._prev_t
             # the previous CoM relative to *this* tick's stance sole: no jump at a switch
-            prev = self._prev_com_t - self._prev_soles[stance]
-            v_kin = (com - prev) / dt
+            px, py, pz = (self._prev_com_t - self._prev_soles[stance]).tolist()
             k = min(1.0, dt / self.tau_vel)
-            self.vel = (1.0 - k) * (self.vel + acc * dt) + k * v_kin
+            vx, vy, vz = self.vel.tolist()
+            self.vel = np.array([(1.0 - k) * (vx + ax * dt) + k * ((cx - px) / dt),
+                                 (1.0 - k) * (vy + ay * dt) + k * ((cy - py) / dt),
+                                 (1.0 - k) * (vz + az * dt) + k * ((cz - pz) / dt)])
         self._prev_com_t, self._prev_soles, self._prev_t = com_l, soles, t
-        height = max(0.05, float(com[2]))
+        height = max(0.05, cz)
         w = math.sqrt(G / height)
-        dcm = com[:2] + self.vel[:2] / w
+        vx, vy, _ = self.vel.tolist()
+        dcm = np.array([cx + vx / w, cy + vy / w])
         est = Estimate(t, R, roll, pitch, stance, soles, com, self.vel.copy(), dcm, w,
                        contact, *phase)
         self.last = est
         return est
+
+
+def _floats(v: Any) -> list[float]:
+    """A vector's entries as Python floats (``tolist`` for arrays: one call, not three)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]

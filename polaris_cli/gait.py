@@ -236,16 +236,17 @@ class SingleStepEngine:
         self.q = self.spec.home_q.copy()
         self.est = None  # the latest estimation.Estimate (feedback mode reads it)
         self._ref_vel = np.zeros(2)  # CoM reference velocity, last tick
-        self._swing_meas_prev: tuple[str, np.ndarray] | None = None
-        self._swing_want_prev: np.ndarray | None = None
+        self._swing_meas_prev: tuple[str, tuple[float, float]] | None = None
+        self._swing_want_prev: tuple[float, float] | None = None
         self._tick_dt = 0.01
         #: when the last plan took effect (engine time) and how: "now" (double support,
         #: its step begun at once), "swing" (took over the foot in the air), "boundary"
         self.plan_started_at: float | None = None
         self.plan_start_kind = ""
         self._plan_waiting = False
-        # torso origin in the odometry frame (updated every tick by _solve)
-        self.torso = -np.array([p.x_offset, 0.0]) - self._com_xy(self.q, p.hip_pitch)
+        # torso origin (x, y) in the odometry frame (updated every tick by _solve)
+        cx, cy = self._com_xy(self.q, p.hip_pitch)
+        self.torso: tuple[float, float] = (-p.x_offset - cx, -0.0 - cy)
 
     def push(self, params: WalkParams) -> None:
         """Queue one step (validated against the robot's ranges)."""
@@ -429,11 +430,11 @@ class SingleStepEngine:
         self.default = self.spec.check_step(params)
 
     # ------------------------------------------------------------------ planning
-    def _com_xy(self, q: np.ndarray, pitch: float) -> np.ndarray:
+    def _com_xy(self, q: np.ndarray, pitch: float) -> tuple[float, float]:
         """Whole-body CoM (x, y) relative to the torso origin, torso pitched by ``pitch``."""
-        c = self.kin.com_fast(q)
+        cx, cy, cz = self.kin.com_fast(q).tolist()
         cp, sp = math.cos(pitch), math.sin(pitch)
-        return np.array([cp * c[0] + sp * c[2], c[1]])
+        return cp * cx + sp * cz, cy
 
     def _z0(self, p: WalkParams) -> float:
         return p.z_offset + self._ankle_height + float(self._com_torso[2])
@@ -514,7 +515,7 @@ class SingleStepEngine:
                 self._begin_step()
             st = self.step
         feet_z = {"left": 0.0, "right": 0.0}
-        feet = {k: v.copy() for k, v in self.feet.items()}
+        feet = dict(self.feet)  # (entries are replaced below, never written into)
         if st is None:  # standing: the CoM reference is at rest
             post = self.posture
             self.com_vel = np.zeros(2)
@@ -590,21 +591,24 @@ class SingleStepEngine:
         cp, sp = math.cos(pitch), math.sin(pitch)
         h = post.z_offset  # torso origin above the ankles when the feet are on the ground
         q = self.q.copy()
-        torso = self.torso
-        target = self.com_ref - np.array([post.x_offset, 0.0])
+        tx, ty = self.torso
+        # plain floats (a few numpy scalar operations per tick cost more than the IK)
+        ref_x, ref_y = self.com_ref.tolist()
+        target_x, target_y = ref_x - post.x_offset, ref_y - 0.0
+        soles = [(*feet[side].tolist(), -h + feet_z[side]) for side in SIDES]
         for _ in range(2):
             ankles = []
-            for side in SIDES:
-                f = feet[side]
+            for fx, fy, dz in soles:
                 # ankle in the level frame at the torso origin, then into the tilted torso
-                dx, dy, dz = f[0] - torso[0], f[1] - torso[1], -h + feet_z[side]
+                dx, dy = fx - tx, fy - ty
                 ankles.append((cp * dx - sp * dz, dy, sp * dx + cp * dz))
             try:
                 self.kin.legs_ik_into(q, ankles[0], ankles[1])
             except KinematicsError:
                 self._ik_clamped(q, ankles)
-            torso = target - self._com_xy(q, pitch)
-        self.torso = torso
+            cx, cy = self._com_xy(q, pitch)
+            tx, ty = target_x - cx, target_y - cy
+        self.torso = (tx, ty)
         for i, sg in zip(self._ankle_pitch_idx, self._ankle_pitch_sign, strict=True):
             q[i] += sg * (-pitch - post.ankle_pitch)
         if swing is not None:
@@ -623,20 +627,25 @@ class SingleStepEngine:
         sole level (the estimate's attitude, not the commanded torso tilt)."""
         est = self.est
         R = est.R  # type: ignore[attr-defined]
-        stance = est.soles[_other(side)]  # type: ignore[attr-defined]
-        want = np.array([rel[0], rel[1], height])
-        meas = est.soles[side] - stance  # type: ignore[attr-defined]
-        if self._swing_meas_prev is not None and self._swing_meas_prev[0] == side:
-            vel = (meas - self._swing_meas_prev[1]) / max(self._tick_dt, 1e-6)
-        else:
-            vel = np.zeros(3)
-        self._swing_meas_prev = (side, meas.copy())
-        want_v = (want - self._swing_want_prev) / max(self._tick_dt, 1e-6) if (
-            self._swing_want_prev is not None) else np.zeros(3)
-        self._swing_want_prev = want.copy()
-        corr = FOOT_KP * (want - meas) + FOOT_KD * (want_v - vel)
-        corr[2] = 0.0  # horizontal only: pressing the foot down made it stamp (see FOOT_KP)
-        target = stance + want + corr + np.array([0.0, 0.0, self._ankle_height])
+        # plain floats, axis by axis: ~15 numpy operations fewer per tick, the same arithmetic
+        sx, sy, sz = est.soles[_other(side)].tolist()  # type: ignore[attr-defined]
+        fx, fy, _ = est.soles[side].tolist()  # type: ignore[attr-defined]
+        wx, wy = rel.tolist()
+        mx, my = fx - sx, fy - sy  # the measured swing sole (its height is not fed back)
+        dt = max(self._tick_dt, 1e-6)
+        prev = self._swing_meas_prev
+        vx, vy = ((mx - prev[1][0]) / dt, (my - prev[1][1]) / dt) if (
+            prev is not None and prev[0] == side) else (0.0, 0.0)
+        self._swing_meas_prev = (side, (mx, my))
+        want = self._swing_want_prev
+        ux, uy = ((wx - want[0]) / dt, (wy - want[1]) / dt) if want is not None else (0.0, 0.0)
+        self._swing_want_prev = (wx, wy)
+        # horizontal only: pressing the foot down made it stamp (see FOOT_KP)
+        cx = FOOT_KP * (wx - mx) + FOOT_KD * (ux - vx)
+        cy = FOOT_KP * (wy - my) + FOOT_KD * (uy - vy)
+        # (stance + want + correction) + ankle height, each axis in numpy's order
+        target = np.array([sx + wx + cx + 0.0, sy + wy + cy + 0.0,
+                           sz + height + 0.0 + self._ankle_height])
         sol, clamped = self.kin.swing_leg_ik(side, R.T @ target, R.T)  # sole level
         self.ik_clamped += clamped
         q[self._leg_idx[side]] = sol
@@ -738,9 +747,10 @@ def _lerp_params(a: WalkParams, b: WalkParams, u: float) -> WalkParams:
     def mix(x: float, y: float) -> float:
         return x + (y - x) * u
 
-    return replace(b, x_offset=mix(a.x_offset, b.x_offset), z_offset=mix(a.z_offset, b.z_offset),
-                   hip_pitch=mix(a.hip_pitch, b.hip_pitch),
-                   ankle_pitch=mix(a.ankle_pitch, b.ankle_pitch))
+    # the constructor, not dataclasses.replace: a third of the cost, every tick
+    return WalkParams(b.step_x, b.step_y, b.step_height, mix(a.x_offset, b.x_offset),
+                      b.y_offset, mix(a.z_offset, b.z_offset), b.step_pace,
+                      mix(a.hip_pitch, b.hip_pitch), mix(a.ankle_pitch, b.ankle_pitch))
 
 
 def _hermite(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, T: float,
