@@ -198,6 +198,7 @@ class SingleStepEngine:
         self.default = spec.check_step(default or spec.walk)
         self._first = first_foot
         self.queue: deque[WalkParams] = deque()
+        self._step_ok: WalkParams | None = None  # the last step check_step accepted
         self.walking = True
         #: feed-forward for servo sag (None = off): each joint's Position P Gain (True)
         #: or one for all
@@ -280,7 +281,7 @@ class SingleStepEngine:
         if plan.first_foot not in SIDES:
             raise ParameterError(f"StepPlan.first_foot = '{plan.first_foot}'; use 'left' or "
                                  "'right'")
-        steps = [self.spec.check_step(p) for p in plan.steps]
+        steps = [self._check_step(p) for p in plan.steps]
         self.cop = plan.cop if self.mode == "feedback" else None
         self.queue.clear()
         self.queue.extend(steps)
@@ -304,6 +305,13 @@ class SingleStepEngine:
             if plan.foothold is not None or plan.swing_time is not None:
                 self._retarget(self.step.params, plan.foothold, plan.swing_time)
             self._mark_plan("now")
+
+    def _check_step(self, p: WalkParams) -> WalkParams:
+        """``spec.check_step``, skipped for the very object accepted last: a strategy that
+        re-plans every tick hands over the same (frozen) steps, and hashing them costs."""
+        if p is not self._step_ok:
+            self._step_ok = self.spec.check_step(p)
+        return p
 
     def _mark_plan(self, kind: str) -> None:
         self.plan_started_at, self.plan_start_kind = self.t, kind
@@ -368,15 +376,19 @@ class SingleStepEngine:
         st = self.step
         assert st is not None and st.centre0 is not None
         s = _SIGN[st.swing]
+        # plain floats on the (x, y) pairs, the same arithmetic as numpy's (a strategy may
+        # re-plan every tick)
+        px, py = st.stance.tolist()
         if foothold is not None:
-            B = st.stance + np.asarray(foothold, dtype=float)
+            bx, by = px + float(foothold[0]), py + float(foothold[1])
         else:
-            B = st.centre0 + np.array([p.step_x, p.step_y + s * p.y_offset])
+            cx, cy = st.centre0.tolist()
+            bx, by = cx + p.step_x, cy + (p.step_y + s * p.y_offset)
         min_gap = self.spec.foot.width + FOOT_CLEARANCE
-        if s * (B[1] - st.stance[1]) < min_gap:
-            B[1] = st.stance[1] + s * min_gap
+        if s * (by - py) < min_gap:
+            by = py + s * min_gap
             self.clamped_steps += 1
-        self.centre = B - np.array([0.0, s * p.y_offset])
+        self.centre = np.array([bx - 0.0, by - s * p.y_offset])
         in_ds = self.t - st.t0 < st.t_ds - 1e-9
         if swing_time is not None:
             end = self.t + float(swing_time)
@@ -387,13 +399,14 @@ class SingleStepEngine:
             st.s = min(1.0, max(0.0, phase))
             st.cur = st.start - st.stance + (st.land - st.start) * _smooth(st.s)
         # the foot needs the time its leg takes to get there (robot [reach] swing speed)
-        here = st.start - st.stance if in_ds or st.cur is None else st.cur
-        travel = float(np.hypot(*(B - st.stance - here))) / self.spec.swing_speed
+        hx, hy = (st.start - st.stance if in_ds or st.cur is None else st.cur).tolist()
+        # abs(complex): the C library's hypot, as np.hypot
+        travel = abs(complex(bx - px - hx, by - py - hy)) / self.spec.swing_speed
         end = max(end, self.t + max(MIN_SWING_LEFT, travel),
                   st.t0 + st.t_ds + MIN_SWING if in_ds else 0.0)
         if st.held and st.t0 + st.dur - self.t < MIN_SWING_LEFT:
             end = st.t0 + st.dur  # about to land: a re-plan every tick must not defer it
-        st.params, st.land, st.dur, st.held = p, B, end - st.t0, True
+        st.params, st.land, st.dur, st.held = p, np.array([bx, by]), end - st.t0, True
         if not in_ds and end - self.t < MIN_SWING_LEFT - 1e-9:
             # landing within MIN_SWING_LEFT: the CoM segment stays as planned.  Re-planned
             # over what is left (0 s on the tick a step ends) the LIPM's boundary velocity
@@ -402,14 +415,17 @@ class SingleStepEngine:
             return
         if not in_ds:
             st.com_ss0, st.ss_t0 = self.com_ref.copy(), self.t
-        M1 = 0.5 * (st.stance + B)
+        m1x, m1y = 0.5 * (px + bx), 0.5 * (py + by)
         t_ss = end - st.ss_t0
-        rho = self._rho(st.w, self.double_support * p.step_pace, t_ss)
-        st.com_ss1 = st.stance + rho * (M1 - st.stance)
-        v0, st.v_ss1 = _lipm_between_vel(st.com_ss0 - st.stance, st.com_ss1 - st.stance, st.w,
-                                         t_ss)
+        rho_x, rho_y = self._rho(st.w, self.double_support * p.step_pace, t_ss)
+        e1x, e1y = px + rho_x * (m1x - px), py + rho_y * (m1y - py)
+        st.com_ss1 = np.array([e1x, e1y])
+        e0x, e0y = st.com_ss0.tolist()
+        (v0x, v1x), (v0y, v1y) = (_lipm_between_vel(e0x - px, e1x - px, st.w, t_ss),
+                                  _lipm_between_vel(e0y - py, e1y - py, st.w, t_ss))
+        st.v_ss1 = np.array([v1x, v1y])
         if in_ds:
-            st.v_ss0 = v0
+            st.v_ss0 = np.array([v0x, v0y])
 
     @classmethod
     def for_backend(cls, spec: RobotSpec, backend: object,
@@ -459,7 +475,7 @@ class SingleStepEngine:
         t_ds = self.double_support * pace
         t_ss = pace - t_ds
         w = omega(self._z0(p), G)
-        rho = self._rho(w, t_ds, t_ss)
+        rho = np.array(self._rho(w, t_ds, t_ss))
         M0, M1 = 0.5 * (S + A), 0.5 * (S + B)
         ss0, ss1 = S + rho * (M0 - S), S + rho * (M1 - S)
         v_ss0, v_ss1 = _lipm_between_vel(ss0 - S, ss1 - S, w, t_ss)
@@ -473,12 +489,12 @@ class SingleStepEngine:
         if self._plan_waiting and planned:
             self._mark_plan("boundary")
 
-    def _rho(self, w: float, t_ds: float, t_ss: float) -> np.ndarray:
+    def _rho(self, w: float, t_ds: float, t_ss: float) -> tuple[float, float]:
         """Steady-state LIPM key-frame ratios (x, y) for this double/single support."""
         t_ss = max(t_ss, 1e-3)
         rho_y = 2.0 / (2.0 + w * t_ds * math.tanh(w * t_ss / 2.0))
         rho_x = 2.0 / (2.0 + w * t_ds / math.tanh(w * t_ss / 2.0))
-        return np.array([rho_x, rho_y])
+        return rho_x, rho_y
 
     def _end_step(self) -> None:
         st = self.step
@@ -504,7 +520,7 @@ class SingleStepEngine:
         """Advance ``dt`` seconds; joint targets (robot order) for the new time."""
         self.t += dt
         self._tick_dt = dt
-        ref0 = self.com_ref.copy()
+        ref0 = self.com_ref  # (com_ref is replaced, never written into)
         if self.step is None and self.walking:
             self._begin_step()
         st = self.step
@@ -533,8 +549,11 @@ class SingleStepEngine:
                     t_ss, ts = st.t0 + st.dur - st.ss_t0, self.t - st.ss_t0
                 else:
                     t_ss, ts = st.dur - st.t_ds, tau - st.t_ds
-                self.com_ref = _lipm_between(st.com_ss0 - st.stance, st.com_ss1 - st.stance,
-                                             st.w, t_ss, ts) + st.stance
+                # axis by axis on floats (_lipm_between is elementwise: the same numbers)
+                px, py = st.stance.tolist()
+                (ax, ay), (bx, by) = st.com_ss0.tolist(), st.com_ss1.tolist()
+                self.com_ref = np.array([_lipm_between(ax - px, bx - px, st.w, t_ss, ts) + px,
+                                         _lipm_between(ay - py, by - py, st.w, t_ss, ts) + py])
                 if closed:
                     sp = self._swing_phase(st, dt)
                     feet[st.swing] = st.stance + st.cur
@@ -574,9 +593,11 @@ class SingleStepEngine:
         s1 = 1.0 if left <= dt + 1e-12 else s0 + (1.0 - s0) * dt / left
         s1 = min(1.0, max(s0, s1))
         f0, f1 = _smooth(s0), _smooth(s1)
-        target = st.land - st.stance
         if f0 < 1.0:
-            st.cur = st.cur + (target - st.cur) * (f1 - f0) / (1.0 - f0)
+            (lx, ly), (px, py), (cx, cy) = st.land.tolist(), st.stance.tolist(), st.cur.tolist()
+            tx, ty = lx - px, ly - py  # the target, from the stance sole
+            st.cur = np.array([cx + (tx - cx) * (f1 - f0) / (1.0 - f0),
+                               cy + (ty - cy) * (f1 - f0) / (1.0 - f0)])
         st.s = s1
         return s1
 
@@ -704,7 +725,12 @@ class SagCompensation:
                               ticks_per_rad=m.ticks_per_rev / (2.0 * math.pi),
                               pwm_max=m.pwm_max)[0] for i, m in zip(leg, models, strict=True)])
         self.qp = kin._q.copy()  # type: ignore[attr-defined]
+        self.qp[:3] = 0.0  # the torso at the origin (only its pitch changes, per tick)
         self.q_index = kin.q_index  # type: ignore[attr-defined]
+        #: each ankle's external force as a writable view of its 6 numbers (linear,
+        #: angular) inside ``fext``, which is never resized: writing 3 numbers a tick
+        #: costs a tenth of building a pin.Force from two new arrays
+        self._wrench = {s: self.fext[jid].vector for s, jid in self.ankle_jid.items()}
 
     def offsets(self, q: np.ndarray, pitch: float, load: dict[str, float],
                 cop: tuple[float, float] | None = None) -> np.ndarray:
@@ -715,16 +741,17 @@ class SagCompensation:
         pin = self.pin
         qp = self.qp
         qp[self.q_index] = q
-        qp[:3] = 0.0
         qp[3:7] = (0.0, math.sin(pitch / 2), 0.0, math.cos(pitch / 2))  # x y z w
         for side in SIDES:
             f = load[side] * self.mass * G
-            force = np.array([0.0, 0.0, f])
-            moment = np.zeros(3) if cop is None else np.array([cop[1] * f, -cop[0] * f, 0.0])
+            wrench = self._wrench[side]
             rot = self.rot[side]
-            if rot is not None:
-                force, moment = rot @ force, rot @ moment
-            self.fext[self.ankle_jid[side]] = pin.Force(force, moment)
+            if rot is None:
+                wrench[:3] = (0.0, 0.0, f)
+                wrench[3:] = (0.0, 0.0, 0.0) if cop is None else (cop[1] * f, -cop[0] * f, 0.0)
+            else:
+                moment = np.zeros(3) if cop is None else np.array([cop[1] * f, -cop[0] * f, 0.0])
+                wrench[:3], wrench[3:] = rot @ np.array([0.0, 0.0, f]), rot @ moment
         tau = pin.computeStaticTorque(self.model, self.data, qp, self.fext)
         out = np.zeros(len(q))
         out[self.leg] = tau[self.v_cols] * self.inv_k
@@ -760,21 +787,26 @@ def _hermite(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, T: 
         return p1.copy()
     u = t / T
     u2, u3 = u * u, u * u * u
-    return ((2 * u3 - 3 * u2 + 1) * p0 + (u3 - 2 * u2 + u) * T * v0
-            + (-2 * u3 + 3 * u2) * p1 + (u3 - u2) * T * v1)
+    h0, h1, h2, h3 = 2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * T, -2 * u3 + 3 * u2, (u3 - u2) * T
+    # axis by axis on floats: the numbers numpy gave for h0 p0 + h1 v0 + h2 p1 + h3 v1
+    (a0, a1), (b0, b1), (c0, c1), (d0, d1) = p0.tolist(), v0.tolist(), p1.tolist(), v1.tolist()
+    return np.array([h0 * a0 + h1 * b0 + h2 * c0 + h3 * d0, h0 * a1 + h1 * b1 + h2 * c1 + h3 * d1])
 
 
-def _lipm_between_vel(x0: np.ndarray, x1: np.ndarray, w: float,
-                      T: float) -> tuple[np.ndarray, np.ndarray]:
-    """Velocities at t = 0 and t = T of the LIPM path of :func:`_lipm_between`."""
+def _lipm_between_vel(x0: np.ndarray | float, x1: np.ndarray | float, w: float,
+                      T: float) -> tuple[np.ndarray | float, np.ndarray | float]:
+    """Velocities at t = 0 and t = T of the LIPM path of :func:`_lipm_between`
+    (elementwise: arrays, or one axis as floats)."""
     sh, ch = math.sinh(w * T), math.cosh(w * T)
     v0 = w * (x1 - x0 * ch) / sh
     v1 = w * (x1 * ch - x0) / sh
     return v0, v1
 
 
-def _lipm_between(x0: np.ndarray, x1: np.ndarray, w: float, T: float, t: float) -> np.ndarray:
-    """LIPM position at ``t`` going from ``x0`` (t=0) to ``x1`` (t=T) about a pivot at 0.
+def _lipm_between(x0: np.ndarray | float, x1: np.ndarray | float, w: float, T: float,
+                  t: float) -> np.ndarray | float:
+    """LIPM position at ``t`` going from ``x0`` (t=0) to ``x1`` (t=T) about a pivot at 0
+    (elementwise: arrays, or one axis as floats).
 
     Solves ``c1 + c2 = x0``, ``c1 e^{ωT} + c2 e^{−ωT} = x1`` for the closed form
     ``x(t) = c1 e^{ωt} + c2 e^{−ωt}`` and evaluates it; with ``ẋ0`` recovered from the

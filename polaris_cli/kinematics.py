@@ -128,8 +128,8 @@ def _leg_ik_into(dims: LegDims, s: float, x: float, y: float, z: float, yaw: flo
             out[i] *= signs[i]
     if limits is not None:
         lo, hi = limits
-        for i in range(6):
-            if out[i] < lo[i] - 1e-9 or out[i] > hi[i] + 1e-9:
+        for i, (v, v_lo, v_hi) in enumerate(zip(out, lo, hi, strict=True)):
+            if v < v_lo - 1e-9 or v > v_hi + 1e-9:
                 raise KinematicsError(
                     f"{side} ankle target ({x:.4f}, {y:.4f}, {z:.4f}) m, yaw {yaw:.3f} rad needs "
                     f"{LEG_ROLES[i]} = {math.degrees(out[i]):.1f} deg, outside its limits "
@@ -257,6 +257,12 @@ class Kinematics:
             for s, ix in self._leg_idx.items()}
         self._mass = float(sum(inert.mass for inert in self.model.inertias))
         self._ik_buf = [0.0] * 6
+        #: where each leg's angles go in robot order: a slice when they are adjacent
+        #: (writing a slice costs less than writing through an index array)
+        self._leg_slot: dict[str, slice | np.ndarray] = {
+            s: slice(int(ix[0]), int(ix[0]) + len(ix))
+            if np.array_equal(ix, np.arange(ix[0], ix[0] + len(ix))) else ix
+            for s, ix in self._leg_idx.items()}
         #: per leg: the joints' axis signs for the analytic formula, None when all +1
         self._signs: dict[str, tuple[int, ...] | None] = {}
         for side, ix in self._leg_idx.items():
@@ -403,7 +409,7 @@ class Kinematics:
                 _leg_ik_into(self.spec.ik, _SIDES[side], float(a[0]), float(a[1]),  # type: ignore[arg-type]
                              float(a[2]), float(yaw), buf, self._leg_limits[side], side,
                              self._signs[side])
-                q[self._leg_idx[side]] = buf
+                q[self._leg_slot[side]] = buf
             else:
                 rot = _rot_z(yaw) if yaw else None
                 q[self._leg_idx[side]] = self._num_ik(side, a, rot, strict=True)
