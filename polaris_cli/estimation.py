@@ -126,15 +126,18 @@ class StateEstimator:
         self.last: Estimate | None = None
 
     # ------------------------------------------------------------------ attitude
-    def _imu_vectors(self, smp: Any) -> tuple[list[float], list[float]]:
-        """(specific force, rate) of one sample in the torso frame, biases removed, as
-        floats.  The same arithmetic as ``cal.correct`` then ``R_torso_imu @``, without
-        the sample object, numpy or the product when the IMU sits in the torso's axes
-        (bit-identical)."""
-        acc, gyro = _floats(smp.acc), _floats(smp.gyro)
-        cal = self.cal
-        if cal is not None:
-            (ab0, ab1, ab2), (gb0, gb1, gb2) = cal.acc_bias.tolist(), cal.gyro_bias.tolist()
+    def _imu_vectors(self, smp: Any, bias: tuple[list[float], list[float]] | None
+                     ) -> tuple[list[float], list[float]]:
+        """(specific force, rate) of one sample in the torso frame, ``bias`` (the
+        calibration's, as floats) removed, as floats.  The same arithmetic as
+        ``cal.correct`` then ``R_torso_imu @``, without the sample object, numpy or the
+        product when the IMU sits in the torso's axes (bit-identical)."""
+        acc, gyro = smp.acc, smp.gyro
+        # tolist: one call for three floats
+        acc = acc.tolist() if isinstance(acc, np.ndarray) else [float(v) for v in acc]
+        gyro = gyro.tolist() if isinstance(gyro, np.ndarray) else [float(v) for v in gyro]
+        if bias is not None:
+            (ab0, ab1, ab2), (gb0, gb1, gb2) = bias
             acc = [acc[0] - ab0, acc[1] - ab1, acc[2] - ab2]
             gyro = [gyro[0] - gb0, gyro[1] - gb1, gyro[2] - gb2]
         if self._imu_rotated:  # numpy's product (its summation order), then floats again
@@ -142,11 +145,16 @@ class StateEstimator:
             gyro = (self.R_torso_imu @ np.array(gyro)).tolist()
         return acc, gyro
 
-    def _attitude(self, samples: Sequence[Any]) -> tuple[float, float]:
+    def _attitude(self, samples: Sequence[Any]) -> tuple[float, float, list[float]]:
+        """Fusion fed every sample: (roll, pitch, the newest sample's specific force in
+        the torso frame)."""
         ahrs = self.ahrs
+        cal = self.cal
+        bias = None if cal is None else (cal.acc_bias.tolist(), cal.gyro_bias.tolist())
         deg = math.degrees  # = np.degrees on floats, bit for bit
+        a: list[float] = []
         for smp in samples:
-            a, g = self._imu_vectors(smp)
+            a, g = self._imu_vectors(smp, bias)
             if self._t_imu is None:
                 dt = 0.0
                 # start level with the accelerometer, not from identity
@@ -169,14 +177,14 @@ class StateEstimator:
         w, x, y, z = ahrs.get_quaternion().tolist()
         roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
         pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-        return roll, pitch
+        return roll, pitch, a
 
     # ------------------------------------------------------------------ tick
     def update(self, obs: Any, samples: Sequence[Any], stance: str,
                phase: tuple[Any, ...] = (None, 0.0, True)) -> Estimate:
         """Fold in one tick: ``obs`` (no truth needed), its IMU samples, the stance foot the
         gait commands now ("left" or "right") and its step phase (``gait.phase()``)."""
-        roll, pitch = self._attitude(samples or (obs.imu,))
+        roll, pitch, acc_t = self._attitude(samples or (obs.imu,))
         R = _rot_tilt(roll, pitch)
         c_t = np.asarray(self.kin.fk_com_fast(np.asarray(obs.q, dtype=float)), dtype=float)
         left, right = self.kin.sole_positions_fast()
@@ -191,7 +199,7 @@ class StateEstimator:
         com = com_l - soles[stance]
         cx, cy, cz = com.tolist()
         # IMU linear acceleration in the level frame (the newest sample; torso ≈ CoM)
-        ax, ay, az = (R @ self._imu_vectors(samples[-1] if samples else obs.imu)[0]).tolist()
+        ax, ay, az = (R @ acc_t).tolist()
         az -= G
         if self._prev_t is not None and t > self._prev_t:
             dt = t - self._prev_t
@@ -212,7 +220,3 @@ class StateEstimator:
         self.last = est
         return est
 
-
-def _floats(v: Any) -> list[float]:
-    """A vector's entries as Python floats (``tolist`` for arrays: one call, not three)."""
-    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]

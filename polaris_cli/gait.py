@@ -112,7 +112,7 @@ import numpy as np
 
 from polaris_cli.backends.base import sag_gain
 from polaris_cli.errors import KinematicsError, ParameterError, UnknownNameError
-from polaris_cli.kinematics import Kinematics
+from polaris_cli.kinematics import Kinematics, index_slot
 from polaris_cli.lipm import lipm_coefficients, omega
 from polaris_cli.robot import RobotSpec
 from polaris_cli.servos import servo_gains
@@ -212,6 +212,7 @@ class SingleStepEngine:
         #: the URDF's sign of each ankle pitch axis (+1: about +y, as the formulas mean)
         self._ankle_pitch_sign = [spec.joints[i].axis_sign for i in self._ankle_pitch_idx]
         self._leg_idx = {s: np.array(spec.leg_indices(s), dtype=np.intp) for s in SIDES}
+        self._leg_slot = {s: index_slot(ix) for s, ix in self._leg_idx.items()}
         self.reset()
 
     # ------------------------------------------------------------------ inputs
@@ -327,11 +328,15 @@ class SingleStepEngine:
         seconds to its touchdown, still in double support, the soonest each foot (left,
         right) could touch down if a plan named it now; see :meth:`earliest_touchdown`)."""
         st = self.step
-        soonest = (self.earliest_touchdown("left"), self.earliest_touchdown("right"))
         if st is None:
-            return None, 0.0, True, soonest
-        return (st.swing, max(0.0, st.t0 + st.dur - self.t),
-                self.t - st.t0 < st.t_ds - 1e-9, soonest)
+            new_ds = self.double_support * self.default.step_pace + MIN_SWING
+            return None, 0.0, True, (new_ds, new_ds)
+        in_ds = self.t - st.t0 < st.t_ds - 1e-9
+        # earliest_touchdown of both feet, its state read once
+        swing = self._soonest_swing(st, in_ds)
+        other = self._soonest_other(st, in_ds)
+        soonest = (swing, other) if st.swing == "left" else (other, swing)
+        return st.swing, max(0.0, st.t0 + st.dur - self.t), in_ds, soonest
 
     def earliest_touchdown(self, foot: str) -> float:
         """Seconds from now to the soonest touchdown of ``foot`` that a plan naming it now
@@ -343,12 +348,20 @@ class SingleStepEngine:
         step's double support (now, or after the foot in the air has landed), then
         :data:`MIN_SWING`."""
         st = self.step
-        new_ds = self.double_support * self.default.step_pace + MIN_SWING
         if st is None:
-            return new_ds
+            return self.double_support * self.default.step_pace + MIN_SWING
         in_ds = self.t - st.t0 < st.t_ds - 1e-9
         if st.swing == foot:
-            return (st.t0 + st.t_ds - self.t + MIN_SWING) if in_ds else MIN_SWING_LEFT
+            return self._soonest_swing(st, in_ds)
+        return self._soonest_other(st, in_ds)
+
+    def _soonest_swing(self, st: _Step, in_ds: bool) -> float:
+        """:meth:`earliest_touchdown` of the step's own foot."""
+        return (st.t0 + st.t_ds - self.t + MIN_SWING) if in_ds else MIN_SWING_LEFT
+
+    def _soonest_other(self, st: _Step, in_ds: bool) -> float:
+        """:meth:`earliest_touchdown` of the foot the step stands on."""
+        new_ds = self.double_support * self.default.step_pace + MIN_SWING
         if in_ds:
             return new_ds
         return max(0.0, st.t0 + st.dur - self.t) + new_ds
@@ -630,8 +643,9 @@ class SingleStepEngine:
             cx, cy = self._com_xy(q, pitch)
             tx, ty = target_x - cx, target_y - cy
         self.torso = (tx, ty)
+        lean = -pitch - post.ankle_pitch
         for i, sg in zip(self._ankle_pitch_idx, self._ankle_pitch_sign, strict=True):
-            q[i] += sg * (-pitch - post.ankle_pitch)
+            q[i] += sg * lean
         if swing is not None:
             self._swing_leg(q, *swing)
         else:
@@ -669,7 +683,7 @@ class SingleStepEngine:
                            sz + height + 0.0 + self._ankle_height])
         sol, clamped = self.kin.swing_leg_ik(side, R.T @ target, R.T)  # sole level
         self.ik_clamped += clamped
-        q[self._leg_idx[side]] = sol
+        q[self._leg_slot[side]] = sol
 
 
 def _smooth(s: float) -> float:
@@ -771,13 +785,13 @@ def standing_targets(spec: RobotSpec, p_gain: float | bool | None = True,
 
 def _lerp_params(a: WalkParams, b: WalkParams, u: float) -> WalkParams:
     """Posture parameters of ``b`` reached linearly from ``a``; step fields from ``b``."""
-    def mix(x: float, y: float) -> float:
-        return x + (y - x) * u
-
-    # the constructor, not dataclasses.replace: a third of the cost, every tick
-    return WalkParams(b.step_x, b.step_y, b.step_height, mix(a.x_offset, b.x_offset),
-                      b.y_offset, mix(a.z_offset, b.z_offset), b.step_pace,
-                      mix(a.hip_pitch, b.hip_pitch), mix(a.ankle_pitch, b.ankle_pitch))
+    # x + (y - x) u per field, by the constructor, not dataclasses.replace: a third of the
+    # cost, every tick
+    return WalkParams(b.step_x, b.step_y, b.step_height,
+                      a.x_offset + (b.x_offset - a.x_offset) * u, b.y_offset,
+                      a.z_offset + (b.z_offset - a.z_offset) * u, b.step_pace,
+                      a.hip_pitch + (b.hip_pitch - a.hip_pitch) * u,
+                      a.ankle_pitch + (b.ankle_pitch - a.ankle_pitch) * u)
 
 
 def _hermite(p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray, T: float,

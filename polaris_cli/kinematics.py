@@ -174,6 +174,14 @@ def leg_ik_batch(dims: LegDims, side: str, ankles: np.ndarray, yaws: np.ndarray 
     return out
 
 
+def index_slot(ix: np.ndarray) -> slice | np.ndarray:
+    """``ix`` as a slice when its indices are adjacent and increasing (writing a slice of
+    an array costs less than writing through an index array), else ``ix`` itself."""
+    if len(ix) and np.array_equal(ix, np.arange(ix[0], ix[0] + len(ix))):
+        return slice(int(ix[0]), int(ix[0]) + len(ix))
+    return ix
+
+
 # ------------------------------------------------------------------------ geometry
 
 
@@ -257,12 +265,13 @@ class Kinematics:
             for s, ix in self._leg_idx.items()}
         self._mass = float(sum(inert.mass for inert in self.model.inertias))
         self._ik_buf = [0.0] * 6
-        #: where each leg's angles go in robot order: a slice when they are adjacent
-        #: (writing a slice costs less than writing through an index array)
-        self._leg_slot: dict[str, slice | np.ndarray] = {
-            s: slice(int(ix[0]), int(ix[0]) + len(ix))
-            if np.array_equal(ix, np.arange(ix[0], ix[0] + len(ix))) else ix
-            for s, ix in self._leg_idx.items()}
+        #: where each leg's angles go in robot order
+        self._leg_slot = {s: index_slot(ix) for s, ix in self._leg_idx.items()}
+        self._ik_buf_r = [0.0] * 6
+        ends = [(sl.start, sl.stop) for sl in self._leg_slot.values() if isinstance(sl, slice)]
+        #: both legs' angles as one slice when the right leg follows the left
+        self._legs_slot = (slice(ends[0][0], ends[1][1])
+                           if len(ends) == 2 and ends[0][1] == ends[1][0] else None)
         #: per leg: the joints' axis signs for the analytic formula, None when all +1
         self._signs: dict[str, tuple[int, ...] | None] = {}
         for side, ix in self._leg_idx.items():
@@ -369,14 +378,11 @@ class Kinematics:
         """One tick's FK + CoM, torso at the origin: numpy in, CoM (3,) out, no dicts.
 
         Skips shape checks and allocations besides the returned CoM; afterwards
-        ``sole_positions_fast`` reads the soles from the same computation.
+        ``sole_positions_fast`` places the soles from the same joint placements.
         """
         qp = self._q
         qp[self.q_index] = q
-        pin = self._pin
-        c = pin.centerOfMass(self.model, self.data, qp, False)
-        pin.updateFramePlacements(self.model, self.data)
-        return c
+        return self._pin.centerOfMass(self.model, self.data, qp, False)
 
     def com_fast(self, q: np.ndarray) -> np.ndarray:
         """CoM (3,) in the torso frame with no validation and no FK of frames."""
@@ -385,9 +391,11 @@ class Kinematics:
         return self._pin.centerOfMass(self.model, self.data, qp, False)
 
     def sole_positions_fast(self) -> tuple[np.ndarray, np.ndarray]:
-        """Left and right sole positions from the last ``fk_com_fast`` (views, copy to keep)."""
-        of = self.data.oMf
-        return of[self._sole_fid["left"]].translation, of[self._sole_fid["right"]].translation
+        """Left and right sole positions from the last ``fk_com_fast`` (copy to keep); it
+        updates those two frames of ``data.oMf`` only (all 51 of Polaris's cost more)."""
+        pin, model, data = self._pin, self.model, self.data
+        return (pin.updateFramePlacement(model, data, self._sole_fid["left"]).translation,
+                pin.updateFramePlacement(model, data, self._sole_fid["right"]).translation)
 
     def legs_ik_into(self, q: np.ndarray, left_ankle: Sequence[float],
                      right_ankle: Sequence[float], left_yaw: float = 0.0,
@@ -403,16 +411,23 @@ class Kinematics:
         if not self._leg_idx:
             raise KinematicsError(f"robot '{self.spec.name}' lacks the leg roles "
                                   f"({', '.join(LEG_ROLES)}) that the walking engine needs")
-        for side, a, yaw in (("left", left_ankle, left_yaw), ("right", right_ankle, right_yaw)):
-            if self._analytic:
-                buf = self._ik_buf
-                _leg_ik_into(self.spec.ik, _SIDES[side], float(a[0]), float(a[1]),  # type: ignore[arg-type]
-                             float(a[2]), float(yaw), buf, self._leg_limits[side], side,
-                             self._signs[side])
-                q[self._leg_slot[side]] = buf
+        if self._analytic:
+            dims, lb, rb, lim, sg = self.spec.ik, self._ik_buf, self._ik_buf_r, \
+                self._leg_limits, self._signs
+            a = left_ankle
+            _leg_ik_into(dims, 1.0, float(a[0]), float(a[1]), float(a[2]),  # type: ignore[arg-type]
+                         float(left_yaw), lb, lim["left"], "left", sg["left"])
+            a = right_ankle
+            _leg_ik_into(dims, -1.0, float(a[0]), float(a[1]), float(a[2]),  # type: ignore[arg-type]
+                         float(right_yaw), rb, lim["right"], "right", sg["right"])
+            if self._legs_slot is not None:
+                q[self._legs_slot] = lb + rb  # adjacent legs: one write for both
             else:
-                rot = _rot_z(yaw) if yaw else None
-                q[self._leg_idx[side]] = self._num_ik(side, a, rot, strict=True)
+                q[self._leg_slot["left"]], q[self._leg_slot["right"]] = lb, rb
+            return q
+        for side, a, yaw in (("left", left_ankle, left_yaw), ("right", right_ankle, right_yaw)):
+            rot = _rot_z(yaw) if yaw else None
+            q[self._leg_idx[side]] = self._num_ik(side, a, rot, strict=True)
         return q
 
     # ------------------------------------------------------------- the gait's leg IK
@@ -466,16 +481,21 @@ class Kinematics:
         a = self.reachable(side, ankle)
         idx = self._leg_idx[side]
         if self._analytic:
-            sol = self._analytic_canonical(side, a)
+            sol = np.array(self._analytic_canonical(side, a))
             sg = self._signs[side]
             if sg is not None:
                 sol = sol * np.asarray(sg)
             return np.clip(sol, self.spec.lower[idx], self.spec.upper[idx])
         return self._num_ik(side, a, rot, strict=False)
 
-    def _analytic_canonical(self, side: str, ankle: Sequence[float]) -> np.ndarray:
-        """The thesis formula's angles (every axis along +x/+y/+z), no limit check."""
-        return leg_ik(self.spec.ik, side, ankle)  # type: ignore[arg-type]
+    def _analytic_canonical(self, side: str, ankle: Sequence[float]) -> list[float]:
+        """The thesis formula's angles (every axis along +x/+y/+z), no limit check, as
+        floats (``leg_ik`` without its array)."""
+        x, y, z = ankle.tolist() if isinstance(ankle, np.ndarray) else ankle
+        out = [0.0] * 6
+        _leg_ik_into(self.spec.ik, _side_sign(side), float(x), float(y), float(z), 0.0,  # type: ignore[arg-type]
+                     out, None, side)
+        return out
 
     def swing_leg_ik(self, side: str, ankle: Sequence[float], level: np.ndarray
                      ) -> tuple[np.ndarray, bool]:
@@ -502,7 +522,7 @@ class Kinematics:
         sol[4] += math.atan2(-M[2, 0], M[0, 0])
         sol[5] += math.atan2(-M[1, 2], M[1, 1]) + hr
         sg = self._signs[side]
-        return (sol if sg is None else sol * np.asarray(sg)), clamped
+        return (np.array(sol) if sg is None else np.array(sol) * np.asarray(sg)), clamped
 
     def _num_state(self, side: str) -> dict[str, Any]:
         """Per-leg buffers of the numerical IK: its own pin.Data (the hot path's FK and

@@ -415,6 +415,7 @@ class FakeBackend(Backend):
         """Yaw of each sole for the current q (FK again: only when a foot lands)."""
         kin = self._m.kin
         kin.fk_com_fast(self.q)
+        kin.sole_positions_fast()  # places the two sole frames
         of = kin.data.oMf
         out = []
         for side in ("left", "right"):
