@@ -153,12 +153,14 @@ class PushDetector(ABC):
     def update(self, sample: ImuSample) -> PushEvent | None:
         """Feed one sample; return an event when the state leaves stable (or falls)."""
         t = float(sample.t)
-        ax = float(sample.acc[0]) - self._ab[0]
-        ay = float(sample.acc[1]) - self._ab[1]
-        az = float(sample.acc[2]) - self._ab[2]
-        wx = float(sample.gyro[0]) - self._gb[0]
-        wy = float(sample.gyro[1]) - self._gb[1]
-        wz = float(sample.gyro[2]) - self._gb[2]
+        try:  # tolist: three floats in one call
+            (ax, ay, az), (wx, wy, wz) = sample.acc.tolist(), sample.gyro.tolist()
+        except AttributeError:  # plain sequences
+            (ax, ay, az), (wx, wy, wz) = ([float(v) for v in sample.acc],
+                                          [float(v) for v in sample.gyro])
+        (ab0, ab1, ab2), (gb0, gb1, gb2) = self._ab, self._gb
+        ax, ay, az = ax - ab0, ay - ab1, az - ab2
+        wx, wy, wz = wx - gb0, wy - gb1, wz - gb2
         if self.template is not None:
             ax, ay = self._subtract_walk(t, ax, ay)
         if self._t is None:
@@ -275,13 +277,13 @@ class PushDetector(ABC):
         """The template value within ``shift`` samples of ``i`` closest to the reading:
         a footfall a few ms early or late is not a push."""
         best = (ax - ex) ** 2 + (ay - ey) ** 2
-        n0, st = len(self._tm_start), self._tm_steady
-        ns = len(st)
+        start, st = self._tm_start, self._tm_steady
+        n0, ns = len(start), len(st)
         sub = self._sub
         prev = None
         for j in range(max(0, i - self.shift), i + self.shift + 1):
-            r = self._tm_start[j] if j < n0 else st[(j - n0) % ns]
-            if prev is not None and sub > 1:  # between two samples, at 1 ms steps
+            r = start[j] if j < n0 else st[(j - n0) % ns]
+            if sub > 1 and prev is not None:  # between two samples, at 1 ms steps
                 for k in range(1, sub):
                     f = k / sub
                     cx = prev[0] + f * (r[0] - prev[0])
@@ -290,11 +292,11 @@ class PushDetector(ABC):
                     if d < best:
                         best, ex, ey = d, cx, cy
             prev = r
-            if j == i:
-                continue
-            d = (ax - r[0]) ** 2 + (ay - r[1]) ** 2
-            if d < best:
-                best, ex, ey = d, r[0], r[1]
+            if j != i:
+                rx, ry = r
+                d = (ax - rx) ** 2 + (ay - ry) ** 2
+                if d < best:
+                    best, ex, ey = d, rx, ry
         return ex, ey
 
     def _track_gravity(

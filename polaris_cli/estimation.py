@@ -188,10 +188,11 @@ class StateEstimator:
         R = _rot_tilt(roll, pitch)
         c_t = np.asarray(self.kin.fk_com_fast(np.asarray(obs.q, dtype=float)), dtype=float)
         left, right = self.kin.sole_positions_fast()
-        # the products stay numpy's (its BLAS sums in its own order); the rest is floats
-        soles = {"left": R @ np.asarray(left, dtype=float),
-                 "right": R @ np.asarray(right, dtype=float)}
-        com_l = R @ c_t
+        # the products stay numpy's (its BLAS sums in its own order; ndarray.dot makes the
+        # same call as @ with less dispatch); the rest is floats
+        soles = {"left": R.dot(np.asarray(left, dtype=float)),
+                 "right": R.dot(np.asarray(right, dtype=float))}
+        com_l = R.dot(c_t)
         z_left, z_right = float(soles["left"][2]), float(soles["right"][2])
         low = min(z_left, z_right)
         contact = (z_left - low < self.contact_height, z_right - low < self.contact_height)
@@ -199,7 +200,7 @@ class StateEstimator:
         com = com_l - soles[stance]
         cx, cy, cz = com.tolist()
         # IMU linear acceleration in the level frame (the newest sample; torso ≈ CoM)
-        ax, ay, az = (R @ acc_t).tolist()
+        ax, ay, az = R.dot(acc_t).tolist()
         az -= G
         if self._prev_t is not None and t > self._prev_t:
             dt = t - self._prev_t

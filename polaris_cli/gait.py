@@ -681,7 +681,7 @@ class SingleStepEngine:
         # (stance + want + correction) + ankle height, each axis in numpy's order
         target = np.array([sx + wx + cx + 0.0, sy + wy + cy + 0.0,
                            sz + height + 0.0 + self._ankle_height])
-        sol, clamped = self.kin.swing_leg_ik(side, R.T @ target, R.T)  # sole level
+        sol, clamped = self.kin.swing_leg_ik(side, R.T.dot(target), R.T)  # sole level (.dot: @)
         self.ik_clamped += clamped
         q[self._leg_slot[side]] = sol
 

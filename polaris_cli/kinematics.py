@@ -518,7 +518,7 @@ class Kinematics:
         hr = sol[1]
         c, sn = math.cos(hr), math.sin(hr)
         rx_t = np.array([[1.0, 0.0, 0.0], [0.0, c, sn], [0.0, -sn, c]])  # Rx(-hr)
-        M = rx_t @ level
+        M = rx_t.dot(level)  # (the BLAS call of @, with less dispatch)
         sol[4] += math.atan2(-M[2, 0], M[0, 0])
         sol[5] += math.atan2(-M[1, 2], M[1, 1]) + hr
         sg = self._signs[side]

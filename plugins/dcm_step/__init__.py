@@ -195,8 +195,10 @@ class DcmStep(Strategy):
         fx, fy = _xy(soles[foot])
         hx, hy = fx - px, fy - py
         s = 1.0 if foot == "left" else -1.0
-        unx, uny = 0.0, s * 2.0 * self.y_off
-        bx, by = 0.0, nominal_offset_y(self.y_off, w, walk.step_pace, foot)
+        # the nominal foothold and the DCM offset are lateral: (0, uny) and (0, by), so
+        # their fore/aft terms below are left out (x - 0.0 is x: the same numbers)
+        uny = s * 2.0 * self.y_off
+        by = nominal_offset_y(self.y_off, w, walk.step_pace, foot)
         # every candidate touchdown
         T = (_linspace(t_lo, t_lo + self.hurry * (t_nom - t_lo), self.grid)
              if self.adapt_timing else [t_nom])
@@ -204,7 +206,7 @@ class DcmStep(Strategy):
         cop = self._cop if self._cop is not None and stance_side == est.stance else None
         cx, cy = cop if cop is not None else (0.0, 0.0)
         predict, w_u, w_b, w_t, over = self.predict, self.w_u, self.w_b, self.w_t, self.overstep
-        w_sum, wu_x, wu_y = w_u + w_b, w_u * unx, w_u * uny
+        w_sum, wu_x, wu_y = w_u + w_b, w_u * 0.0, w_u * uny
         x_lo, x_hi = self.x_range
         y_lo, y_hi = self.w_min, 2.0 * self.y_off + self.y_out
         speed = self.speed * self.swing
@@ -217,10 +219,10 @@ class DcmStep(Strategy):
                 xtx, xty = cx + grow * (xix - cx), cy + grow * (xiy - cy)
             else:
                 xtx, xty = grow * xix, grow * xiy
-            ux = (wu_x + w_b * (xtx - bx)) / w_sum
+            ux = (wu_x + w_b * xtx) / w_sum
             uy = (wu_y + w_b * (xty - by)) / w_sum
             if over != 1.0:
-                ux, uy = unx + over * (ux - unx), uny + over * (uy - uny)
+                ux, uy = 0.0 + over * ux, uny + over * (uy - uny)
             ux = x_lo if ux < x_lo else (x_hi if ux > x_hi else ux)
             sy = s * uy
             uy = s * (y_lo if sy < y_lo else (y_hi if sy > y_hi else sy))
@@ -231,8 +233,8 @@ class DcmStep(Strategy):
             if not scale < 1.0:
                 scale = 1.0
             ux, uy = hx + ddx * scale, hy + ddy * scale
-            ex, ey, gx, gy, et = ux - unx, uy - uny, xtx - ux - bx, xty - uy - by, t - t_nom
-            cost = w_u * (ex * ex + ey * ey) + w_b * (gx * gx + gy * gy) + w_t * (et * et)
+            ey, gx, gy, et = uy - uny, xtx - ux, xty - uy - by, t - t_nom
+            cost = w_u * (ux * ux + ey * ey) + w_b * (gx * gx + gy * gy) + w_t * (et * et)
             if k == 0 or cost < best_cost:  # the first of equal costs, as np.argmin
                 best_cost, best_u, best_t = cost, (ux, uy), t
         return float(best_cost), best_u, float(best_t)
