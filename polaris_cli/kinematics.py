@@ -268,6 +268,7 @@ class Kinematics:
         #: where each leg's angles go in robot order
         self._leg_slot = {s: index_slot(ix) for s, ix in self._leg_idx.items()}
         self._ik_buf_r = [0.0] * 6
+        self._rx_buf = np.eye(3)  # swing_leg_ik's rotation, rewritten per call
         ends = [(sl.start, sl.stop) for sl in self._leg_slot.values() if isinstance(sl, slice)]
         #: both legs' angles as one slice when the right leg follows the left
         self._legs_slot = (slice(ends[0][0], ends[1][1])
@@ -517,7 +518,8 @@ class Kinematics:
         # level the sole: R_foot(torso) = Rx(hr) Ry(dp) Rx(dr - hr) must equal ``level``
         hr = sol[1]
         c, sn = math.cos(hr), math.sin(hr)
-        rx_t = np.array([[1.0, 0.0, 0.0], [0.0, c, sn], [0.0, -sn, c]])  # Rx(-hr)
+        rx_t = self._rx_buf  # Rx(-hr) = [[1, 0, 0], [0, c, sn], [0, -sn, c]], written in place
+        rx_t[1, 1], rx_t[1, 2], rx_t[2, 1], rx_t[2, 2] = c, sn, -sn, c
         M = rx_t.dot(level)  # (the BLAS call of @, with less dispatch)
         sol[4] += math.atan2(-M[2, 0], M[0, 0])
         sol[5] += math.atan2(-M[1, 2], M[1, 1]) + hr
