@@ -10,8 +10,12 @@ push (is it the same push?), the peak torso rotation rate and the max tilt in th
 0.5 s after it, the CoM's distance from the feet's midpoint 0.3 s after it, and how
 many of the pushes the robot survives.  A third row runs MuJoCo with pybullet's
 armature approximation (backend option ``armature="link"``: the rotor inertia on the
-child links, see backends/mujoco.py), one knob changed.  Then 4 unpushed walks per
-engine (2-8 s): mean torso pitch, CoM ahead of the feet, sway.
+child links, see backends/mujoco.py), one knob changed, and a fourth pybullet with only
+the rotor inertia its explicit servo law needs on the links (``armature="stable"``).
+Then each variant's stride
+walking forward at 2 cm a step (Polaris and the kid robot of tests/robots/kid, whose
+steps fall short in pybullet), and 4 unpushed walks per engine (2-8 s): mean torso
+pitch, CoM ahead of the feet, sway.
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ import numpy as np
 ENGINES = ("pybullet", "mujoco")
 #: (label, backend, extra trial options): the engines, and MuJoCo with pybullet's armature
 VARIANTS = (("pybullet", "pybullet", ()), ("mujoco", "mujoco", ()),
-            ("mujoco, link armature", "mujoco", (("armature", "link"),)))
+            ("mujoco, link armature", "mujoco", (("armature", "link"),)),
+            ("pybullet, stable armature", "pybullet", (("armature", "stable"),)))
 
 
 def _pitch_roll(q: np.ndarray) -> tuple[float, float]:
@@ -88,6 +93,29 @@ def walk_posture(engine: str, seed: int, robot) -> tuple[float, float, float]:  
     return float(np.mean(pitch)), float(np.mean(ahead)), float(np.std(side))
 
 
+def stride(name: str, engine: str, extra: tuple, step_x: float = 0.02,
+           seconds: float = 10.0) -> float:
+    """CoM advance per step (m) of robot ``name`` (or folder) walking forward ``step_x``
+    a step, from 2 s to the end."""
+    from polaris_cli.experiment import TrialSpec
+    from polaris_cli.robot import load_robot
+    from polaris_cli.trial import build_rig
+
+    robot = load_robot(name)
+    spec = TrialSpec("open_loop", robot=name, backend=engine, seed=0, options=extra)
+    rig = build_rig(spec, robot, [], push=False, walk=replace(robot.walk, step_x=step_x))
+    x0, steps0 = None, 0
+    try:
+        for _ in range(round(seconds / rig.backend.dt)):
+            obs = rig.loop.tick()
+            if x0 is None and obs.t >= 2.0:
+                x0, steps0 = float(obs.truth.com[0]), rig.gait.steps_taken
+        x1, steps = float(rig.loop.obs.truth.com[0]), rig.gait.steps_taken - steps0
+    finally:
+        rig.close()
+    return (x1 - x0) / max(steps, 1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--records", type=Path, default=Path(__file__).resolve().parents[1] / "results")
@@ -122,10 +150,15 @@ def main() -> None:
                  for i in picked]
         r = np.array([push_response(s, robot) for s in specs])
         won = sum(run_trial(s).success for s in specs)
-        print(f"  {label:22s} CoM dv over the push {r[:, 0].mean():.3f} m/s; peak torso rate "
+        print(f"  {label:26s} CoM dv over the push {r[:, 0].mean():.3f} m/s; peak torso rate "
               f"{r[:, 1].mean():.2f} rad/s; max tilt in 0.5 s {r[:, 2].mean():.1f} deg; CoM "
               f"{r[:, 3].mean():.1f} cm from the feet's midpoint at +0.3 s; survived "
               f"{won}/{len(specs)}")
+    print("walking forward, 2 cm steps commanded, CoM advance per step (2-10 s):")
+    for name in ("polaris", str(Path(__file__).resolve().parents[1] / "tests" / "robots" / "kid")):
+        row = ", ".join(f"{label} {100 * stride(name, engine, extra):.2f}"
+                        for label, engine, extra in VARIANTS)
+        print(f"  {load_robot(name).name}: {row} cm")
     print("unpushed walk, concrete, seeds 0-3, 2-8 s:")
     for e in ENGINES:
         r = np.array([walk_posture(e, s, robot) for s in range(4)])

@@ -28,7 +28,12 @@ physics rate (every sub-step), not at the 100 Hz control rate:
   rotation; it over-counts the coupling when the parent turns about the same axis:
   inertia the whole body carries when it tips with its joints held, so the robot
   turns slower after a push than with MuJoCo's exact ``dof_armature`` (the engines'
-  main difference, measured by ``benchmarks/engine_response.py``).
+  main difference, measured by ``benchmarks/engine_response.py``).  ``armature =
+  "stable"`` puts on each link only what the explicit servo law needs (its inertia
+  about the axis lifted to ``STABLE_MARGIN`` x damping x step; 2x was the least that
+  stood without chatter on Polaris and the kid robot at 500 Hz): nearer MuJoCo's
+  robot after a push and in its stride, but a fast joint then feels less than its
+  rotor's inertia.
   Without it the explicit servo law at 1 kHz chattered on the light ankle and foot
   links (back-EMF damping × dt / link inertia > 2; standing, the IMU read up to
   20 m/s² off gravity); with it the loop is stable at 500 Hz and 1 kHz.
@@ -157,6 +162,14 @@ def _import_pybullet():  # noqa: ANN202 - the module
     return pybullet
 
 
+#: where the servos' rotor inertia goes (pybullet has no joint armature): "link", all of
+#: it on the child link (the default); "stable", only the least the explicit servo law
+#: needs on each light link (:meth:`PybulletBackend._add_armature`)
+ARMATURE_MODELS = ("link", "stable")
+#: "stable": each light link's inertia about its axis lifted to this x B·h
+STABLE_MARGIN = 2.0
+
+
 class PybulletBackend(SimulatedBackend, Backend):
     """Polaris in pybullet, DIRECT mode unless ``gui``; implements Pushable.
 
@@ -186,10 +199,12 @@ class PybulletBackend(SimulatedBackend, Backend):
                  quantise: bool = True, truth: bool = True, settle: float = 0.5,
                  mass_scale: Sequence[float] | None = None,
                  torque_scale: Sequence[float] | None = None, armature: str = "link") -> None:
-        if armature != "link":
+        if armature not in ARMATURE_MODELS:
             raise ParameterError(f"armature = {armature!r}: pybullet has no joint armature; "
-                                 "its rotor inertia goes on the child link (give \"link\", "
-                                 "or --backend mujoco for \"joint\")")
+                                 f"give one of {', '.join(ARMATURE_MODELS)} (the rotor "
+                                 "inertia on the child links), or --backend mujoco for "
+                                 "\"joint\"")
+        self.armature = armature
         if physics_hz <= 0 or not math.isfinite(physics_hz):
             raise ParameterError(f"physics_hz = {physics_hz}; it must be > 0")
         if (p_gain is not None and not p_gain > 0) or (d_gain is not None and not d_gain >= 0):
@@ -245,7 +260,7 @@ class PybulletBackend(SimulatedBackend, Backend):
         """
         key = (robot.name, str(robot.urdf_path), repr(surface), self.physics_hz,
                self.solver_iterations, self.settle, gains_key(robot, self.p_gain, self.d_gain),
-               self.mass_scale, self.torque_scale)
+               self.mass_scale, self.torque_scale, self.armature)
         if self._pendulum is not None or self.pendulum_impulse is not None:
             self._saved = None  # a pendulum body was added to this world: build it anew
         self._pendulum, self.pendulum_impulse = None, None
@@ -324,11 +339,10 @@ class PybulletBackend(SimulatedBackend, Backend):
                                 for li in [-1, *self.link_ids]])
         self.mass = float(self.masses.sum())
         self.base_inertial = np.array(p.getDynamicsInfo(self.body, -1, physicsClientId=cid)[3])
-        self._add_armature(robot, names)
-        apply_surface(p, cid, self.ground, self.body, self.foot_links, surface)
-
         # servo models, one row per joint (polaris_cli.servos.ServoBank, shared with mujoco)
         self.servos = ServoBank(robot, self.p_gain, self.d_gain, self.torque_scale)
+        self._add_armature(robot, names)
+        apply_surface(p, cid, self.ground, self.body, self.foot_links, surface)
         self.kp, self.kd = self.servos.kp, self.servos.kd
         self.stall, self.w0 = self.servos.stall, self.servos.w0
         self.duty_gain = self.servos.duty_gain  # duty per radian of error
@@ -397,9 +411,13 @@ class PybulletBackend(SimulatedBackend, Backend):
         self._flush_imu()
 
     def _add_armature(self, robot: RobotSpec, names: dict[str, int]) -> None:
-        """Reflected rotor inertia of each servo, added to its child link about the axis."""
+        """Reflected rotor inertia of each servo, added to its child link about the axis:
+        all of it ("link"), or ("stable") only what lifts the link's own inertia about
+        the axis to ``B·h``, the least for which the explicit servo law's damping ``B``
+        (back-EMF + D term) does not overshoot in one physics step ``h``."""
         p, cid = self.p, self.cid
-        for j in robot.joints:
+        damping = self.servos.stall / self.servos.w0 + self.servos.kd
+        for i, j in enumerate(robot.joints):
             k = names[j.name]
             ia = ARMATURE.get(j.servo_model, 0.0)
             if ia <= 0.0:
@@ -407,6 +425,9 @@ class PybulletBackend(SimulatedBackend, Backend):
             info = p.getJointInfo(self.body, k, physicsClientId=cid)
             axis = np.abs(np.array(info[13]))
             dyn = p.getDynamicsInfo(self.body, k, physicsClientId=cid)
+            if self.armature == "stable":
+                own = float(np.dot(np.array(dyn[2]), axis / max(axis.sum(), 1e-12)))
+                ia = min(ia, max(0.0, STABLE_MARGIN * float(damping[i]) * self.h - own))
             inertia = np.array(dyn[2]) + ia * axis / max(axis.sum(), 1e-12)
             p.changeDynamics(self.body, k, localInertiaDiagonal=inertia.tolist(),
                              physicsClientId=cid)

@@ -199,6 +199,40 @@ def test_misuse_is_a_clear_error(polaris_spec):
     be.close()
 
 
+def test_stable_armature_puts_only_what_the_servo_law_needs_on_the_links(polaris_spec):
+    """armature="stable": each link's inertia about its joint axis is lifted to
+    STABLE_MARGIN x B x h (no more than the servo's rotor inertia), less than "link"
+    adds, and standing still the joints do not chatter."""
+    from polaris_cli.backends.pybullet import STABLE_MARGIN
+    from polaris_cli.servos import ARMATURE
+
+    full, stable = PybulletBackend(), PybulletBackend(armature="stable")
+    full.reset(polaris_spec, load_surface("concrete"), 0)
+    stable.reset(polaris_spec, load_surface("concrete"), 0)
+    try:
+        names = {full.p.getJointInfo(full.body, k, physicsClientId=full.cid)[1].decode(): k
+                 for k in range(full.nlinks)}
+        damping = stable.servos.stall / stable.servos.w0 + stable.servos.kd
+        totals = [0.0, 0.0]
+        for i, j in enumerate(polaris_spec.joints):
+            k = names[j.name]
+            axis = np.abs(full.p.getJointInfo(full.body, k, physicsClientId=full.cid)[13])
+            about = [float(np.dot(b.p.getDynamicsInfo(b.body, k, physicsClientId=b.cid)[2],
+                                  axis)) for b in (full, stable)]
+            assert about[1] >= STABLE_MARGIN * damping[i] * stable.h * (1 - 1e-9)
+            assert about[1] <= about[0] + 1e-12
+            totals = [totals[0] + about[0], totals[1] + about[1]]
+        rotors = sum(ARMATURE[j.servo_model] for j in polaris_spec.joints)
+        assert totals[0] - totals[1] > 0.5 * rotors  # most of the rotors' inertia is gone
+    finally:
+        full.close()
+        stable.close()
+    be, loop = _standing(polaris_spec, seconds=1.0, armature="stable")
+    st = be.p.getJointStates(be.body, list(range(be.nlinks)), physicsClientId=be.cid)
+    assert max(abs(s[1]) for s in st) < 0.1  # rad/s: at rest, not chattering
+    be.close()
+
+
 def test_targets_are_clamped_to_joint_limits(polaris_spec):
     be = PybulletBackend()
     be.reset(polaris_spec, load_surface("concrete"), 0)
