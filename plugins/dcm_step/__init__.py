@@ -67,7 +67,17 @@ the DCM passes it; ``polaris bounds`` puts such a push's limit at 2.33 N·s from
 standing start (3.12 from the walk's DCM offset) against 6.01 for the favourable
 side.  Holding the stance foot down in double support while the DCM is on it
 (measured, session 13) saved none of them (41 against 43 of the 60 concrete left 40
-and 50 cm pushes), nor did a smaller ankle margin or a longer window.
+and 50 cm pushes), nor did a smaller ankle margin or a longer window.  Traced in
+session 15 (the 20 failures of the thesis protocol at seed 2027, all left hits at
+phase 0.9-0.25: the left foot just lifted): the left foot is hurried down (0.06 s
+left) while still rising and is 1-2 cm up when its step ends; the right foot's step
+out then cannot lift, the CoM being over it, and lands 2 cm out of the 5 commanded.
+None of these saved more than 2 of the 20 (experiment patches, not shipped): no climb
+after a hurried re-target, the swing held until the estimate (or, as an oracle, sim
+truth) says the foot is down, with or without reaching below the stance sole; the
+ankle strategy on every candidate's own stance sole for the whole recovery (8 of 20,
+but turf 355 -> 337 of 360); a 1 s window at a 1.5 cm margin (347 / 356 against 345 /
+355).
 
 Reach (robot.toml ``[reach]``): fore/aft ``step_x_m``, outward ``step_y_m`` beyond the
 walk's stance width, and ``swing_speed_m_s`` for the shortest swing over a distance.
