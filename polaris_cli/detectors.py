@@ -225,7 +225,17 @@ class PushDetector(ABC):
     # -- internals ---------------------------------------------------------------
     def _subtract_walk(self, t: float, ax: float, ay: float) -> tuple[float, float]:
         """The reading minus what the walk is expected to read now; adapts the steady
-        stride toward what it reads while nothing is happening."""
+        stride toward what it reads while nothing is happening.
+
+        The template is matched against the reading less the horizontal offset the
+        gravity estimate already holds (what this unit's bias differs from the one
+        calibrated, up to ±1.6 m/s^2 between two BNO055s): removing that offset is the
+        gravity estimate's job.  Matched against the raw reading, the footfall search
+        picked the template sample that cancels the offset instead of the walk's own
+        (0.52 m/s^2 features in the kid's startup, 0.02 now), and the adapted steady
+        stride took the whole offset over in its first stride, so the residual stepped
+        by it and the gravity estimate decayed the step as a feature (1.07 m/s^2 from
+        a 1.2 m/s^2 offset, 2.8x the kid's walk's own 0.38) that set its onset."""
         if self._walk_t0 is None:
             self._walk_t0 = t
         elif self._t is not None and not self._rate_checked and t > self._t:
@@ -243,16 +253,22 @@ class PushDetector(ABC):
         i = int(round((t - self._walk_t0) * self._tm_rate))
         if i < 0:
             return ax, ay
+        # the walk's part of the reading: less the offset the gravity estimate holds
+        # (none yet before the first sample has set it)
+        if self._t is None:
+            wx, wy = ax, ay
+        else:
+            wx, wy = ax - self._g[0], ay - self._g[1]
         n0 = len(self._tm_start)
         if i < n0:
             ex, ey = self._tm_start[i]
             if self.shift > 0:
-                ex, ey = self._nearest(ax, ay, ex, ey, i)
+                ex, ey = self._nearest(wx, wy, ex, ey, i)
             return ax - ex, ay - ey
         row = self._tm_steady[(i - n0) % len(self._tm_steady)]
         ex, ey = row
         if self.shift > 0:
-            ex, ey = self._nearest(ax, ay, ex, ey, i)
+            ex, ey = self._nearest(wx, wy, ex, ey, i)
         idle = (
             self.adapt > 0.0
             and self._quiet
@@ -263,7 +279,7 @@ class PushDetector(ABC):
         # the update of a row waits until the rows the shift search reads (within
         # ``shift`` samples) are past it, so this stride never sees its own readings
         pend = self._tm_pending
-        pend.append((row, ax, ay) if idle else None)
+        pend.append((row, wx, wy) if idle else None)
         while len(pend) > self.shift:
             u = pend.popleft()
             if u is not None:

@@ -396,3 +396,75 @@ def test_a_low_rate_template_is_searched_between_its_samples() -> None:
     spacing_only = max(abs(2.0 * math.sin(2 * math.pi * 4.0 * (t - late)) - wave[k, 1])
                        for k, t in enumerate(t_tm))
     assert max(residual[1:]) < 0.1 * spacing_only  # (sample 0 has no sample before it)
+
+
+def _offset_walk(offset: tuple[float, float], strides: int = 12, rate: float = 100.0,
+                 period: float = 0.6) -> tuple[ImuCalibration, list[ImuSample]]:
+    """A walk whose steps switch the lateral reading by 3 m/s^2 within one sample and
+    jolt it fore-aft by 3 m/s^2 at each touchdown, read by a unit whose bias is
+    ``offset`` more than the calibration's; its template (two strides as they come, then
+    the steady one) was recorded on a unit without that offset."""
+    from polaris_cli.imu import WalkTemplate
+
+    n = int(round(period * rate))
+    k = np.arange(n)
+    stride = np.zeros((n, 2))
+    stride[:, 1] = np.where(k < n // 2, 1.5, -1.5)  # weight on one foot, then the other
+    stride[[0, n // 2], 0] = 3.0  # touchdown jolts
+    th = DetectorThresholds(onset=1e9, lowpass_tau_s=0.02, template_shift_s=0.01,
+                            template_adapt=1.0)
+    cal = ImuCalibration.identity(th).with_walk_template(
+        WalkTemplate(rate, period, np.tile(stride, (2, 1)), stride))
+    walk = np.tile(stride, (strides, 1))
+    acc = np.zeros((len(walk), 3))
+    acc[:, :2] = walk + np.asarray(offset)
+    acc[:, 2] = G
+    return cal, [ImuSample(i / rate, acc[i], np.zeros(3)) for i in range(len(walk))]
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (0.0, -1.2), (0.8, 0.8)])
+def test_a_units_bias_is_not_a_feature_at_footfalls_or_after_the_template_adapts(
+        offset: tuple[float, float]) -> None:
+    """The kid's BNO055 (±0.78 m/s^2 per unit) left 1.2 m/s^2 after the calibration
+    unit's bias: the footfall search matched the template to the raw reading and picked
+    the sample that cancels the offset (0.5 m/s^2 features in the startup), and the
+    adapted steady stride took the offset over in its first stride, a 1.07 m/s^2
+    feature decaying with the gravity estimate (2.8x the walk's own) set the onset.  The
+    offset is the gravity estimate's to remove: features stay at the walk's level
+    (here none) with or without it, in the startup and after the steady stride adapts."""
+    cal, samples = _offset_walk(offset)
+    det = AccelDetector(cal)
+    feats = []
+    for s in samples:
+        det.update(s)
+        feats.append((s.t, det.last_features[0]))
+    f = np.array(feats)
+    startup = f[(f[:, 0] > 0.1) & (f[:, 0] < 1.2), 1]
+    steady = f[f[:, 0] >= 1.2, 1]
+    assert startup.max() < 0.05 and steady.max() < 0.05, (startup.max(), steady.max())
+
+
+def test_the_steady_stride_still_follows_a_walk_that_differs_from_it() -> None:
+    """Adapting toward the reading less the gravity estimate's offset still learns the
+    walk: a steady stride 20% wider and with harder touchdowns than the template's is
+    a feature in its first stride and none a few strides later, offset or not."""
+    for offset in ((0.0, 0.0), (0.0, -1.2)):
+        cal, samples = _offset_walk(offset, strides=16)
+        rate = cal.walk_template.rate
+        changed = []
+        for s in samples:
+            acc = s.acc.copy()
+            if s.t >= 1.2 - 1e-9:  # the steady strides: wider sway, harder touchdowns
+                acc[1] = offset[1] + 1.2 * (acc[1] - offset[1])
+                acc[0] = offset[0] + 1.5 * (acc[0] - offset[0])
+            changed.append(ImuSample(s.t, acc, s.gyro))
+        det = AccelDetector(cal)
+        feats = []
+        for s in changed:
+            det.update(s)
+            feats.append(det.last_features[0])
+        f = np.array(feats)
+        n = int(round(0.6 * rate))
+        first = f[2 * n:3 * n].max()
+        late = f[-3 * n:].max()
+        assert first > 0.2 and late < 0.05, (offset, first, late)
