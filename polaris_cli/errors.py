@@ -16,6 +16,21 @@ class PolarisError(Exception):
 
     exit_code = 2
 
+    def __reduce__(self) -> tuple:
+        """Pickle as message + attributes, not through ``__init__``: a subclass whose
+        constructor takes other arguments (ConfigError's path, key, problem, fix) would
+        otherwise fail to unpickle when a worker process raises it, and the parent would
+        see a broken process pool instead of the one-line error."""
+        return _rebuild, (type(self), self.args, dict(self.__dict__))
+
+
+def _rebuild(cls: type[PolarisError], args: tuple, state: dict) -> PolarisError:
+    """The other half of :meth:`PolarisError.__reduce__`."""
+    err = cls.__new__(cls)
+    err.args = args
+    err.__dict__.update(state)
+    return err
+
 
 def _with_choices(message: str, choices: Iterable[str] | None) -> str:
     if choices is None:

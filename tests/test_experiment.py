@@ -191,3 +191,18 @@ def test_trial_options_are_typed_and_unknown_ones_refused() -> None:
         TrialSpec("open_loop", options=(("latency", 10.0),))
     with pytest.raises(ParameterError, match="push_model = 'ball'"):
         TrialOptions.of([("push_model", "ball")])
+
+
+def test_user_errors_survive_the_trip_back_from_a_worker_process():
+    """A worker's ConfigError (or any PolarisError with its own constructor) comes back
+    to the parent whole: once it broke the process pool instead of exiting 2."""
+    import pickle
+
+    from polaris_cli.errors import ConfigError, PolarisError, UnknownNameError
+
+    for err in (ConfigError("p.json", "rl", "no policy", "pass --policy rl=FILE"),
+                UnknownNameError("strategy", "nope", ["a", "b"])):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is type(err) and str(back) == str(err)
+        assert isinstance(back, PolarisError) and back.exit_code == 2
+        assert back.__dict__ == err.__dict__
