@@ -248,7 +248,7 @@ class SingleStepEngine:
         self._plan_waiting = False
         # torso origin (x, y) in the odometry frame (updated every tick by _solve)
         cx, cy = self._com_xy(self.q, p.hip_pitch)
-        self.torso: tuple[float, float] = (-p.x_offset - cx, -0.0 - cy)
+        self.torso: tuple[float, float] = (-p.x_offset - cx, -cy)
 
     def push(self, params: WalkParams) -> None:
         """Queue one step (validated against the robot's ranges)."""
@@ -401,7 +401,7 @@ class SingleStepEngine:
         if s * (by - py) < min_gap:
             by = py + s * min_gap
             self.clamped_steps += 1
-        self.centre = np.array([bx - 0.0, by - s * p.y_offset])
+        self.centre = np.array([bx, by - s * p.y_offset])
         in_ds = self.t - st.t0 < st.t_ds - 1e-9
         if swing_time is not None:
             end = self.t + float(swing_time)
@@ -628,7 +628,7 @@ class SingleStepEngine:
         tx, ty = self.torso
         # plain floats (a few numpy scalar operations per tick cost more than the IK)
         ref_x, ref_y = self.com_ref.tolist()
-        target_x, target_y = ref_x - post.x_offset, ref_y - 0.0
+        target_x, target_y = ref_x - post.x_offset, ref_y
         soles = [(*feet[side].tolist(), -h + feet_z[side]) for side in SIDES]
         for _ in range(2):
             ankles = []

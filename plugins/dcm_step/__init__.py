@@ -234,8 +234,8 @@ class DcmStep(Strategy):
             if over != 1.0:
                 ux, uy = 0.0 + over * ux, uny + over * (uy - uny)
             ux = x_lo if ux < x_lo else (x_hi if ux > x_hi else ux)
-            sy = s * uy
-            uy = s * (y_lo if sy < y_lo else (y_hi if sy > y_hi else sy))
+            out = s * uy  # outward from the stance sole
+            uy = s * (y_lo if out < y_lo else (y_hi if out > y_hi else out))
             ddx, ddy = ux - hx, uy - hy
             d = abs(complex(ddx, ddy))  # the C library's hypot, as np.hypot (math.hypot is not)
             air = t - lift
@@ -280,7 +280,7 @@ class DcmStep(Strategy):
         # at 3 N·s was let go at a nominal-looking step while still tipping, and fell)
         if est.swing != self._last_swing and self._last_swing is not None:
             # abs(complex): np.hypot's C library hypot, on floats
-            calm = (abs(complex(u[0] - 0.0, u[1] - u_nom_y)) < self.capture_tol
+            calm = (abs(complex(u[0], u[1] - u_nom_y)) < self.capture_tol
                     and max(abs(est.roll), abs(est.pitch)) < self.capture_tilt)
             self._calm = self._calm + 1 if calm else 0
             self.done = self._calm >= CAPTURE_STEPS

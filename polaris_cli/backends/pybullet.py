@@ -424,11 +424,12 @@ class PybulletBackend(SimulatedBackend, Backend):
                 continue
             info = p.getJointInfo(self.body, k, physicsClientId=cid)
             axis = np.abs(np.array(info[13]))
+            norm = max(axis.sum(), 1e-12)
             dyn = p.getDynamicsInfo(self.body, k, physicsClientId=cid)
             if self.armature == "stable":
-                own = float(np.dot(np.array(dyn[2]), axis / max(axis.sum(), 1e-12)))
+                own = float(np.dot(np.array(dyn[2]), axis / norm))
                 ia = min(ia, max(0.0, STABLE_MARGIN * float(damping[i]) * self.h - own))
-            inertia = np.array(dyn[2]) + ia * axis / max(axis.sum(), 1e-12)
+            inertia = np.array(dyn[2]) + ia * axis / norm
             p.changeDynamics(self.body, k, localInertiaDiagonal=inertia.tolist(),
                              physicsClientId=cid)
 
