@@ -72,6 +72,9 @@ class TrialOptions:
     #: where the servos' rotor inertia goes (MuJoCo: "joint", exact, or "link",
     #: pybullet's approximation; pybullet has "link" only): an engine comparison's knob
     armature: str | None = None
+    #: which IMU unit a simulated trial reads (imu_noise.IMU_UNITS; None: "robot", the
+    #: robot's one unit, the one its calibration measured; "trial", one per trial)
+    imu_unit: str | None = None
     #: the P gain the gait's sag feed-forward assumes (None: the backend's); a diagnostic
     #: that holds the feed-forward while ``p_gain`` and ``torque_scale`` trade off
     sag_p_gain: float | None = None
@@ -80,7 +83,7 @@ class TrialOptions:
     serial: Any = None
 
     BACKEND = ("imu_rate", "imu_model", "physics_hz", "torque_scale", "p_gain", "d_gain",
-               "armature")
+               "armature", "imu_unit")
 
     def __post_init__(self) -> None:
         for key, allowed in (("push_model", PUSH_MODELS),

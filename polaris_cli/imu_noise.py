@@ -10,6 +10,7 @@ with :func:`corrupt`; nothing else in the toolchain needs this module.
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from functools import lru_cache
@@ -91,10 +92,16 @@ class ImuNoiseModel:
             gyro_noise=tuple(x * s for x in self.gyro_noise),
         )
 
-    def draw_unit(self, rng: np.random.Generator) -> ImuNoiseModel:
-        """One physical unit: biases uniform within the datasheet's ± ranges."""
-        acc = rng.uniform(-1.0, 1.0, 3) * np.array(self.acc_bias_range)
-        gyro = rng.uniform(-1.0, 1.0, 3) * np.array(self.gyro_bias_range)
+    def draw_unit(self, rng: np.random.Generator, unit: int | None = None) -> ImuNoiseModel:
+        """One physical unit: biases uniform within the datasheet's ± ranges, drawn from
+        ``rng``, or, given ``unit`` (:func:`unit_seed`), the biases of that one unit
+        (``rng`` still advances the same, so the noise a trial draws next is the same
+        whichever unit it carries)."""
+        draw = rng.uniform(-1.0, 1.0, 6)
+        if unit is not None:
+            draw = np.random.default_rng([unit, 0x1A0]).uniform(-1.0, 1.0, 6)
+        acc = draw[:3] * np.array(self.acc_bias_range)
+        gyro = draw[3:] * np.array(self.gyro_bias_range)
         return self.with_bias(acc, gyro)
 
     def corrupt(
@@ -187,3 +194,28 @@ def noise_preset(name: str) -> ImuNoiseModel:
     return _preset(str(f.path), f.path.stat().st_mtime_ns)
 
 
+#: which IMU unit a simulated trial carries: "robot", the robot's one unit (its biases
+#: fixed by the robot and the IMU model, :func:`unit_seed`), so that ``calibrate-imu``
+#: measures the unit the later trials read, as on a real robot; "trial", a unit drawn
+#: from each trial's seed (until session 16 the only kind: every push met a unit other
+#: than the calibrated one, up to twice the datasheet's offset off; a randomised world
+#: still draws one per trial)
+IMU_UNITS = ("robot", "trial")
+
+
+def unit_seed(robot: str, model: str) -> int:
+    """The seed of robot ``robot``'s one ``model`` unit: the same in every process."""
+    return zlib.crc32(f"{robot}|{model}".encode())
+
+
+def check_imu_unit(imu_unit: str) -> str:
+    """``imu_unit`` if it is one of :data:`IMU_UNITS`, else a ParameterError naming them."""
+    if imu_unit not in IMU_UNITS:
+        raise ParameterError(f"imu_unit = {imu_unit!r}; give one of {', '.join(IMU_UNITS)}")
+    return imu_unit
+
+
+def trial_unit(imu_unit: str, robot: str, model: str) -> int | None:
+    """The ``unit`` argument of :meth:`ImuNoiseModel.draw_unit` for a trial of robot
+    ``robot`` (None: the trial's own draw)."""
+    return unit_seed(robot, model) if imu_unit == "robot" else None

@@ -142,6 +142,8 @@ def draw_world(surface: Surface, seed: int, backend_cls: Any) -> tuple[Surface, 
         kw["torque_scale"] = torque
         world["torque_scale_min"] = float(torque.min())
         world["torque_scale_max"] = float(torque.max())
+    if "imu_unit" in params:  # another IMU unit than the one calibrated, per trial
+        kw["imu_unit"] = "trial"
     surf = replace(surface, lateral_friction=friction, contact_stiffness=k, contact_damping=c)
     return surf, kw, world
 

@@ -130,7 +130,7 @@ import numpy as np
 
 from polaris_cli.backends.base import Backend
 from polaris_cli.errors import DeviceError, ParameterError
-from polaris_cli.imu_noise import noise_preset
+from polaris_cli.imu_noise import check_imu_unit, noise_preset, trial_unit
 from polaris_cli.lipm import judge_capture
 from polaris_cli.polygon import signed_distance
 from polaris_cli.types import G, ImuSample, JointTargets, Observation, Push, SimTruth, Surface
@@ -290,7 +290,7 @@ class FakeBackend(Backend):
                  imu_model: str | None = None, ankle_gain: float | None = None,
                  contact_tol: float = 0.005, fall_margin: float = 0.02,
                  fall_time: float | None = None, fall_distance: float | None = None,
-                 truth: bool = True) -> None:
+                 truth: bool = True, imu_unit: str = "robot") -> None:
         for label, v, unit in (("dt", dt, "s"), ("imu_rate", imu_rate, "Hz"),
                                ("ankle_gain", ankle_gain, "1/s"),
                                ("fall_distance", fall_distance, "m")):
@@ -304,6 +304,7 @@ class FakeBackend(Backend):
                 raise ParameterError(f"fake backend {label} = {v} {unit}; it must be >= 0")
         self._dt_override = dt
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
+        self.imu_unit = check_imu_unit(imu_unit)  # imu_noise.IMU_UNITS
         self.ankle_gain_opt = ankle_gain
         self.contact_tol, self.fall_margin = contact_tol, fall_margin
         self.fall_time_opt = fall_time
@@ -349,7 +350,8 @@ class FakeBackend(Backend):
             self._bias = np.zeros(6)
             self._sigma = np.zeros(6)
         else:
-            self.noise = noise_preset(name).at_rate(rate).draw_unit(self.rng)
+            self.noise = noise_preset(name).at_rate(rate).draw_unit(
+                self.rng, trial_unit(self.imu_unit, robot.name, name))
             self._bias = np.array(self.noise.acc_bias + self.noise.gyro_bias)
             self._sigma = np.array(self.noise.acc_noise + self.noise.gyro_noise)
 

@@ -151,6 +151,7 @@ from polaris_cli.backends.sim_common import (
     world_scales,
 )
 from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.imu_noise import check_imu_unit, trial_unit
 from polaris_cli.servos import ARMATURE, ServoBank
 from polaris_cli.types import G, ImuSample, Observation, Push, SimTruth, Surface
 from polaris_cli.urdf import resolved_urdf
@@ -263,7 +264,7 @@ class MujocoBackend(SimulatedBackend, Backend):
                  settle: float = 0.5, mass_scale: Sequence[float] | None = None,
                  torque_scale: Sequence[float] | None = None,
                  impratio: float = IMPRATIO, solver_iterations: int = 100,
-                 armature: str = "joint", gui: bool = False) -> None:
+                 imu_unit: str = "robot", armature: str = "joint", gui: bool = False) -> None:
         if gui:
             raise ParameterError("--gui needs the pybullet backend (the mujoco backend "
                                  "has no window)")
@@ -282,6 +283,7 @@ class MujocoBackend(SimulatedBackend, Backend):
         self.mj = _import_mujoco()
         self.physics_hz = float(physics_hz)
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
+        self.imu_unit = check_imu_unit(imu_unit)  # imu_noise.IMU_UNITS
         #: one P / D register value for every joint; None: each joint's (robot.toml)
         self.p_gain = None if p_gain is None else float(p_gain)
         self.d_gain = None if d_gain is None else float(d_gain)
@@ -495,8 +497,9 @@ class MujocoBackend(SimulatedBackend, Backend):
         self._read_joints()
         self.torque = np.zeros(robot.dof)
         self.rng = np.random.default_rng(self.seed)
-        unit = ImuUnit.draw(self.imu_model_opt or robot.imu_model, self.rng, self.imu_rate_opt,
-                            self.physics_hz, self.h)
+        model = self.imu_model_opt or robot.imu_model
+        unit = ImuUnit.draw(model, self.rng, self.imu_rate_opt, self.physics_hz, self.h,
+                            trial_unit(self.imu_unit, robot.name, model))
         self._imu_unit = unit
         self.noise, self.imu_every, self.imu_dt = unit.noise, unit.every, unit.dt
         self._imu_raw = []

@@ -119,6 +119,7 @@ from polaris_cli.backends.sim_common import (
 )
 from polaris_cli.backends.sim_common import standing as _standing
 from polaris_cli.errors import DeviceError, ParameterError
+from polaris_cli.imu_noise import check_imu_unit, trial_unit
 from polaris_cli.servos import (
     ARMATURE,
     P_GAIN_DEFAULT,
@@ -198,7 +199,8 @@ class PybulletBackend(SimulatedBackend, Backend):
                  d_gain: float | None = None,
                  quantise: bool = True, truth: bool = True, settle: float = 0.5,
                  mass_scale: Sequence[float] | None = None,
-                 torque_scale: Sequence[float] | None = None, armature: str = "link") -> None:
+                 torque_scale: Sequence[float] | None = None, imu_unit: str = "robot",
+                 armature: str = "link") -> None:
         if armature not in ARMATURE_MODELS:
             raise ParameterError(f"armature = {armature!r}: pybullet has no joint armature; "
                                  f"give one of {', '.join(ARMATURE_MODELS)} (the rotor "
@@ -212,6 +214,7 @@ class PybulletBackend(SimulatedBackend, Backend):
         self.gui, self.physics_hz = gui, float(physics_hz)
         self.solver_iterations = int(solver_iterations)
         self.imu_rate_opt, self.imu_model_opt = imu_rate, imu_model
+        self.imu_unit = check_imu_unit(imu_unit)  # imu_noise.IMU_UNITS
         #: one P / D register value for every joint; None: each joint's (robot.toml)
         self.p_gain = None if p_gain is None else float(p_gain)
         self.d_gain = None if d_gain is None else float(d_gain)
@@ -397,8 +400,9 @@ class PybulletBackend(SimulatedBackend, Backend):
         self.torque = np.zeros(len(self.jidx))
         # IMU: noise model, rate, one unit's bias from the seed
         self.rng = np.random.default_rng(self.seed)
-        unit = ImuUnit.draw(self.imu_model_opt or robot.imu_model, self.rng, self.imu_rate_opt,
-                            self.physics_hz, self.h)
+        model = self.imu_model_opt or robot.imu_model
+        unit = ImuUnit.draw(model, self.rng, self.imu_rate_opt, self.physics_hz, self.h,
+                            trial_unit(self.imu_unit, robot.name, model))
         self._imu_unit = unit
         self.noise, self.imu_every, self.imu_dt = unit.noise, unit.every, unit.dt
         self._wall0 = time.perf_counter()

@@ -55,13 +55,14 @@ class _FullScale(Mapping[str, tuple[float, float]]):
 FULL_SCALE: Mapping[str, tuple[float, float]] = _FullScale()
 
 
-def noise_model(name: str, rng: np.random.Generator) -> Any:
+def noise_model(name: str, rng: np.random.Generator, unit: int | None = None) -> Any:
     """The IMU noise model ``name`` (an IMU file's, polaris_cli/data/imus or a plugin's)
-    with one unit's bias drawn from ``rng``; None = ideal."""
+    with one unit's bias (``ImuNoiseModel.draw_unit``: drawn from ``rng``, or unit
+    ``unit``'s); None = ideal."""
     if name in imu_models.IDEAL_NAMES:
         return None
 
-    return noise_preset(name).draw_unit(rng)
+    return noise_preset(name).draw_unit(rng, unit)
 
 
 _STANDING: dict[tuple[Any, ...], np.ndarray] = {}
@@ -106,10 +107,11 @@ class ImuUnit:
 
     @classmethod
     def draw(cls, model: str, rng: np.random.Generator, rate: float | None,
-             physics_hz: float, h: float) -> ImuUnit:
-        """The unit ``model`` with its bias drawn from ``rng``, sampled at ``rate`` Hz
-        (default: the model's rate, 1000 Hz for "ideal"), at most once per sub-step."""
-        noise = noise_model(model, rng)
+             physics_hz: float, h: float, unit: int | None = None) -> ImuUnit:
+        """The unit ``model`` with its bias drawn from ``rng`` (or unit ``unit``'s),
+        sampled at ``rate`` Hz (default: the model's rate, 1000 Hz for "ideal"), at most
+        once per sub-step."""
+        noise = noise_model(model, rng, unit)
         rate = float(rate or (noise.sample_rate if noise else 1000.0))
         if rate <= 0 or not math.isfinite(rate):
             raise ParameterError(f"imu_rate = {rate} Hz; it must be > 0")

@@ -122,8 +122,9 @@ def test_standing_com_inside_support_polygon_and_imu_reads_gravity(polaris_spec)
 
 @pytest.mark.parametrize("model", ["phidget_spatial_precision", "mpu6050"])
 def test_imu_noise_models_are_seeded(polaris_spec, model):
-    def samples(seed):
-        be, loop = _standing(polaris_spec, seconds=0.05, seed=seed, imu_model=model)
+    def samples(seed, unit="robot"):
+        be, loop = _standing(polaris_spec, seconds=0.05, seed=seed, imu_model=model,
+                             imu_unit=unit)
         out = np.array([s.acc for s in be.imu_samples()])
         bias = be.imu_bias
         be.close()
@@ -133,8 +134,19 @@ def test_imu_noise_models_are_seeded(polaris_spec, model):
     a2, b2 = samples(7)
     a3, b3 = samples(8)
     np.testing.assert_array_equal(a1, a2)
-    np.testing.assert_array_equal(b1[0], b2[0])
-    assert not np.array_equal(b1[0], b3[0])
+    assert not np.array_equal(a1, a3)  # the noise is the trial's
+    # the robot's one unit: the bias its calibration measured, whatever the trial
+    np.testing.assert_array_equal(b1[0], b3[0])
+    t7, t8 = samples(7, "trial")[1], samples(8, "trial")[1]
+    assert not np.array_equal(t7[0], t8[0]) and not np.array_equal(t7[0], b1[0])
+    # the same noise either way: only the bias differs
+    a7 = samples(7, "trial")[0]
+    np.testing.assert_allclose(a7 - t7[0], a1 - b1[0], atol=1e-12)
+
+
+def test_imu_unit_is_checked():
+    with pytest.raises(ParameterError, match="imu_unit = 'mine'; give one of robot, trial"):
+        PybulletBackend(imu_unit="mine")
 
 
 def test_imu_rate_gives_several_samples_per_tick(polaris_spec):
