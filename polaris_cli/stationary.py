@@ -49,7 +49,8 @@ class HoldSource(Protocol):
 class BackendHold:
     """A simulator that holds its own body still (``hold_still``; pybullet).
 
-    The backend is reset first (with ``seed``, which draws the unit's bias); a held
+    The backend is reset first (with ``seed``; the unit is the robot's own unless the
+    backend's ``imu_unit`` is "trial", when ``seed`` draws it); a held
     backend must be reset again before it walks (the next reset rebuilds its world)."""
 
     def __init__(self, backend: HoldsStill, robot: RobotSpec, surface: Any,
@@ -70,7 +71,8 @@ class BackendHold:
 class ModelHold:
     """A simulator's IMU unit (its drawn bias and noise, ``backend.noise``) read at each
     pose, for backends with no body to hold still (fake, MuJoCo): the user holding the
-    robot, in a model.  The unit is drawn at reset from ``seed``."""
+    robot, in a model.  The unit is the robot's own (``seed`` draws it where the
+    backend's ``imu_unit`` is "trial")."""
 
     def __init__(self, backend: Any, robot: RobotSpec, surface: Any, seed: int,
                  gravity: float = G) -> None:

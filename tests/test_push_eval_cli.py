@@ -117,6 +117,19 @@ def test_harder_protocol_flags_are_recorded(tmp_path: Path) -> None:
     assert len(set(angles)) == len(angles)  # drawn on the circle, not the four sides
 
 
+def test_imu_unit_trial_is_recorded_and_a_bad_one_refused(tmp_path: Path) -> None:
+    out = _polaris("eval", "--backend", "fake", "--strategy", "open_loop", "--surface",
+                   "concrete", "--pushes", "1", "--imu-unit", "trial", "--workers", "1",
+                   "--out", str(tmp_path / "a"), "--json")
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["provenance"]["options"]["imu_unit"] == "trial"
+    bad = _polaris("eval", "--backend", "fake", "--strategy", "open_loop", "--pushes", "1",
+                   "--imu-unit", "mine", "--out", str(tmp_path / "b"))
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines()[-1].endswith("give one of robot, trial")
+    assert not (tmp_path / "b").exists()
+
+
 def _eval(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
     return _polaris("eval", "--backend", "fake", "--strategy", "open_loop,cmp", "--surface",
                     "concrete", "--pushes", "2", "--seed", "9", "--out", str(out), "--json",

@@ -49,6 +49,28 @@ def test_stationary_recovers_the_fake_backends_bias(polaris_spec, seed):
     _check_recovered(res, 2800)
 
 
+def test_the_calibrated_unit_is_the_one_later_trials_read(polaris_spec):
+    """One robot, one IMU: what calibrate-imu measured (seed 1) is the bias of a trial at
+    another seed, within the fit's tolerance; with a unit per trial it is not."""
+    from polaris_cli.backends.fake import FakeBackend
+
+    src = ModelHold(FakeBackend(imu_model="mpu6050", imu_rate=1000.0), polaris_spec,
+                    load_surface("concrete"), 1)
+    try:
+        res = run_stationary(src, 2800)
+    finally:
+        src.close()
+    tol = 3.0 * res.calibration.acc_noise / math.sqrt(math.ceil(2800 / 3))
+
+    def trial_bias(unit: str) -> np.ndarray:
+        be = FakeBackend(imu_model="mpu6050", imu_rate=1000.0, imu_unit=unit)
+        be.reset(polaris_spec, load_surface("concrete"), 77)
+        return np.array(be.noise.acc_bias)
+
+    assert np.all(np.abs(trial_bias("robot") - res.calibration.acc_bias) <= tol)
+    assert np.any(np.abs(trial_bias("trial") - res.calibration.acc_bias) > 10 * tol)
+
+
 def test_stationary_recovers_the_pybullet_units_bias(polaris_spec):
     """Through the physics: the torso held static at each pose, the backend's IMU read."""
     from polaris_cli.backends.pybullet import PybulletBackend

@@ -40,6 +40,7 @@ from polaris_cli.experiment import (
     thesis_protocol,
     write_results,
 )
+from polaris_cli.imu_noise import check_imu_unit
 from polaris_cli.output import Operator, check_out_dir, console, print_json
 from polaris_cli.plugins import get_registry
 from polaris_cli.push import robot_pendulum
@@ -361,6 +362,11 @@ def register(app: typer.Typer) -> None:
             False, "--randomize-world",
             help="Per push: friction 0.5-1.25, soft contact, +-10% link masses, +-20% servo "
                  "torque (where the backend models them); values drawn are recorded."),
+        imu_unit: str = typer.Option(
+            "robot", "--imu-unit",
+            help="Simulated IMU: robot (the robot's one unit, the one calibrate-imu "
+                 "measured) | trial (another unit every push: the calibration's bias "
+                 "no longer fits)."),
         detector: str = typer.Option("accel", "--detector", help="accel | velocity"),
         trigger: str = typer.Option("auto", "--trigger", help=options.TRIGGER_HELP),
         push_model: str = typer.Option("force", "--push-model",
@@ -395,6 +401,10 @@ def register(app: typer.Typer) -> None:
         if serial is not None and (sweep or randomize_world or push_model != "force"):
             raise ParameterError("--sweep, --randomize-world and --push-model set simulated "
                                  "pushes; with --backend serial a person pushes")
+        check_imu_unit(imu_unit)
+        if serial is not None and imu_unit != "robot":
+            raise ParameterError("--imu-unit trial is a simulated IMU's; with --backend "
+                                 "serial the robot's own IMU is read")
 
         if latency_ms < 0 or not math.isfinite(latency_ms):
             raise ParameterError(f"--latency-ms {latency_ms}: must be >= 0")
@@ -409,6 +419,8 @@ def register(app: typer.Typer) -> None:
             options["latency_ms"] = latency_ms
         if randomize_world:
             options["world"] = "random"
+        if imu_unit != "robot":
+            options["imu_unit"] = imu_unit
         levels = None
         if sweep:
             levels = check_impulses(parse_impulses(impulses), robot)
