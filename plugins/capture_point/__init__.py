@@ -24,6 +24,15 @@ Now, on the same 720 pushes: 90.0 / 80.8% (concrete / turf) against open loop's 
 walk's touchdown instead of the DCM as it is, it did worse on turf (59 against 88 of
 108: ``python benchmarks/dcm_ablation.py``): the LIPM's prediction over a whole step
 overshoots where the robot actually is when the foot lands.
+
+On the kid robot (tests/robots/kid, a BNO055) it did worse than walking on until session
+16 (98 against 117 of 120, seed 2031; 2 / 21 paired), stepping out to the lateral reach
+limit after light pushes.  Not the strategy: every simulated trial carried another IMU
+unit than the one calibrated, and the BNO055's ±80 mg offsets tilted the estimate by
+~5° (its DCM 2.5 cm off sideways), which a step onto the instantaneous DCM chases.  One
+knob at a time on those pushes: the sim's true DCM in the plan 102, the CoM segment not
+re-planned 85, the DCM predicted at touchdown 99, the calibrated unit in every trial
+120 of 120 (``imu_noise.IMU_UNITS``: the robot's one unit is the default since).
 """
 
 from __future__ import annotations
