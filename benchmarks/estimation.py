@@ -37,14 +37,20 @@ def _euler(quat: np.ndarray) -> tuple[float, float, float]:
 def run_one(side: str, phase: float, impulse: float, surface: str, gait: str,
             seed: int) -> dict[str, list[float]]:
     """Errors per tick of one pushed walk, split by window."""
+    from polaris_cli.calibration_files import resolve_calibration
     from polaris_cli.experiment import TrialSpec
     from polaris_cli.robot import load_robot
+    from polaris_cli.surfaces import load_surface
     from polaris_cli.trial import build_rig
 
     robot = load_robot("polaris")
     spec = TrialSpec("open_loop", surface=surface, direction=side, impulse_ns=impulse,
                      seed=seed, push_phase=phase, options=(("gait", gait),))
-    rig = build_rig(spec, robot, [])
+    # the IMU calibration a trial's estimator uses (until session 16 this benchmark ran
+    # the estimator uncalibrated: the unit's whole offset in its attitude)
+    cal, _ = resolve_calibration(robot, None, backend=spec.backend,
+                                 surface=load_surface(surface).name)
+    rig = build_rig(spec, robot, [], calibration=cal)
     be, loop = rig.backend, rig.loop
     out: dict[str, list[float]] = {f"{w}_{k}": [] for w in ("walk", "push")
                                    for k in ("roll_deg", "pitch_deg", "vel_cm_s", "dcm_cm")}
