@@ -54,6 +54,7 @@ from polaris_cli.experiment import TrialSpec, protocol_distances, released
 from polaris_cli.output import write_atomic
 from polaris_cli.plugins import get_registry
 from polaris_cli.reward_net import NetConfig, forward_np, train, weights_to_json
+from polaris_cli.robot import load_robot
 from polaris_cli.training import TrainingInterrupted
 from polaris_cli.trial import backend_class, run_trial
 
@@ -410,8 +411,10 @@ class ResidualTrainer:
     def model(self, rows: Sequence[Any]) -> ResidualModel:
         """The policy's model fitted on ``rows`` (all of them at the end of training; a
         prefix in benchmarks/residual_cost.py)."""
+        # the robot's name, as the strategy checks it (cfg.robot may be a folder path)
         return ResidualModel(self.fit(rows, self.cfg.seed), self.cfg.surfaces, ACTIONS,
-                             self.cfg.margin, self.cfg.robot, base_knobs=base_knobs())
+                             self.cfg.margin, load_robot(self.cfg.robot).name,
+                             base_knobs=base_knobs())
 
     def evaluate(self) -> dict[str, Any]:
         """The net fitted on the kept pushes, judged on the held-out ones: accuracy and

@@ -202,3 +202,15 @@ def test_train_cli_residual_flags(tmp_path: Path) -> None:
     r = run_cli("push", "--strategy", "drl", "--backend", "fake", "--policy",
                 doc["files"]["policy"], "--json")
     assert r.returncode == 0, r.stderr
+
+
+def test_a_robot_given_by_folder_is_recorded_by_name(tmp_path: Path) -> None:
+    """`train --robot tests/robots/kid` then `eval --robot tests/robots/kid`: the policy
+    names the robot as the strategy checks it (it once kept the path and was refused)."""
+    from polaris_cli.robot import load_robot
+
+    kid = Path(__file__).resolve().parent / "robots" / "kid"
+    tr = ResidualTrainer(replace(CFG, robot=str(kid), budget=4), tmp_path)
+    tr.run(make_executor(1))
+    model = tr.model(tr.state["rows"])
+    assert model.robot == load_robot(str(kid)).name == "kid"
