@@ -4,8 +4,8 @@ Each model is read from its data file (``polaris_cli/data/imus/*.toml``, resolve
 through the registry's ``imu`` kind, :mod:`polaris_cli.imu_models`): white noise, a
 per-unit bias drawn from the datasheet's range (one unit per robot, :data:`IMU_UNITS`),
 and the full scale where readings saturate.  The physics and fake backends corrupt their
-true specific force and rate with :func:`corrupt`; nothing else in the toolchain needs
-this module.
+true specific force and rate with :func:`corrupt`; ``eval --imu-unit`` checks its value
+with :func:`check_imu_unit`.
 """
 
 from __future__ import annotations

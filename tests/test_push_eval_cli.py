@@ -128,6 +128,11 @@ def test_imu_unit_trial_is_recorded_and_a_bad_one_refused(tmp_path: Path) -> Non
     assert bad.returncode == 2
     assert bad.stderr.strip().splitlines()[-1].endswith("give one of robot, trial")
     assert not (tmp_path / "b").exists()
+    real = _polaris("eval", "--backend", "serial", "--port", "/dev/null", "--imu-unit",
+                    "trial", "--strategy", "open_loop", "--pushes", "1", "--out",
+                    str(tmp_path / "c"))
+    assert real.returncode == 2 and "the robot's own IMU is read" in real.stderr
+    assert not (tmp_path / "c").exists()
 
 
 def _eval(out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
