@@ -134,6 +134,21 @@ class PushDetector(ABC):
             self._tm_pending: deque[tuple[list[float], float, float] | None] = deque()
         self._reset_features()
 
+    def rearm(self) -> None:
+        """Ready for a push from the next sample on, whatever came before.
+
+        For a caller that ignored the events so far (the live trial before it tells the
+        operator to push): a false positive in the walk's start-up otherwise holds the
+        detector for ``refractory`` s, and a push landing in that hold is missed and its
+        rebound read as the opposite side (measured on serve-sim: a right-light event at
+        the first steps, the front push 0.4 s later unseen, "back-medium" 0.25 s after
+        it).  The gravity estimate, the features and the walk template's clock are kept."""
+        self._armed = True
+        self._in_window = False
+        self._hold_until = -math.inf
+        self._state = STABLE
+        self._pending.clear()
+
     def start_walk(self, t: float) -> None:
         """The walk starts at ``t``: the walk template's clock runs from here.
 

@@ -82,6 +82,13 @@ class _Armed:
     seen_at: float | None = None
     seen: Any = None
 
+    def arm(self) -> None:
+        """From now on a detection is the push: whatever the detectors saw in the
+        start-up must not hold them through it (:meth:`PushDetector.rearm`)."""
+        self.reactor.detector.rearm()
+        self.witness.rearm()
+        self.armed = True
+
     def __call__(self, obs: Observation, burst: tuple[ImuSample, ...]) -> StepPlan | None:
         if not self.armed:
             if self.reactor.strategy.uses_imu:
@@ -146,7 +153,7 @@ def run_live_trial(spec: TrialSpec, serial: dict[str, Any], timeout_s: float = 3
         rig = build_rig(spec_on, robot, [armed, watch], calibration=cal, push=False)
         be, gait, loop = rig.backend, rig.gait, rig.loop
         loop.run(push_time(robot, spec))
-        armed.armed = True
+        armed.arm()
         nominal = make_push(spec, 0.0)
         where = (f"released at {100 * spec.distance_m:.0f} cm" if spec.distance_m is not None
                  else f"{nominal.impulse:.2f} N·s")

@@ -120,6 +120,29 @@ def test_two_pushes_give_two_events() -> None:
     assert [e.state.name for e in events] == ["back-strong", "right-light"]
 
 
+def test_rearm_lets_a_push_in_the_hold_of_an_ignored_event_be_seen() -> None:
+    """A start-up false positive (ignored by the live trial, which arms later) must not
+    hold the detector through the push: without rearm the push in its refractory is
+    missed and the rebound read as the opposite side; with rearm the push is named."""
+    rng = np.random.default_rng(5)
+    t, acc, gyro = walking(1.5, rng)
+    acc = add_push(t, acc, 90.0, 2.5, t0=0.3, duration=0.05, rebound=0.0)  # start-up spike
+    acc = add_push(t, acc, Direction.FRONT.value, 3.9, t0=0.6, rebound=0.0)  # the push
+    acc = add_push(t, acc, Direction.BACK.value, 2.5, t0=0.95, rebound=0.0)  # its rebound
+    samples = stream(acc, gyro, rng)
+    armed_at = int(0.5 * 1000)
+    for rearm in (False, True):
+        det = AccelDetector(refractory=0.5)
+        before = det.run(samples[:armed_at])
+        assert [e.state.direction for e in before] == [Direction.RIGHT]
+        if rearm:
+            det.rearm()
+        after = det.run(samples[armed_at:])
+        assert after, rearm
+        side = after[0].state.direction
+        assert side == (Direction.FRONT if rearm else Direction.BACK), (rearm, after)
+
+
 def test_works_at_the_100_hz_control_rate() -> None:
     rng = np.random.default_rng(4)
     samples = push_trial(Direction.RIGHT.value, Strength.MEDIUM, rng, rate=100.0)

@@ -74,11 +74,13 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 def test_push_on_the_serial_backend_reacts_and_is_judged_as_the_truth(
         calibrated: Path, protocol: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("POLARIS_HOME", str(calibrated))
-    # Real time on a shared host: the bus's reading of the push's side depends on the
-    # host keeping time (measured: with one CPU-bound process beside it, 3 of 6 pushes
-    # read left, right or not at all; the project's CI once read back on both
-    # protocols).  One more push session if the first names another side; the second
-    # must name it right.
+    # Real time on a shared host: the walk's residual after the template depends on the
+    # host keeping time.  The CI read "back" twice (session 15 and 16): a start-up false
+    # positive held the detector through the front push and its rebound was read; the
+    # live trial now re-arms the detectors when it asks for the push (detectors.rearm).
+    # Squeezed onto one core the walk residual still passes the short calibration's
+    # onset now and then (2 of 4 read left at the moment of arming), so one more push
+    # session if the first names another side; the second must name it right.
     seen = []
     for _attempt in range(2):
         with SimSession(["--protocol", protocol]) as sim:
