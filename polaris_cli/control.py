@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from polaris_cli.backends.base import ImuBursts, SoleTracking
+from polaris_cli.backends.base import ImuBursts, LosesTime, SoleTracking
 from polaris_cli.types import ImuSample, JointTargets, Observation, SimTruth, StepPlan
 
 if TYPE_CHECKING:
@@ -176,6 +176,7 @@ class ControlLoop:
 
     def __post_init__(self) -> None:
         self._bursts = isinstance(self.backend, ImuBursts)  # checked once, not per tick
+        self._lags = isinstance(self.backend, LosesTime)
 
     def tick(self) -> Observation:
         """One control tick; returns the observation it started from."""
@@ -200,7 +201,9 @@ class ControlLoop:
                 plan = hook(seen, burst)
                 if plan is not None:
                     self.gait.set_plan(plan)
-        q = self.robot.clamp(self.gait.tick(be.dt))
+        # a real-time backend that gave up slots: the gait catches up with its clock
+        dt = be.dt + be.take_lag() if self._lags else be.dt  # type: ignore[attr-defined]
+        q = self.robot.clamp(self.gait.tick(dt))
         t2 = clock()
         be.write(JointTargets(q))
         be.step()

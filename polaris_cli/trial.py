@@ -258,11 +258,16 @@ def build_rig(spec: TrialSpec, robot: Any, hooks: Sequence[Any], gui: bool = Fal
         surface, extra, world = draw_world(surface, spec.seed, backend_class(spec.backend))
     be = make_backend(spec.backend, opts, gui, robot, **extra)
     try:
-        be.reset(robot, surface, spec.seed)
+        # the engine and the estimator (Pinocchio models: 0.1-0.2 s) are built before the
+        # reset: on a real robot the clock runs from the reset, and a stall after it put
+        # that much standing IMU data in the walk's first tick, so the walk template's
+        # clock started 0.11-0.18 s early by how long the host took (measured on
+        # serve-sim; the template recorded in calibration had another offset)
         gait = SingleStepEngine.for_backend(robot, be, default=walk, mode=opts.gait,
                                             first_foot=opts.first_foot,
                                             sag_p_gain=opts.sag_p_gain)
         estimator = StateEstimator(robot, calibration)
+        be.reset(robot, surface, spec.seed)
         when = push_time(robot, spec) if t_push is None else float(t_push)
         the_push = make_push(spec, when, robot) if push else None
         pendulum = push and opts.push_model == "pendulum"

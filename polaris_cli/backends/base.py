@@ -83,6 +83,14 @@ class ImuBursts(Protocol):
 
 
 @runtime_checkable
+class LosesTime(Protocol):
+    """Real-time backends whose schedule can give up ticks (a host stall): the seconds
+    given up since the last call, which the control loop hands on to the gait."""
+
+    def take_lag(self) -> float: ...
+
+
+@runtime_checkable
 class SoleTracking(Protocol):
     """Simulators that know where the soles are (judges measure slip with it)."""
 

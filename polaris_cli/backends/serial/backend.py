@@ -152,6 +152,7 @@ class SerialBackend(Backend):
         self._last_good: dict[int, dict[str, int]] = {}
         self._t0 = 0.0
         self._next_tick = 0.0
+        self._lag = 0.0  # s of schedule given up since take_lag (see step)
         self.stats = TickStats(self.dt)
         self.stopped: str | None = None
         self.reconnects = 0
@@ -287,6 +288,7 @@ class SerialBackend(Backend):
         self._next_tick = time.perf_counter() + self.dt
         if self.home_on_reset:
             self.move_to(robot.home_q, self.home_speed)
+        self._lag = 0.0  # the walk's clock starts here: slots lost homing are not its own
         return self.read()
 
     def _read_reg(self, dxl_id: int, table: ControlTable, name: str) -> int:
@@ -481,19 +483,33 @@ class SerialBackend(Backend):
 
     def step(self) -> None:
         """Sleep to the next tick.  A tick whose work ran past its deadline is an overrun;
-        one more than a whole period late gives up its slot instead of bursting."""
+        one more than a whole period late gives up its slot instead of bursting, and the
+        time given up is kept for :meth:`take_lag` (the gait must not fall behind)."""
         now = time.perf_counter()
         late = now - self._next_tick
         if late > 0.0:
             self.stats.overruns += 1
             self.stats.lateness.append(late)
-            self._next_tick = now + self.dt if late > self.dt else self._next_tick + self.dt
+            if late > self.dt:
+                self._next_tick = now + self.dt
+                self._lag += late
+            else:
+                self._next_tick += self.dt
             return
         time.sleep(max(0.0, -late - 0.0005))
         while time.perf_counter() < self._next_tick:
             pass
         self.stats.lateness.append(time.perf_counter() - self._next_tick)
         self._next_tick += self.dt
+
+    def take_lag(self) -> float:
+        """Seconds of schedule given up since the last call (ticks that ran more than a
+        period late re-anchor the schedule instead of bursting).  The control loop adds
+        them to the gait's next step, so the walk keeps to the robot's clock: measured
+        on serve-sim, every given-up slot put the gait 10-60 ms behind the IMU's clock
+        for good, and the walk template (indexed by IMU time) drifted off the walk."""
+        lag, self._lag = self._lag, 0.0
+        return lag
 
     def move_to(
         self, q_goal: np.ndarray, speed: float, settle_tol: float = 0.01, settle_s: float = 1.0

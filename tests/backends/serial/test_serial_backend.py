@@ -17,10 +17,12 @@ from polaris_cli.backends.serial.bus import (
     resolve_port,
 )
 from polaris_cli.backends.serial.imu import Mpu6050SerialReader
+from polaris_cli.control import ControlLoop
 from polaris_cli.emulated.dynamixel import ERR_OVERLOAD, EmulatedBus, robot_bus
 from polaris_cli.emulated.imu import EmulatedImu
 from polaris_cli.emulated.soak import sweep_targets
 from polaris_cli.errors import DeviceError, SafetyStop
+from polaris_cli.gait import SingleStepEngine
 from polaris_cli.robot import RobotSpec
 from polaris_cli.types import JointTargets
 
@@ -64,6 +66,36 @@ def test_reset_read_write(
             be.step()
         assert abs(be.read().q[3] - target[3]) < 2e-3
     assert _all_off(bus)  # close() torques off
+
+
+def test_a_stalled_tick_is_handed_to_the_gait_so_the_walk_keeps_the_robots_clock(
+    bus: EmulatedBus, robot: RobotSpec, protocol: float, imu: EmulatedImu
+) -> None:
+    """A tick far past its slot re-anchors the schedule; the time given up goes to the
+    gait, whose clock then stays the robot's (the IMU's, which the walk template reads).
+    Before, every such slot left the walk behind for good."""
+    with _backend(bus, protocol, imu) as be:
+        be.reset(robot)
+        gait = SingleStepEngine.for_backend(robot, be)
+        n = {"tick": 0}
+
+        def stall_once(obs, burst):  # noqa: ANN001, ANN202 - a tick hook
+            n["tick"] += 1
+            if n["tick"] == 15:
+                time.sleep(0.08)  # the host stalls 8 periods
+            return None
+
+        loop = ControlLoop(be, robot, gait, hooks=[stall_once])
+        for _ in range(5):  # warm up: the schedule is the loop's from here
+            loop.tick()
+        wall0, gait0, late0 = time.monotonic(), gait.t, be.stats.overruns
+        for _ in range(30):
+            loop.tick()
+        wall = time.monotonic() - wall0
+        assert be.stats.overruns > late0
+        assert gait.t - gait0 > 30 * be.dt + 0.06  # it caught up with the stall
+        assert gait.t - gait0 == pytest.approx(wall, abs=3 * be.dt)
+        assert be.take_lag() == 0.0  # handed over, not kept
 
 
 def test_no_goal_outside_limits_ever_reaches_the_bus(
