@@ -74,13 +74,14 @@ def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 def test_push_on_the_serial_backend_reacts_and_is_judged_as_the_truth(
         calibrated: Path, protocol: str, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("POLARIS_HOME", str(calibrated))
-    # Real time on a shared host: the walk's residual after the template depends on the
-    # host keeping time.  The CI read "back" twice (session 15 and 16): a start-up false
-    # positive held the detector through the front push and its rebound was read; the
-    # live trial now re-arms the detectors when it asks for the push (detectors.rearm).
-    # Squeezed onto one core the walk residual still passes the short calibration's
-    # onset now and then (2 of 4 read left at the moment of arming), so one more push
-    # session if the first names another side; the second must name it right.
+    # Real time on a shared host.  The CI read "back" twice (sessions 15 and 16): a
+    # start-up false positive held the detector through the front push and its rebound
+    # was read (the live trial now re-arms its detectors when it asks for the push), and
+    # every host stall put the walk behind the IMU's clock, so the walk template no
+    # longer fitted (now the gait takes the time given up: SerialBackend.take_lag).
+    # Squeezed onto one core after both: 4 of 4 read front, the walk's residual 0.15
+    # m/s^2 (0.4-1.2 before).  One more push session if the first names another side,
+    # for hosts slower than that; the second must name it right.
     seen = []
     for _attempt in range(2):
         with SimSession(["--protocol", protocol]) as sim:
