@@ -66,11 +66,11 @@ CHECKPOINT_FORMAT = "polaris-drl-residual-checkpoint"
 ACTION_KNOBS = ("overstep", "swing")
 #: dcm_step attributes no action sets that decide what its labels mean: the policy
 #: file keeps the values it was trained with, and the strategy plays them
-BASE_KNOBS = ("ankle", "ankle_margin", "overstep")
+BASE_KNOBS = ("ankle", "ankle_margin", "overstep", "outer_swing")
 #: what a policy file's base was when it does not say (policies of session 12 and
 #: before had no ankle strategy; every policy before session 13's second one aimed
-#: its steps at the DCM target)
-BASE_BEFORE = {"ankle": 0.0, "overstep": 1.0}
+#: its steps at the DCM target; none before session 17 counted on a faster step out)
+BASE_BEFORE = {"ankle": 0.0, "overstep": 1.0, "outer_swing": 1.0}
 #: (overstep, swing) pairs; index DEFAULT is the analytic plan
 ACTIONS: tuple[tuple[float, float], ...] = tuple(
     (k, v) for k in (0.85, 1.0) for v in (1.0, 1.33, 1.5))

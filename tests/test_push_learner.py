@@ -128,16 +128,18 @@ def test_a_policy_plays_dcm_step_as_it_was_trained(tmp_path: Path) -> None:
     knobs = {"ankle": 0.15, "ankle_margin": 0.03, "overstep": 0.85}
     new = load_model(write_model(tmp_path / "new.json", replace(
         _model(ACTIONS.index((0.85, 1.0))), base_knobs=knobs), {}))
-    assert new.base_knobs == knobs
-    assert ResidualDcm(new).ankle == 0.15
+    # a file from before the faster step out (session 17) plays without it
+    assert new.base_knobs == {**knobs, "outer_swing": 1.0}
+    assert ResidualDcm(new).ankle == 0.15 and ResidualDcm(new).outer_swing == 1.0
     doc = json.loads((tmp_path / "new.json").read_text())
     del doc["base_knobs"]
     (tmp_path / "old.json").write_text(json.dumps(doc))
     old = load_model(tmp_path / "old.json")
-    assert old.base_knobs == {"ankle": 0.0, "overstep": 1.0}
+    assert old.base_knobs == {"ankle": 0.0, "overstep": 1.0, "outer_swing": 1.0}
     assert ResidualDcm(old).ankle == 0.0 and ResidualDcm(old).overstep == 1.0
     base = ResidualDcm()  # no model: dcm_step's own knobs
-    assert (base.ankle, base.overstep) == (DcmStep().ankle, DcmStep().overstep)
+    assert (base.ankle, base.overstep, base.outer_swing) == (
+        DcmStep().ankle, DcmStep().overstep, DcmStep().outer_swing)
     # an action scales the base's knob: 0.85 of a base that already steps 0.85 short
     from polaris_cli.robot import load_robot
 

@@ -51,7 +51,8 @@ class CapturePoint(DcmStep):
                                   "step timing (dcm_step without timing adaptation)")
 
     def __init__(self) -> None:
-        super().__init__(adapt_timing=False, predict=False, ankle=0.0, overstep=1.0)
+        super().__init__(adapt_timing=False, predict=False, ankle=0.0, overstep=1.0,
+                         outer_swing=1.0)
 
 
 @hookimpl

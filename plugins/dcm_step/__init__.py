@@ -107,6 +107,13 @@ CAPTURE_STEPS = 3
 #: thesis protocol (seed 2027, random phase, 720 pushes): 694 recovered against 684
 #: aiming at the target (12 / 2 paired, p = 0.013).  Why it pays is not traced.
 OVERSTEP = 0.85
+#: the swing speed a step-out by the foot in the air counts on (the DCM heading to that
+#: foot's side of the stance sole by more than ``lateral_margin``), x robot.toml's
+#: ``[reach] swing_speed_m_s``: 1.2 of 1.0 / 1.2 / 1.33 / 1.6 on the thesis protocol's
+#: seed 2027 (720 pushes: +0, +5 / -0, +6 / -1, +0 / -16 paired against 1.0), then
+#: held out: seed 2029 +3 / -0 (session 17).  Counting on it for every step lost 84
+#: pushes (plugins/stepout_drl): a faster belief pays only for the step that goes out.
+OUTER_SWING = 1.2
 
 
 class DcmStep(Strategy):
@@ -122,6 +129,7 @@ class DcmStep(Strategy):
                  grid: int = 16, lateral_margin: float = 0.02, capture_tol: float = 0.01,
                  capture_tilt: float = 0.05, min_swing: float = 0.06,
                  overstep: float = OVERSTEP, hurry: float = 1.0, swing: float = 1.0,
+                 outer_swing: float = OUTER_SWING,
                  adapt_timing: bool = True, predict: bool = True, ankle: float = 0.15,
                  ankle_margin: float = 0.03) -> None:
         self.w_u, self.w_b, self.w_t = w_u, w_b, w_t
@@ -142,6 +150,9 @@ class DcmStep(Strategy):
         # the swing speed the plan counts on x swing (the gait still gives a swing the
         # time its leg needs)
         self.overstep, self.hurry, self.swing = overstep, hurry, swing
+        #: x the swing speed for a step out by the foot in the air (:data:`OUTER_SWING`;
+        #: 1.0: the speed of every other step, as before session 17)
+        self.outer_swing = float(outer_swing)
         self.grid, self.lateral_margin = int(grid), lateral_margin
         self.capture_tol, self.capture_tilt = capture_tol, capture_tilt
         self.min_swing = min_swing
@@ -220,6 +231,8 @@ class DcmStep(Strategy):
         x_lo, x_hi = self.x_range
         y_lo, y_hi = self.w_min, 2.0 * self.y_off + self.y_out
         speed = self.speed * self.swing
+        if in_air and s * xiy > self.lateral_margin:  # the foot in the air steps out
+            speed *= self.outer_swing
         exp = math.exp
         # (the clips are written as comparisons, the same as min / max and faster)
         best_cost, best_u, best_t = math.inf, (0.0, 0.0), 0.0

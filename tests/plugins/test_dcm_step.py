@@ -52,6 +52,23 @@ def test_no_cross_over_the_swing_foot_lands_narrow_and_soon(polaris_spec, dcm):
     assert plan.swing_time == pytest.approx(dcm.min_swing)
 
 
+def test_a_step_out_by_the_foot_in_the_air_counts_on_the_faster_swing(polaris_spec):
+    """outer_swing: the foot in the air stepping out (the DCM past the stance sole on
+    its side) plans as far as the faster swing reaches in the time left; a foot that
+    must land narrow (the DCM on the other side) plans as before."""
+    def plan(k: float, dcm: list[float]):  # noqa: ANN202
+        s = DcmStep(outer_swing=k)
+        s.reset(polaris_spec)
+        return s.replan(_obs(polaris_spec, dcm, step_left=0.15))
+
+    slow, fast = plan(1.0, [0.0, 0.20]), plan(1.2, [0.0, 0.20])
+    assert fast.first_foot == slow.first_foot == "left"
+    assert fast.foothold[1] > slow.foothold[1] + 0.005  # farther out in the same time
+    inner = [plan(k, [0.0, -0.10]) for k in (1.0, 1.2)]
+    assert inner[0].foothold == inner[1].foothold
+    assert inner[0].swing_time == inner[1].swing_time
+
+
 def test_in_double_support_the_foot_on_the_dcm_side_steps(polaris_spec, dcm):
     plan = dcm.replan(_obs(polaris_spec, [0.0, -0.12], swing="left", ds=True))
     assert plan.first_foot == "right"  # the DCM left past the right foot: it steps out
