@@ -60,6 +60,14 @@ learned to play on every push, twice; on the held-out thesis protocol it recover
 of 720 against 684 aiming at the target (12 / 2 paired, p = 0.013).  Why the target
 overshoots is not traced (the LIPM's point foot and constant height are suspects).
 
+A step out by the foot in the air (the DCM past the stance sole on that foot's side)
+counts on a swing 1.2 x the robot's ``[reach]`` speed (``outer_swing``,
+:data:`OUTER_SWING`): the candidates can then reach farther out in the same time.
+Chosen on the thesis protocol's seed 2027 among 1.0 / 1.2 / 1.33 / 1.6 (paired against
+1.0: +5 / -0, +6 / -1, +0 / -16), then held out: seed 2029 +3 / -0, seed 2031 +4 / -0
+(session 17; 2027 is 96.9 / 99.4% with it).  The same belief for every step lost 84
+pushes (plugins/stepout_drl's docstring): it pays only for the step that goes out.
+
 Strong side pushes with the inner foot in the air (a left hit while the left foot
 swings) are what it still loses: that foot must land first (no cross-over), and the
 stance sole's CoP is at its outer edge within 50 ms of the push (sim truth) while
