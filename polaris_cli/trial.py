@@ -167,6 +167,14 @@ class _Reactor:
     #: latency, later than the event's sample time)
     first_seen: float | None = None
     last_plan: StepPlan | None = None
+    #: control time from which a detector event is taken for the push: the protocol
+    #: pushes only after the robot's first steps (:func:`arm_time`), as the live trial
+    #: arms its detectors when it asks for the push.  An event before is noted in the
+    #: timeline, not answered, and the detector re-armed here (PushDetector.rearm):
+    #: in randomised worlds the walk's start-up false-fires, and dcm_step answering it
+    #: lost a push walking on survives (session 17, the harder protocol)
+    armed_at: float = 0.0
+    _ignored: bool = False
 
     def __call__(self, obs: Observation, samples: Sequence[ImuSample]) -> StepPlan | None:
         if self.forced is not None:
@@ -189,9 +197,19 @@ class _Reactor:
                                                  f"{plan.first_foot}"))
                 self.last_plan = plan
             return plan
+        early = obs.t < self.armed_at
+        if self._ignored and not early:
+            self.detector.rearm()
+            self._ignored = False
         for s in samples:
             ev = self.detector.update(s)
             if ev is None or self.first is not None:
+                continue
+            if early:
+                self._ignored = True
+                self.timeline.append((obs.t, f"ignored before the push can come: "
+                                            f"{ev.state.name} ({ev.magnitude:.2f}, "
+                                            f"{ev.angle_deg:.0f}°)"))
                 continue
             self.first, self.first_seen = ev, obs.t
             self.timeline.append((obs.t, f"detected {ev.state.name} "
@@ -225,6 +243,12 @@ class TrialRig:
 
     def close(self) -> None:
         self.backend.close()
+
+
+def arm_time(robot: Any, spec: TrialSpec) -> float:
+    """The earliest the spec's protocol pushes (its first two-step cycles, without the
+    phase): from then on a detector event is taken for the push (:class:`_Reactor`)."""
+    return 2 * robot.walk.step_pace * float(spec.opts.push_after_cycles)
 
 
 def push_time(robot: Any, spec: TrialSpec) -> float:
@@ -317,7 +341,7 @@ def run_trial(spec: TrialSpec, gui: bool = False, video: Path | None = None,
     detector = make_detector(opts.detector, cal, trigger=opts.trigger_for(strategy))
     t_push = push_time(robot, spec)
     reactor = _Reactor(detector, strategy, t_push, forced=forced_plan,
-                       forced_at=t_push + forced_delay)
+                       forced_at=t_push + forced_delay, armed_at=arm_time(robot, spec))
     rec = None
     if video is not None:
         from polaris_cli.video import VideoRecorder

@@ -1,5 +1,6 @@
 """One push trial on the fake backend: deterministic, judged from truth."""
 
+import numpy as np
 import pytest
 
 from polaris_cli.errors import ParameterError
@@ -122,3 +123,45 @@ def test_the_walk_mirrors_with_its_first_foot() -> None:
 def test_push_after_more_cycles() -> None:
     r = run_trial(_spec(strategy="open_loop", options=(("push_after_cycles", 3),)))
     assert r.timeline[0][0] == pytest.approx(2 * 3 * 0.325, abs=1e-9)
+
+
+def test_an_event_before_the_push_can_come_is_noted_not_answered_and_rearms() -> None:
+    """The protocol pushes only after the first two steps (trial.arm_time): a detector
+    event before (a randomised world's start-up) is noted in the timeline, the strategy
+    is not told, and the detector is re-armed once the push can come."""
+    from types import SimpleNamespace
+
+    from polaris_cli.trial import _Reactor
+    from polaris_cli.types import Direction, ImuSample, PushEvent, State, Strength
+
+    class Det:  # events at t = 0.3 (start-up) and 0.9 (the push)
+        rearmed = 0
+
+        def update(self, s: ImuSample) -> PushEvent | None:
+            hit = State("push", Direction.BACK, Strength.LIGHT)
+            return PushEvent(s.t, hit, 1.0, 0.0) if s.t in (0.3, 0.9) else None
+
+        def rearm(self) -> None:
+            self.rearmed += 1
+
+    class Strat:
+        uses_imu = True
+
+        def __init__(self) -> None:
+            self.reacted: list[float] = []
+
+        def observe(self, obs: object, samples: object) -> None: ...
+
+        def react(self, ev: PushEvent, obs: object) -> None:
+            self.reacted.append(ev.t)
+
+        def replan(self, obs: object) -> None: ...
+
+    det, strat = Det(), Strat()
+    reactor = _Reactor(det, strat, 0.8, armed_at=0.65)  # type: ignore[arg-type]
+    for t in (0.1, 0.3, 0.5, 0.7, 0.9, 1.1):
+        sample = ImuSample(t, np.zeros(3), np.zeros(3))
+        reactor(SimpleNamespace(t=t), [sample])  # type: ignore[arg-type]
+    assert strat.reacted == [0.9] and reactor.first is not None and reactor.first.t == 0.9
+    assert det.rearmed == 1
+    assert [t for t, e in reactor.timeline if e.startswith("ignored before")] == [0.3]
