@@ -246,9 +246,9 @@ class TrialRig:
 
 
 def arm_time(robot: Any, spec: TrialSpec) -> float:
-    """The earliest the spec's protocol pushes (its first two-step cycles, without the
-    phase): from then on a detector event is taken for the push (:class:`_Reactor`)."""
-    return 2 * robot.walk.step_pace * float(spec.opts.push_after_cycles)
+    """The earliest the spec's protocol pushes (:func:`push_time` at phase 0): from then
+    on a detector event is taken for the push (:class:`_Reactor`)."""
+    return push_time(robot, replace(spec, push_phase=0.0))
 
 
 def push_time(robot: Any, spec: TrialSpec) -> float:

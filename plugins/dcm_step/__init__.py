@@ -119,8 +119,9 @@ OVERSTEP = 0.85
 #: foot's side of the stance sole by more than ``lateral_margin``), x robot.toml's
 #: ``[reach] swing_speed_m_s``: 1.2 of 1.0 / 1.2 / 1.33 / 1.6 on the thesis protocol's
 #: seed 2027 (720 pushes: +0, +5 / -0, +6 / -1, +0 / -16 paired against 1.0), then
-#: held out: seed 2029 +3 / -0 (session 17).  Counting on it for every step lost 84
-#: pushes (plugins/stepout_drl): a faster belief pays only for the step that goes out.
+#: held out: seeds 2029 +3 / -0 and 2031 +4 / -0 (session 17).  Counting on it for
+#: every step lost 84 pushes (plugins/stepout_drl): a faster belief pays only for the
+#: step that goes out.
 OUTER_SWING = 1.2
 
 
